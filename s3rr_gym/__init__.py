@@ -1,0 +1,34 @@
+"""s3rr_gym: learn a reward from suboptimal demonstrations (S3RR / SSRR) and train
+any Stable-Baselines3 agent on it through a Gymnasium wrapper.
+
+Example:
+    >>> from s3rr_gym import S3RRRewardLearner, LearnedRewardWrapper, LearnedReward
+"""
+
+__version__ = "0.1.0"
+
+from s3rr_gym.config import AIRLConfig, CurveConfig, PPOConfig, RegressionConfig, RolloutConfig
+from s3rr_gym.data import DegradationDataset, DegradedTrajectory, as_trajectories
+from s3rr_gym.errors import (
+    ArtifactError,
+    ConfigError,
+    InvalidDemonstrationsError,
+    S3RRError,
+    SpaceMismatchError,
+    UnknownDegraderError,
+    UnknownEnvironmentError,
+    UnsupportedSpaceError,
+)
+from s3rr_gym.evaluation import Correlation, reward_correlation
+from s3rr_gym.learner import S3RRResult, S3RRRewardLearner
+from s3rr_gym.reward import LearnedReward
+from s3rr_gym.wrappers import LearnedRewardVecWrapper, LearnedRewardWrapper
+
+__all__ = [
+    "AIRLConfig", "ArtifactError", "ConfigError", "Correlation", "CurveConfig",
+    "DegradationDataset", "DegradedTrajectory", "InvalidDemonstrationsError",
+    "LearnedReward", "LearnedRewardVecWrapper", "LearnedRewardWrapper", "PPOConfig",
+    "RegressionConfig", "RolloutConfig", "S3RRError", "S3RRResult", "S3RRRewardLearner",
+    "SpaceMismatchError", "UnknownDegraderError", "UnknownEnvironmentError",
+    "UnsupportedSpaceError", "as_trajectories", "reward_correlation", "__version__",
+]

@@ -1,0 +1,222 @@
+"""Demonstrations in, degraded trajectories out.
+
+Demos are converted and validated once, at the boundary (:func:`as_trajectories`,
+:func:`validate_demos`); everything after works on imitation ``Trajectory`` objects.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Iterator, List, Mapping, Optional, Sequence, Tuple, Union, overload
+
+import gymnasium as gym
+import numpy as np
+from imitation.data.types import Trajectory, TrajectoryWithRew
+
+from s3rr_gym.errors import InvalidDemonstrationsError, SpaceMismatchError, UnsupportedSpaceError
+
+DemoLike = Union[Trajectory, Mapping[str, Any]]
+
+
+def check_box_space(space: gym.Space, what: str) -> gym.spaces.Box:
+    """Return ``space`` if it is a flat-able ``Box``; raise otherwise."""
+    if isinstance(space, (gym.spaces.Dict, gym.spaces.Tuple)):
+        raise UnsupportedSpaceError(
+            f"{what} space {space} is a {type(space).__name__}; s3rr_gym supports Box "
+            "spaces only (flatten the env with gymnasium.wrappers.FlattenObservation)"
+        )
+    if not isinstance(space, gym.spaces.Box):
+        raise UnsupportedSpaceError(
+            f"{what} space {space} is a {type(space).__name__}; s3rr_gym supports Box "
+            "spaces only"
+        )
+    return space
+
+
+def _from_mapping(item: Mapping[str, Any], index: int) -> Trajectory:
+    missing = [k for k in ("obs", "acts") if k not in item]
+    if missing:
+        raise InvalidDemonstrationsError(
+            f"demo {index} is a mapping without key(s) {missing}; expected 'obs' "
+            "(T+1 observations), 'acts' (T actions) and optionally 'rews' (T rewards)"
+        )
+    obs = np.asarray(item["obs"], dtype=np.float32)
+    acts = np.asarray(item["acts"], dtype=np.float32)
+    terminal = bool(item.get("terminal", True))
+    if item.get("rews") is not None:
+        rews = np.asarray(item["rews"], dtype=np.float32)
+        _check_lengths(obs, acts, index, rews)
+        return TrajectoryWithRew(obs=obs, acts=acts, infos=None, terminal=terminal, rews=rews)
+    _check_lengths(obs, acts, index)
+    return Trajectory(obs=obs, acts=acts, infos=None, terminal=terminal)
+
+
+def _check_lengths(obs: np.ndarray, acts: np.ndarray, index: int, rews=None) -> None:
+    if obs.ndim < 1 or acts.ndim < 1 or len(obs) != len(acts) + 1:
+        raise InvalidDemonstrationsError(
+            f"demo {index}: needs len(obs) == len(acts) + 1, got obs shape {obs.shape} "
+            f"and acts shape {acts.shape}"
+        )
+    if len(acts) == 0:
+        raise InvalidDemonstrationsError(f"demo {index} has no transitions")
+    if rews is not None and rews.shape != (len(acts),):
+        raise InvalidDemonstrationsError(
+            f"demo {index}: rews shape {rews.shape} does not match {len(acts)} actions"
+        )
+
+
+def as_trajectories(demos: Any) -> List[Trajectory]:
+    """Convert demos to a list of imitation ``Trajectory`` objects.
+
+    Accepts a sequence of ``Trajectory`` / ``TrajectoryWithRew``, or of mappings with
+    ``obs`` (T+1 rows), ``acts`` (T rows) and optional ``rews`` (T values).
+
+    Raises:
+        InvalidDemonstrationsError: empty input, unknown item type, bad lengths.
+
+    Example:
+        >>> import numpy as np
+        >>> trajs = as_trajectories([{"obs": np.zeros((3, 2)), "acts": np.zeros((2, 1))}])
+        >>> len(trajs[0])
+        2
+    """
+    if demos is None:
+        raise InvalidDemonstrationsError("demos is None; pass a non-empty sequence of trajectories")
+    if isinstance(demos, (Trajectory, Mapping)):
+        demos = [demos]
+    try:
+        items = list(demos)
+    except TypeError as exc:
+        raise InvalidDemonstrationsError(
+            f"demos must be a sequence of Trajectory objects or mappings, got "
+            f"{type(demos).__name__}"
+        ) from exc
+    if not items:
+        raise InvalidDemonstrationsError("demos is empty; pass at least one trajectory")
+    out: List[Trajectory] = []
+    for i, item in enumerate(items):
+        if isinstance(item, Trajectory):
+            _check_lengths(np.asarray(item.obs), np.asarray(item.acts), i)
+            out.append(item)
+        elif isinstance(item, Mapping):
+            out.append(_from_mapping(item, i))
+        else:
+            raise InvalidDemonstrationsError(
+                f"demo {i} is a {type(item).__name__}; expected an imitation Trajectory "
+                "or a mapping with 'obs' and 'acts'"
+            )
+    return out
+
+
+def validate_demos(
+    demos: Sequence[Trajectory],
+    observation_space: gym.Space,
+    action_space: gym.Space,
+) -> None:
+    """Check that demos match the env's spaces and hold only finite numbers.
+
+    Raises:
+        UnsupportedSpaceError: the env has a non-Box space.
+        SpaceMismatchError: an observation or action has the wrong shape.
+        InvalidDemonstrationsError: NaN or inf in the demos.
+    """
+    obs_space = check_box_space(observation_space, "observation")
+    act_space = check_box_space(action_space, "action")
+    for i, traj in enumerate(demos):
+        obs, acts = np.asarray(traj.obs), np.asarray(traj.acts)
+        if obs.shape[1:] != obs_space.shape:
+            raise SpaceMismatchError(
+                f"demo {i}: observations have shape {obs.shape[1:]} but the env's "
+                f"observation space has shape {obs_space.shape}"
+            )
+        if acts.shape[1:] != act_space.shape:
+            raise SpaceMismatchError(
+                f"demo {i}: actions have shape {acts.shape[1:]} but the env's action "
+                f"space has shape {act_space.shape}"
+            )
+        for name, arr in (("obs", obs), ("acts", acts)):
+            if not np.all(np.isfinite(arr)):
+                bad = int(np.sum(~np.isfinite(arr)))
+                raise InvalidDemonstrationsError(
+                    f"demo {i}: {name} holds {bad} NaN/inf value(s)"
+                )
+        rews = getattr(traj, "rews", None)
+        if rews is not None and not np.all(np.isfinite(rews)):
+            raise InvalidDemonstrationsError(f"demo {i}: rews holds NaN/inf value(s)")
+
+
+@dataclass(frozen=True)
+class DegradedTrajectory:
+    """One rollout of a degraded policy.
+
+    Attributes:
+        eta: degradation level in [0, 1] (0 = best, 1 = most degraded).
+        trajectory: the rollout, with the env's true reward in ``rews``.
+        reference_return: the return under the reference (initial AIRL) reward.
+        source: the degrader that made it (e.g. ``"noise"``).
+    """
+
+    eta: float
+    trajectory: TrajectoryWithRew
+    reference_return: float
+    source: str = ""
+
+    @property
+    def true_return(self) -> float:
+        """The env's ground-truth return of the trajectory."""
+        return float(np.sum(self.trajectory.rews))
+
+
+class DegradationDataset(Sequence[DegradedTrajectory]):
+    """An immutable sequence of :class:`DegradedTrajectory` with level helpers.
+
+    Example:
+        >>> ds = DegradationDataset([])
+        >>> len(ds), ds.levels
+        (0, ())
+    """
+
+    def __init__(self, items: Sequence[DegradedTrajectory]):
+        self._items: Tuple[DegradedTrajectory, ...] = tuple(items)
+
+    @overload
+    def __getitem__(self, i: int) -> DegradedTrajectory: ...
+    @overload
+    def __getitem__(self, i: slice) -> "DegradationDataset": ...
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return DegradationDataset(self._items[i])
+        return self._items[i]
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __iter__(self) -> Iterator[DegradedTrajectory]:
+        return iter(self._items)
+
+    def __repr__(self) -> str:
+        return f"DegradationDataset({len(self)} trajectories, {len(self.levels)} levels)"
+
+    @property
+    def levels(self) -> Tuple[float, ...]:
+        """The distinct degradation levels, ascending."""
+        return tuple(sorted({d.eta for d in self._items}))
+
+    def at(self, eta: float) -> "DegradationDataset":
+        """The trajectories at level ``eta``."""
+        return DegradationDataset([d for d in self._items if d.eta == eta])
+
+    def level_means(self, which: str = "reference") -> Tuple[np.ndarray, np.ndarray]:
+        """(levels, mean return per level) for ``which`` in {"reference", "true"}."""
+        if which not in ("reference", "true"):
+            raise ValueError(f"which must be 'reference' or 'true', got {which!r}")
+        levels = np.array(self.levels, dtype=np.float64)
+        key = (lambda d: d.reference_return) if which == "reference" else (lambda d: d.true_return)
+        means = np.array([np.mean([key(d) for d in self.at(e)]) for e in levels])
+        return levels, means
+
+    def with_source(self, source: str) -> "DegradationDataset":
+        """A copy whose items carry ``source``."""
+        return DegradationDataset([dataclasses.replace(d, source=source) for d in self._items])

@@ -1,0 +1,127 @@
+"""The degrader registry: entry-point group ``s3rr_gym.degraders``.
+
+Built-ins are declared in our own ``pyproject.toml`` under the same group, so they
+load through the same path as third-party plugins. Entry points are read lazily on
+first use and cached; a plugin that fails to load warns and is skipped; a duplicate
+name warns and the first one wins.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import warnings
+from typing import Any, Dict, Iterable, Optional, Tuple, Type
+
+from s3rr_gym.degraders.base import Degrader
+from s3rr_gym.errors import UnknownDegraderError
+
+GROUP = "s3rr_gym.degraders"
+
+
+class DegraderRegistry:
+    """Degrader classes by name, loaded from entry points on first use.
+
+    Args:
+        entry_points: the entry points to read; ``None`` reads the installed ones
+            of group ``s3rr_gym.degraders``.
+
+    Example:
+        >>> reg = DegraderRegistry()
+        >>> "noise" in reg.available()
+        True
+    """
+
+    def __init__(self, entry_points: Optional[Iterable[importlib.metadata.EntryPoint]] = None):
+        self._entry_points = None if entry_points is None else tuple(entry_points)
+        self._classes: Optional[Dict[str, Type[Degrader]]] = None
+
+    def _load(self) -> Dict[str, Type[Degrader]]:
+        if self._classes is not None:
+            return self._classes
+        eps = self._entry_points
+        if eps is None:
+            eps = tuple(importlib.metadata.entry_points(group=GROUP))
+        classes: Dict[str, Type[Degrader]] = {}
+        origin: Dict[str, str] = {}
+        for ep in eps:
+            try:
+                cls = ep.load()
+            except Exception as exc:  # a broken plugin must not break the package
+                warnings.warn(
+                    f"s3rr_gym: degrader plugin {ep.name!r} ({ep.value}) failed to load "
+                    f"and is skipped: {type(exc).__name__}: {exc}",
+                    RuntimeWarning, stacklevel=2,
+                )
+                continue
+            if not (isinstance(cls, type) and issubclass(cls, Degrader)):
+                warnings.warn(
+                    f"s3rr_gym: degrader plugin {ep.name!r} ({ep.value}) is not a Degrader "
+                    "subclass and is skipped", RuntimeWarning, stacklevel=2,
+                )
+                continue
+            if ep.name in classes:
+                if classes[ep.name] is not cls:
+                    warnings.warn(
+                        f"s3rr_gym: degrader name {ep.name!r} is registered twice "
+                        f"({origin[ep.name]} and {ep.value}); keeping {origin[ep.name]}",
+                        RuntimeWarning, stacklevel=2,
+                    )
+                continue
+            classes[ep.name] = cls
+            origin[ep.name] = ep.value
+        self._classes = classes
+        return classes
+
+    def available(self) -> Tuple[str, ...]:
+        """The registered names, sorted."""
+        return tuple(sorted(self._load()))
+
+    def describe(self) -> Dict[str, str]:
+        """Name → one-line description."""
+        return {n: c.description for n, c in sorted(self._load().items())}
+
+    def get_class(self, name: str) -> Type[Degrader]:
+        classes = self._load()
+        if not isinstance(name, str) or name not in classes:
+            raise UnknownDegraderError(
+                f"unknown degrader {name!r}; available: {', '.join(sorted(classes)) or 'none'}"
+            )
+        return classes[name]
+
+    def get(self, name: str, **kwargs: Any) -> Degrader:
+        """An instance of the degrader registered as ``name``."""
+        return self.get_class(name)(**kwargs)
+
+    def clear_cache(self) -> None:
+        """Forget loaded classes (re-read entry points on next use)."""
+        self._classes = None
+
+
+_default = DegraderRegistry()
+
+
+def available() -> Tuple[str, ...]:
+    """Names of the installed degraders."""
+    return _default.available()
+
+
+def describe() -> Dict[str, str]:
+    """Name → one-line description of the installed degraders."""
+    return _default.describe()
+
+
+def get(name: str, **kwargs: Any) -> Degrader:
+    """An instance of the installed degrader ``name``; unknown names list the choices."""
+    return _default.get(name, **kwargs)
+
+
+def resolve(degrader: Any) -> Degrader:
+    """A name or a :class:`Degrader` instance → a degrader instance."""
+    if isinstance(degrader, Degrader):
+        return degrader
+    if isinstance(degrader, str):
+        return get(degrader)
+    raise UnknownDegraderError(
+        f"degrader must be a registered name or a Degrader instance, got "
+        f"{type(degrader).__name__}; available: {', '.join(available())}"
+    )

@@ -1,0 +1,39 @@
+"""The package's error classes.
+
+Every error the package raises on bad input subclasses :class:`S3RRError` and one
+of the built-in ``ValueError`` / ``TypeError``, so callers can catch either.
+"""
+
+from __future__ import annotations
+
+
+class S3RRError(Exception):
+    """Base class of every error raised by ``s3rr_gym``."""
+
+
+class InvalidDemonstrationsError(S3RRError, ValueError):
+    """Demonstrations are empty, malformed, non-finite or do not match the env."""
+
+
+class SpaceMismatchError(S3RRError, ValueError):
+    """Observation / action spaces do not match (reward vs env, demos vs env)."""
+
+
+class UnsupportedSpaceError(S3RRError, TypeError):
+    """A space the package does not support (e.g. ``Dict`` or ``Tuple``)."""
+
+
+class UnknownEnvironmentError(S3RRError, ValueError):
+    """``gymnasium.make`` does not know the env id."""
+
+
+class UnknownDegraderError(S3RRError, ValueError):
+    """No degrader is registered under the requested name."""
+
+
+class ConfigError(S3RRError, ValueError):
+    """A configuration value is out of range or of the wrong kind."""
+
+
+class ArtifactError(S3RRError, ValueError):
+    """A saved artifact is missing, corrupted, tampered with or of another version."""

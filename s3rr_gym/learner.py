@@ -1,0 +1,256 @@
+"""S3RRRewardLearner: runs the three phases in order, and S3RRResult, what it returns."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, Mapping, Optional, Sequence, Union
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+
+from s3rr_gym.config import AIRLConfig, CurveConfig, RegressionConfig, RolloutConfig, config_to_dict
+from s3rr_gym.curve import SigmoidCurve, fit_sigmoid
+from s3rr_gym.data import DegradationDataset, DegradedTrajectory, as_trajectories, validate_demos
+from s3rr_gym.degraders.base import DegradationContext, Degrader
+from s3rr_gym.degraders.registry import resolve
+from s3rr_gym.errors import ConfigError, UnknownEnvironmentError
+from s3rr_gym.regression import regress
+from s3rr_gym.reward import LearnedReward
+
+
+@dataclass(frozen=True)
+class S3RRResult:
+    """What :meth:`S3RRRewardLearner.fit` returns (immutable).
+
+    Attributes:
+        reward_net: the learned reward (a :class:`LearnedReward`).
+        dataset: every degraded trajectory with its η and reference return.
+        curve: the fitted degradation curve (``curve.degenerate`` flags bad fits).
+        diagnostics: per-phase wall times, AIRL stats, per-level returns, fit quality.
+
+    Example:
+        >>> # result = S3RRRewardLearner(seed=0).fit(demos, "HalfCheetah-v4")
+        >>> # result.save("runs/cheetah"); LearnedReward.load("runs/cheetah")
+    """
+
+    reward_net: LearnedReward
+    dataset: DegradationDataset
+    curve: SigmoidCurve
+    diagnostics: Mapping[str, Any] = field(default_factory=dict)
+
+    def save(self, path: Union[str, os.PathLike]) -> Path:
+        """Write the reward (``reward/``), the curve and the diagnostics (JSON), and the
+        dataset (``dataset.npz``: per-trajectory arrays, η, returns) into ``path``."""
+        folder = Path(path)
+        folder.mkdir(parents=True, exist_ok=True)
+        self.reward_net.save(folder / "reward")
+        (folder / "curve.json").write_text(json.dumps(self.curve.to_dict(), indent=2))
+        (folder / "diagnostics.json").write_text(json.dumps(_jsonable(self.diagnostics), indent=2))
+        arrays: Dict[str, np.ndarray] = {
+            "eta": np.array([d.eta for d in self.dataset]),
+            "reference_return": np.array([d.reference_return for d in self.dataset]),
+            "true_return": np.array([d.true_return for d in self.dataset]),
+            "source": np.array([d.source for d in self.dataset]),
+        }
+        for i, d in enumerate(self.dataset):
+            arrays[f"obs_{i}"] = d.trajectory.obs
+            arrays[f"acts_{i}"] = d.trajectory.acts
+            arrays[f"rews_{i}"] = d.trajectory.rews
+        np.savez_compressed(folder / "dataset.npz", **arrays)
+        return folder
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, Mapping):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return x
+
+
+class _Progress:
+    """Minimal progress lines on stderr: one line per update on a terminal, sparse
+    lines (every 10 %) when piped, nothing when disabled."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self.tty = sys.stderr.isatty()
+        self._last: Dict[str, int] = {}
+
+    def __call__(self, label: str, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        pct = int(100 * done / max(total, 1))
+        if self.tty:
+            end = "\n" if done >= total else ""
+            sys.stderr.write(f"\r{label}: {done}/{total} ({pct}%)\x1b[K{end}")
+        elif pct // 10 != self._last.get(label, -1) or done >= total:
+            self._last[label] = pct // 10
+            sys.stderr.write(f"{label}: {done}/{total} ({pct}%)\n")
+        sys.stderr.flush()
+
+
+class S3RRRewardLearner:
+    """Learns a reward from suboptimal demos by degradation and reward regression.
+
+    Args:
+        seed: the only source of randomness of a fit.
+        airl_timesteps: shortcut for ``airl.total_timesteps``.
+        rollouts_per_level: shortcut for ``rollout.rollouts_per_level``.
+        regression_iterations: shortcut for ``regression.iterations``.
+        progress: print progress lines to stderr.
+        airl, rollout, curve, regression: full settings of each phase.
+
+    Example:
+        >>> learner = S3RRRewardLearner(seed=0, airl_timesteps=100_000)
+        >>> learner.airl.total_timesteps
+        100000
+    """
+
+    def __init__(
+        self,
+        *,
+        seed: int = 0,
+        airl_timesteps: Optional[int] = None,
+        rollouts_per_level: Optional[int] = None,
+        regression_iterations: Optional[int] = None,
+        progress: bool = True,
+        airl: Optional[AIRLConfig] = None,
+        rollout: Optional[RolloutConfig] = None,
+        curve: Optional[CurveConfig] = None,
+        regression: Optional[RegressionConfig] = None,
+    ):
+        if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
+            raise ConfigError(f"seed must be an int, got {seed!r}")
+        self.seed = int(seed)
+        airl = airl or AIRLConfig()
+        if airl_timesteps is not None:
+            airl = airl.replace(total_timesteps=airl_timesteps)
+        rollout = rollout or RolloutConfig()
+        if rollouts_per_level is not None:
+            rollout = RolloutConfig(**{**config_to_dict(rollout), "rollouts_per_level": rollouts_per_level})
+        regression = regression or RegressionConfig()
+        if regression_iterations is not None:
+            regression = RegressionConfig(**{**config_to_dict(regression), "iterations": regression_iterations})
+        self.airl, self.rollout, self.curve, self.regression = airl, rollout, curve or CurveConfig(), regression
+        self.progress = bool(progress)
+
+    def fit(
+        self,
+        demos: Any,
+        env_id: str,
+        degrader: Union[str, Degrader, Sequence[Any]] = "noise",
+        *,
+        env_kwargs: Optional[Mapping[str, Any]] = None,
+    ) -> S3RRResult:
+        """Run phases 1–3 and return the learned reward.
+
+        Args:
+            demos: imitation ``Trajectory`` objects (or mappings with obs/acts).
+            env_id: a registered Gymnasium id, e.g. ``"HalfCheetah-v4"``.
+            degrader: a registered name, a :class:`Degrader`, or a list of them.
+            env_kwargs: passed to ``gymnasium.make``.
+
+        Raises:
+            InvalidDemonstrationsError, SpaceMismatchError, UnsupportedSpaceError,
+            UnknownEnvironmentError, UnknownDegraderError: on bad input, before any work.
+        """
+        started = time.perf_counter()
+        trajs = as_trajectories(demos)
+        env_kwargs = dict(env_kwargs or {})
+        obs_space, act_space = _probe_spaces(env_id, env_kwargs)
+        validate_demos(trajs, obs_space, act_space)
+        deg = resolve(degrader)
+        deg.levels(trajs)  # schedule errors (e.g. too few demos) surface before any work
+        progress = _Progress(self.progress)
+        timings: Dict[str, float] = {}
+        # SB3 seeds the global RNGs; keep the caller's state as it was.
+        py_state, np_state = random.getstate(), np.random.get_state()
+        with th.random.fork_rng(devices=[]):
+            try:
+                th.manual_seed(self.seed)
+                t = time.perf_counter()
+                ctx = DegradationContext(
+                    env_id=env_id, env_kwargs=env_kwargs, airl=self.airl, rollout=self.rollout,
+                    seed=self.seed, progress=progress,
+                )
+                out = deg.degrade(trajs, ctx)
+                items = []
+                for level in out.levels:
+                    for traj in level.trajectories:
+                        items.append(DegradedTrajectory(
+                            eta=level.spec.eta, trajectory=traj,
+                            reference_return=out.reference_reward.trajectory_return(traj),
+                            source=level.stats.get("source", deg.name) if level.stats else deg.name,
+                        ))
+                dataset = DegradationDataset(items)
+                timings["degradation_s"] = time.perf_counter() - t
+
+                t = time.perf_counter()
+                levels, means = dataset.level_means("reference")
+                curve = fit_sigmoid(levels, means, self.curve)
+                timings["curve_s"] = time.perf_counter() - t
+
+                t = time.perf_counter()
+                reward = LearnedReward(
+                    obs_space, act_space, hidden_sizes=self.regression.hidden_sizes,
+                    ensemble_size=self.regression.ensemble_size,
+                    use_actions=self.regression.use_actions, env_id=env_id,
+                )
+                reg = regress(reward, dataset, curve, self.regression, seed=self.seed, progress=progress)
+                timings["regression_s"] = time.perf_counter() - t
+            finally:
+                random.setstate(py_state)
+                np.random.set_state(np_state)
+        _, true_means = dataset.level_means("true")
+        timings["total_s"] = time.perf_counter() - started
+        diagnostics = {
+            "env_id": env_id,
+            "degrader": deg.name,
+            "degrader_config": deg.config(),
+            "reference_reward": out.reference_source,
+            "seed": self.seed,
+            "timings": timings,
+            "shared_airl": dict(out.shared_stats),
+            "levels": [
+                {
+                    "eta": float(e), "reference_return_mean": float(m), "true_return_mean": float(tm),
+                    "airl": dict(lv.airl.stats) if lv.airl is not None else None,
+                    "stats": dict(lv.stats),
+                }
+                for e, m, tm, lv in zip(levels, means, true_means, sorted(out.levels, key=lambda r: r.spec.eta))
+            ],
+            "curve": {"degenerate": curve.degenerate, "reason": curve.reason, "rmse": curve.rmse, "r2": curve.r2},
+            "regression": {
+                "members": list(reg.members), "wall_s": reg.wall_s, "gflops_per_s": reg.gflops_per_s,
+            },
+            "config": {
+                "airl": config_to_dict(self.airl), "rollout": config_to_dict(self.rollout),
+                "curve": config_to_dict(self.curve), "regression": config_to_dict(self.regression),
+            },
+        }
+        return S3RRResult(reward_net=reg.reward, dataset=dataset, curve=curve, diagnostics=diagnostics)
+
+
+def _probe_spaces(env_id: str, env_kwargs: Mapping[str, Any]):
+    if not isinstance(env_id, str):
+        raise UnknownEnvironmentError(f"env_id must be a string, got {type(env_id).__name__}")
+    try:
+        env = gym.make(env_id, **env_kwargs)
+    except gym.error.Error as exc:
+        raise UnknownEnvironmentError(f"cannot make env {env_id!r}: {exc}") from exc
+    try:
+        return env.observation_space, env.action_space
+    finally:
+        env.close()

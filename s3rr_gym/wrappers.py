@@ -1,0 +1,156 @@
+"""Wrappers that replace an env's reward by a :class:`LearnedReward`.
+
+The reward of a step is r(s') on the observation ``step`` returns ([SSRR]), or
+r(s, a) for a reward that uses actions. The env's own reward is kept in
+``info["original_reward"]``. Both wrappers use the reward's numpy snapshot, taken at
+construction: call :meth:`refresh` after changing the reward's weights.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional, Tuple
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+
+from s3rr_gym.errors import S3RRError
+from s3rr_gym.reward import LearnedReward
+
+
+class RunningRewardScale:
+    """Running mean / variance (Welford, batched) used to scale learned rewards."""
+
+    def __init__(self, epsilon: float = 1e-8):
+        self.mean, self.var, self.count, self.epsilon = 0.0, 1.0, 0.0, epsilon
+
+    def update(self, x: np.ndarray) -> None:
+        x = np.asarray(x, dtype=np.float64).ravel()
+        if not len(x):
+            return
+        bm, bv, bn = float(x.mean()), float(x.var()), float(len(x))
+        delta, tot = bm - self.mean, self.count + bn
+        m2 = self.var * self.count + bv * bn + delta**2 * self.count * bn / tot
+        self.mean, self.var, self.count = self.mean + delta * bn / tot, m2 / tot, tot
+
+    def scale(self, x: np.ndarray) -> np.ndarray:
+        return np.asarray(x) / np.sqrt(self.var + self.epsilon)
+
+
+def _check_reward(reward: Any) -> LearnedReward:
+    if not isinstance(reward, LearnedReward):
+        raise TypeError(
+            f"reward must be a s3rr_gym LearnedReward (e.g. result.reward_net or "
+            f"LearnedReward.load(path)), got {type(reward).__name__}"
+        )
+    return reward
+
+
+class LearnedRewardWrapper(gym.Wrapper):
+    """Replace a Gymnasium env's reward by a learned reward.
+
+    Args:
+        env: the env; its spaces must match the reward's.
+        reward: a :class:`LearnedReward`.
+        normalize: divide the learned reward by its running std (updated while
+            stepping; set ``update_stats=False`` to freeze, e.g. for evaluation).
+        update_stats: update the running statistics when ``normalize``.
+
+    Example:
+        >>> # env = LearnedRewardWrapper(gym.make("HalfCheetah-v4"), result.reward_net)
+        >>> # SAC("MlpPolicy", env).learn(10_000)
+    """
+
+    def __init__(self, env: gym.Env, reward: LearnedReward, *, normalize: bool = False, update_stats: bool = True):
+        super().__init__(env)
+        self.reward = _check_reward(reward)
+        self.reward.check_spaces(env.observation_space, env.action_space)
+        self.normalize, self.update_stats = normalize, update_stats
+        self.stats = RunningRewardScale()
+        self._predict = self.reward.numpy_predictor()
+        self._last_obs: Optional[np.ndarray] = None
+        self._obs_dim = self.reward.obs_dim
+
+    def refresh(self) -> None:
+        """Re-snapshot the reward's weights."""
+        self._predict = self.reward.numpy_predictor()
+
+    def reset(self, **kwargs: Any) -> Tuple[Any, dict]:
+        obs, info = self.env.reset(**kwargs)
+        self._last_obs = obs
+        return obs, info
+
+    def step(self, action: Any):
+        obs, true_reward, terminated, truncated, info = self.env.step(action)
+        if self.reward.use_actions:
+            if self._last_obs is None:
+                raise S3RRError("step() called before reset()")
+            x = self._predict.inputs(self._last_obs, action, obs)
+        else:
+            x = np.asarray(obs, dtype=np.float32).reshape(1, self._obs_dim)
+        self._last_obs = obs
+        r = self._predict(x)
+        if self.normalize:
+            if self.update_stats:
+                self.stats.update(r)
+            r = self.stats.scale(r)
+        info["original_reward"] = true_reward
+        return obs, float(r[0]), terminated, truncated, info
+
+
+class LearnedRewardVecWrapper(VecEnvWrapper):
+    """Replace an SB3 ``VecEnv``'s rewards by a learned reward, batched over envs.
+
+    At an auto-reset SB3 returns the next episode's first observation; the reward of
+    the last step is computed on ``info["terminal_observation"]`` instead. The env's
+    rewards are kept in ``info["original_reward"]``.
+
+    Args:
+        venv: the vectorised env.
+        reward: a :class:`LearnedReward`.
+        normalize, update_stats: as in :class:`LearnedRewardWrapper`.
+
+    Example:
+        >>> # venv = LearnedRewardVecWrapper(make_vec_env("HalfCheetah-v4", 8), reward)
+        >>> # PPO("MlpPolicy", venv).learn(100_000)
+    """
+
+    def __init__(self, venv: VecEnv, reward: LearnedReward, *, normalize: bool = False, update_stats: bool = True):
+        super().__init__(venv)
+        self.reward = _check_reward(reward)
+        self.reward.check_spaces(venv.observation_space, venv.action_space)
+        self.normalize, self.update_stats = normalize, update_stats
+        self.stats = RunningRewardScale()
+        self._predict = self.reward.numpy_predictor()
+        self._last_obs: Optional[np.ndarray] = None
+        self._actions: Optional[np.ndarray] = None
+
+    def refresh(self) -> None:
+        """Re-snapshot the reward's weights."""
+        self._predict = self.reward.numpy_predictor()
+
+    def reset(self) -> np.ndarray:
+        obs = self.venv.reset()
+        self._last_obs = obs
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+        self.venv.step_async(actions)
+
+    def step_wait(self):
+        obs, true_rewards, dones, infos = self.venv.step_wait()
+        next_obs = np.array(obs, dtype=np.float32, copy=True)
+        for i, done in enumerate(dones):
+            if done and "terminal_observation" in infos[i]:
+                next_obs[i] = infos[i]["terminal_observation"]
+        prev = self._last_obs if self._last_obs is not None else next_obs
+        r = self._predict.predict(prev, self._actions, next_obs)
+        if self.normalize:
+            if self.update_stats:
+                self.stats.update(r)
+            r = self.stats.scale(r)
+        for i, info in enumerate(infos):
+            info["original_reward"] = float(true_rewards[i])
+        self._last_obs = obs
+        return obs, r.astype(np.float32), dones, infos
