@@ -213,7 +213,6 @@ class S3RRRewardLearner:
             finally:
                 random.setstate(py_state)
                 np.random.set_state(np_state)
-        _, true_means = dataset.level_means("true")
         timings["total_s"] = time.perf_counter() - started
         diagnostics = {
             "env_id": env_id,
@@ -225,11 +224,14 @@ class S3RRRewardLearner:
             "shared_airl": dict(out.shared_stats),
             "levels": [
                 {
-                    "eta": float(e), "reference_return_mean": float(m), "true_return_mean": float(tm),
+                    "eta": lv.spec.eta, "params": dict(lv.spec.params),
+                    "source": lv.stats.get("source", deg.name),
+                    "reference_return_mean": float(np.mean([out.reference_reward.trajectory_return(t) for t in lv.trajectories])),
+                    "true_return_mean": float(np.mean([np.sum(t.rews) for t in lv.trajectories])),
                     "airl": dict(lv.airl.stats) if lv.airl is not None else None,
                     "stats": dict(lv.stats),
                 }
-                for e, m, tm, lv in zip(levels, means, true_means, sorted(out.levels, key=lambda r: r.spec.eta))
+                for lv in sorted(out.levels, key=lambda r: r.spec.eta)
             ],
             "curve": {"degenerate": curve.degenerate, "reason": curve.reason, "rmse": curve.rmse, "r2": curve.r2},
             "regression": {
