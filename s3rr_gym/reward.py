@@ -254,47 +254,86 @@ class NumpyRewardPredictor:
     """A numpy copy of a :class:`LearnedReward`'s weights for per-step use.
 
     torch's per-call overhead (≈ 190 µs a step at batch 1) dominates a small MLP; the
-    same maths in numpy float32 costs a few µs. The members' first layers are fused
-    into one matrix; deeper layers use one batched ``matmul`` over the members.
+    same maths in numpy float32 costs a few µs. The input standardisation is folded
+    into the first layer, the members' first layers are fused into one matrix and
+    their last layers into one vector (the ensemble mean is linear); only the middle
+    layers run per member. Batch 1 (one env step) takes a path with preallocated
+    buffers.
     """
 
     def __init__(self, reward: LearnedReward):
         self.use_actions = reward.use_actions
-        self.obs_dim, self.act_dim = reward.obs_dim, reward.act_dim
         self.inputs = reward.inputs
-        mean = reward.input_mean.detach().cpu().numpy().astype(np.float32)
-        std = reward.input_std.detach().cpu().numpy().astype(np.float32)
+        mean = reward.input_mean.detach().cpu().numpy().astype(np.float64)
+        std = reward.input_std.detach().cpu().numpy().astype(np.float64)
         layers = [[m for m in member if isinstance(m, nn.Linear)] for member in reward.members]
-        self.n_members = len(layers)
-        w0 = np.concatenate([ls[0].weight.detach().numpy().T for ls in layers], axis=1).astype(np.float32)
-        b0 = np.concatenate([ls[0].bias.detach().numpy() for ls in layers]).astype(np.float32)
-        # fold the input standardisation into the first layer: (x - m)/s @ W = x @ (W/s) - (m/s) @ W
-        w0s = w0 / std[:, None]
-        self.w0 = np.ascontiguousarray(w0s)
+        m_count = len(layers)
+        self.n_members = m_count
+
+        def w(layer):
+            return layer.weight.detach().cpu().numpy().astype(np.float64).T
+
+        def b(layer):
+            return layer.bias.detach().cpu().numpy().astype(np.float64)
+
+        # (x - m)/s @ W + b  =  x @ (W/s) + (b - (m/s) @ W)
+        w0 = np.concatenate([w(ls[0]) for ls in layers], axis=1)
+        b0 = np.concatenate([b(ls[0]) for ls in layers])
+        self.w0 = np.ascontiguousarray(w0 / std[:, None], dtype=np.float32)
         self.b0 = (b0 - (mean / std) @ w0).astype(np.float32)
-        self.h0 = layers[0][0].out_features
-        self.rest = [
-            (
-                np.ascontiguousarray(np.stack([ls[i].weight.detach().numpy().T for ls in layers]).astype(np.float32)),
-                np.stack([ls[i].bias.detach().numpy() for ls in layers]).astype(np.float32)[:, None, :],
-            )
-            for i in range(1, len(layers[0]))
+        self.widths = [ls[0].out_features for ls in layers[:1]] + [
+            layers[0][i].out_features for i in range(1, len(layers[0]) - 1)
         ]
+        # middle layers: per member, kept as (W, b) pairs
+        self.middle = [
+            [(np.ascontiguousarray(w(ls[i]), dtype=np.float32), b(ls[i]).astype(np.float32)) for ls in layers]
+            for i in range(1, len(layers[0]) - 1)
+        ]
+        # last layer: mean_m (h_m . v_m + c_m) = h_flat . (v_flat / M) + mean(c)
+        self.w_last = (np.concatenate([w(ls[-1])[:, 0] for ls in layers]) / m_count).astype(np.float32)
+        self.b_last = float(np.mean([b(ls[-1])[0] for ls in layers]))
+        # batch-1 buffers
+        self._h1 = [np.empty(m_count * h, dtype=np.float32) for h in self.widths]
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Ensemble-mean reward ``(n,)`` (float64) of raw input rows ``x``."""
+        x = np.asarray(x, dtype=np.float32)
+        if len(x) == 1:
+            return np.array([self._one(x[0])])
         h = x @ self.w0
         h += self.b0
         np.maximum(h, 0.0, out=h)
-        # (n, M*H) -> (M, n, H)
-        h = h.reshape(len(x), self.n_members, self.h0).transpose(1, 0, 2)
-        last = len(self.rest) - 1
-        for i, (w, b) in enumerate(self.rest):
-            h = np.matmul(h, w)
-            h += b
-            if i < last:
-                np.maximum(h, 0.0, out=h)
-        return h[..., 0].mean(axis=0, dtype=np.float64)
+        for li, layer in enumerate(self.middle):
+            width_in, width_out = self.widths[li], self.widths[li + 1]
+            nxt = np.empty((len(x), self.n_members * width_out), dtype=np.float32)
+            for m, (wm, bm) in enumerate(layer):
+                out = h[:, m * width_in:(m + 1) * width_in] @ wm
+                out += bm
+                nxt[:, m * width_out:(m + 1) * width_out] = out
+            np.maximum(nxt, 0.0, out=nxt)
+            h = nxt
+        return (h @ self.w_last).astype(np.float64) + self.b_last
+
+    def _one(self, x: np.ndarray) -> float:
+        h = self._h1[0]
+        np.dot(x, self.w0, out=h)
+        h += self.b0
+        np.maximum(h, 0.0, out=h)
+        for li, layer in enumerate(self.middle):
+            width_in, width_out = self.widths[li], self.widths[li + 1]
+            nxt = self._h1[li + 1]
+            for m, (wm, bm) in enumerate(layer):
+                np.dot(h[m * width_in:(m + 1) * width_in], wm, out=nxt[m * width_out:(m + 1) * width_out])
+            nxt += self._bias_cat(li)
+            np.maximum(nxt, 0.0, out=nxt)
+            h = nxt
+        return float(np.dot(h, self.w_last)) + self.b_last
+
+    def _bias_cat(self, li: int) -> np.ndarray:
+        cache = self.__dict__.setdefault("_bias_cache", {})
+        if li not in cache:
+            cache[li] = np.concatenate([bm for _, bm in self.middle[li]])
+        return cache[li]
 
     def predict(self, obs: Any, acts: Any, next_obs: Any) -> np.ndarray:
         return self(self.inputs(obs, acts, next_obs))
