@@ -37,3 +37,11 @@ class ConfigError(S3RRError, ValueError):
 
 class ArtifactError(S3RRError, ValueError):
     """A saved artifact is missing, corrupted, tampered with or of another version."""
+
+
+class EvaluationError(S3RRError, ValueError):
+    """Trajectories or returns that cannot be evaluated (too few, no true rewards, NaN)."""
+
+
+class UnsupportedRewardError(S3RRError, TypeError):
+    """A reward to evaluate is neither a callable nor has ``trajectory_return``."""

@@ -44,6 +44,9 @@ class S3RRResult:
     dataset: DegradationDataset
     curve: SigmoidCurve
     diagnostics: Mapping[str, Any] = field(default_factory=dict)
+    reference_reward: Optional[Any] = None
+    """The reference reward g(s) that scored the degradation data (AIRL's state-only
+    term; for evaluation, e.g. as a baseline). Not saved by :meth:`save`."""
 
     def save(self, path: Union[str, os.PathLike]) -> Path:
         """Write the reward (``reward/``), the curve and the diagnostics (JSON), and the
@@ -242,7 +245,8 @@ class S3RRRewardLearner:
                 "curve": config_to_dict(self.curve), "regression": config_to_dict(self.regression),
             },
         }
-        return S3RRResult(reward_net=reg.reward, dataset=dataset, curve=curve, diagnostics=diagnostics)
+        return S3RRResult(reward_net=reg.reward, dataset=dataset, curve=curve, diagnostics=diagnostics,
+                          reference_reward=out.reference_reward)
 
 
 def _probe_spaces(env_id: str, env_kwargs: Mapping[str, Any]):
