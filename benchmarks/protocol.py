@@ -46,10 +46,8 @@ import json
 import math
 import multiprocessing as mp
 import os
-import platform
 import shlex
 import shutil
-import subprocess
 import sys
 import time
 import traceback
@@ -61,6 +59,11 @@ import gymnasium as gym
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.common import RLZOO_HALFCHEETAH_POLICY, RLZOO_HALFCHEETAH_PPO  # noqa: E402
+from benchmarks.common import machine_info as _common_machine_info  # noqa: E402
+from benchmarks.common import write_atomic as _write_atomic  # noqa: E402
 
 # --------------------------------------------------------------------------------------
 # The paper's numbers (S3RR, Tables 1 and 2; v3 envs, mean ± std over 5 trials).
@@ -127,11 +130,8 @@ ENV_SPECS = {
 
 #: rl-zoo's PPO hyperparameters for HalfCheetah (with VecNormalize of obs and reward):
 #: DESIGN.md measured a true return of about 1,000 after about 30k steps on this CPU.
-RLZOO_PPO = dict(
-    n_steps=512, batch_size=64, gamma=0.98, learning_rate=2.0633e-05, ent_coef=0.000401762,
-    clip_range=0.1, n_epochs=20, gae_lambda=0.92, max_grad_norm=0.8, vf_coef=0.58096,
-)
-RLZOO_PPO_POLICY = dict(log_std_init=-2.0, ortho_init=False, net_arch=dict(pi=[256, 256], vf=[256, 256]))
+RLZOO_PPO = RLZOO_HALFCHEETAH_PPO
+RLZOO_PPO_POLICY = RLZOO_HALFCHEETAH_POLICY
 
 
 # --------------------------------------------------------------------------------------
@@ -261,13 +261,6 @@ def _clean(x: Any) -> Any:
     return x
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def env_kwargs_for(env_id: str, profile: Profile, extra: Optional[Mapping[str, Any]] = None) -> Dict[str, Any]:
     # The episode cap (profile.episode_steps) is not an env kwarg: imitation's
     # make_vec_env passes max_episode_steps itself, so gym.make would get it twice.
@@ -279,22 +272,12 @@ def env_kwargs_for(env_id: str, profile: Profile, extra: Optional[Mapping[str, A
 def machine_info() -> Dict[str, Any]:
     import importlib.metadata as md
 
-    versions = {}
-    for pkg in ("s3rr-gym", "imitation", "stable-baselines3", "gymnasium", "mujoco", "torch", "numpy", "scipy",
-                "matplotlib"):
-        try:
-            versions[pkg] = md.version(pkg)
-        except md.PackageNotFoundError:
-            versions[pkg] = None
+    info = _common_machine_info()
     try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-        dirty = bool(subprocess.run(["git", "status", "--porcelain"], cwd=ROOT, capture_output=True, text=True).stdout.strip())
-    except OSError:
-        commit, dirty = None, None
-    return {
-        "cpu_count": os.cpu_count(), "platform": platform.platform(), "processor": platform.processor(),
-        "python": platform.python_version(), "packages": versions, "git_commit": commit, "git_dirty": dirty,
-    }
+        info["packages"]["matplotlib"] = md.version("matplotlib")
+    except md.PackageNotFoundError:
+        info["packages"]["matplotlib"] = None
+    return info
 
 
 # --------------------------------------------------------------------------------------
