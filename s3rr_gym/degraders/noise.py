@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 from imitation.data.types import Trajectory
 
 from s3rr_gym.airl import AIRLRun
+from s3rr_gym.noisy_airl import SSRR_NOISY_EPSILONS, NoisyAIRL, check_epsilons
 from s3rr_gym.degraders.base import DegradationContext, Degrader, LevelResult, LevelSpec
 from s3rr_gym.errors import ConfigError
 
@@ -21,6 +23,12 @@ class NoiseDegrader(Degrader):
 
     Args:
         levels: the ε values, each in [0, 1] (default: 0, 0.05, ..., 0.95).
+        noisy_airl: train the AIRL run as SSRR's Noisy-AIRL
+            (:class:`s3rr_gym.noisy_airl.NoisyAIRL`): generator env i acts ε-greedy
+            with ``noisy_epsilons[i]`` and the discriminator's policy term is
+            importance-weighted. The run then uses ``len(noisy_epsilons)`` generator
+            envs, whatever ``AIRLConfig.n_envs`` says (recorded in the AIRL stats).
+        noisy_epsilons: ε of each generator env (SSRR: 0 ×5, 0.05, …, 0.25).
 
     Example:
         >>> NoiseDegrader(levels=(0.0, 0.5, 1.0)).levels([])[1].eta
@@ -30,7 +38,17 @@ class NoiseDegrader(Degrader):
     name = "noise"
     description = "SSRR noise injection: epsilon-greedy rollouts of one AIRL policy"
 
-    def __init__(self, *, levels: Sequence[float] = DEFAULT_NOISE_LEVELS):
+    def __init__(
+        self,
+        *,
+        levels: Sequence[float] = DEFAULT_NOISE_LEVELS,
+        noisy_airl: bool = False,
+        noisy_epsilons: Sequence[float] = SSRR_NOISY_EPSILONS,
+    ):
+        if not isinstance(noisy_airl, bool):
+            raise ConfigError(f"noisy_airl must be a bool, got {noisy_airl!r}")
+        self._noisy_airl = noisy_airl
+        self._noisy_epsilons = check_epsilons(noisy_epsilons)
         levels = tuple(float(e) for e in levels)
         if len(levels) < 2 or len(set(levels)) != len(levels):
             raise ConfigError(f"noise levels must be at least 2 distinct values, got {levels!r}")
@@ -42,7 +60,18 @@ class NoiseDegrader(Degrader):
         return [LevelSpec(eta=e, params={"epsilon": e, "index": i}) for i, e in enumerate(self._levels)]
 
     def prepare(self, demos: Sequence[Trajectory], ctx: DegradationContext) -> AIRLRun:
-        return self.train_airl(demos, ctx, "noise: AIRL", seed=ctx.level_seed(0, salt=1))
+        seed = ctx.level_seed(0, salt=1)
+        if not self._noisy_airl:
+            return self.train_airl(demos, ctx, "noise: AIRL", seed=seed)
+        # Noisy-AIRL needs exactly one generator env per epsilon.
+        eps = self._noisy_epsilons
+        ctx = dataclasses.replace(ctx, airl=ctx.airl.replace(n_envs=len(eps)))
+        run = self.train_airl(
+            demos, ctx, "noise: Noisy-AIRL", seed=seed, trainer_cls=NoisyAIRL,
+            trainer_kwargs={"noise_epsilons": eps, "noise_seed": seed},
+        )
+        stats = {**run.stats, "noisy_airl": True, "noisy_epsilons": list(eps), "n_envs": len(eps)}
+        return dataclasses.replace(run, stats=stats)
 
     def run_level(
         self, spec: LevelSpec, demos: Sequence[Trajectory], ctx: DegradationContext, shared: Any
@@ -53,4 +82,7 @@ class NoiseDegrader(Degrader):
         return LevelResult(spec, trajs, None, {"true_return_mean": float(np.mean(returns))})
 
     def config(self) -> Dict[str, Any]:
-        return {"levels": list(self._levels)}
+        out: Dict[str, Any] = {"levels": list(self._levels), "noisy_airl": self._noisy_airl}
+        if self._noisy_airl:
+            out["noisy_epsilons"] = list(self._noisy_epsilons)
+        return out

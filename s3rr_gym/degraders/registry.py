@@ -116,12 +116,17 @@ def get(name: str, **kwargs: Any) -> Degrader:
 
 
 def resolve(degrader: Any) -> Degrader:
-    """A name or a :class:`Degrader` instance → a degrader instance."""
+    """A name, a :class:`Degrader` instance, or a list of them → a degrader instance
+    (a list becomes a :class:`~s3rr_gym.degraders.composite.CompositeDegrader`)."""
     if isinstance(degrader, Degrader):
         return degrader
     if isinstance(degrader, str):
         return get(degrader)
+    if isinstance(degrader, (list, tuple)):
+        from s3rr_gym.degraders.composite import CompositeDegrader  # loaded on first use only
+
+        return CompositeDegrader(list(degrader))
     raise UnknownDegraderError(
-        f"degrader must be a registered name or a Degrader instance, got "
+        f"degrader must be a registered name, a Degrader instance or a list of them, got "
         f"{type(degrader).__name__}; available: {', '.join(available())}"
     )

@@ -1,0 +1,135 @@
+"""A composite degrader: several degraders whose level datasets are pooled.
+
+The S3RR paper concludes that no single degradation fits every domain; a composite
+lets one fit learn from several at once. Each trajectory keeps its own η and its
+source (the child degrader that made it); one reference reward scores them all, so
+their returns are comparable.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, List, Sequence, Tuple, Union
+
+from imitation.data.types import Trajectory
+
+from s3rr_gym.airl import ReferenceReward
+from s3rr_gym.degraders.base import DegradationContext, Degrader, LevelResult, LevelSpec
+from s3rr_gym.degraders.multi_run import ReferenceFn, pick_reference
+from s3rr_gym.errors import ConfigError, UnknownDegraderError
+
+CompositeReference = Union[int, ReferenceReward, ReferenceFn]
+"""The index of the child whose reference reward scores everything, a fixed
+:class:`~s3rr_gym.airl.ReferenceReward`, or ``fn(level_results) -> ReferenceReward``."""
+
+
+class CompositeDegrader(Degrader):
+    """Pools the levels of several degraders into one degradation dataset.
+
+    The composite's levels are its children's levels, in order; each level's
+    :class:`LevelSpec` keeps the child's η and wraps the child's params as
+    ``{"child": i, "source": name, "spec": child_params}``, so a level is still a plain,
+    JSON-able unit of work. Each level result's ``stats["source"]`` names the child
+    (``"name"``, or ``"name[i]"`` when two children share a name).
+
+    Args:
+        degraders: the children: :class:`Degrader` instances or registered names.
+        reference: which reward scores every trajectory: by default the first child's
+            own reference reward (e.g. its η = 0 AIRL run's g(s)); an int picks another
+            child; a :class:`~s3rr_gym.airl.ReferenceReward` or a callable
+            ``fn(level_results)`` (all children's results) overrides it.
+
+    Example:
+        >>> comp = CompositeDegrader(["noise", "demo_reduction"])
+        >>> comp.sources
+        ('noise', 'demo_reduction')
+    """
+
+    name = "composite"
+    description = "several degraders whose level datasets are pooled (each trajectory keeps its eta and source)"
+
+    def __init__(self, degraders: Sequence[Union[str, Degrader]], *, reference: CompositeReference = 0):
+        if isinstance(degraders, (str, Degrader)):
+            raise ConfigError("CompositeDegrader takes a list of degraders, got a single one")
+        from s3rr_gym.degraders.registry import resolve  # the registry imports this module lazily
+
+        children: List[Degrader] = []
+        for d in degraders:
+            if isinstance(d, (list, tuple)):
+                raise UnknownDegraderError("nested lists of degraders are not supported; flatten the list")
+            children.append(resolve(d))
+        if not children:
+            raise ConfigError("CompositeDegrader needs at least one degrader")
+        self._children: Tuple[Degrader, ...] = tuple(children)
+        names = [c.name or type(c).__name__ for c in children]
+        self._sources = tuple(n if names.count(n) == 1 else f"{n}[{i}]" for i, n in enumerate(names))
+        if isinstance(reference, bool) or not (
+            isinstance(reference, (int, ReferenceReward)) or callable(reference)
+        ):
+            raise ConfigError(
+                f"reference must be a child index, a ReferenceReward or a callable, got {reference!r}"
+            )
+        if isinstance(reference, int) and not 0 <= reference < len(children):
+            raise ConfigError(
+                f"reference={reference} is not a child index; valid: 0..{len(children) - 1}"
+            )
+        self._reference = reference
+
+    @property
+    def children(self) -> Tuple[Degrader, ...]:
+        """The child degraders, in order."""
+        return self._children
+
+    @property
+    def sources(self) -> Tuple[str, ...]:
+        """The source label of each child's trajectories."""
+        return self._sources
+
+    def levels(self, demos: Sequence[Trajectory]) -> List[LevelSpec]:
+        return [
+            LevelSpec(eta=s.eta, params={"child": i, "source": self._sources[i], "spec": dict(s.params)})
+            for i, child in enumerate(self._children)
+            for s in child.levels(demos)
+        ]
+
+    def prepare(self, demos: Sequence[Trajectory], ctx: DegradationContext) -> Tuple[Any, ...]:
+        return tuple(child.prepare(demos, ctx) for child in self._children)
+
+    def _child_spec(self, spec: LevelSpec) -> Tuple[int, LevelSpec]:
+        i = int(spec.params["child"])
+        if not 0 <= i < len(self._children):
+            raise ConfigError(f"level {spec} names child {i}, but the composite has {len(self._children)}")
+        return i, LevelSpec(eta=spec.eta, params=dict(spec.params["spec"]))
+
+    def run_level(
+        self, spec: LevelSpec, demos: Sequence[Trajectory], ctx: DegradationContext, shared: Any
+    ) -> LevelResult:
+        i, child_spec = self._child_spec(spec)
+        result = self._children[i].run_level(child_spec, demos, ctx, shared[i])
+        stats = {**dict(result.stats or {}), "source": self._sources[i]}
+        return LevelResult(spec, result.trajectories, result.airl, stats)
+
+    def reference_reward(
+        self, results: Sequence[LevelResult], shared: Any
+    ) -> Tuple[ReferenceReward, str]:
+        def child_reference() -> Tuple[ReferenceReward, str]:
+            i = int(self._reference)
+            own = []
+            for r in results:
+                j, child_spec = self._child_spec(r.spec)
+                if j == i:
+                    own.append(LevelResult(child_spec, r.trajectories, r.airl, r.stats))
+            ref, source = self._children[i].reference_reward(own, shared[i])
+            return ref, f"{self._sources[i]}: {source}"
+
+        if isinstance(self._reference, int):
+            return child_reference()
+        return pick_reference(self._reference, results, child_reference)
+
+    def config(self) -> Dict[str, Any]:
+        ref = self._reference if isinstance(self._reference, int) else f"custom ({type(self._reference).__name__})"
+        return {
+            "children": [
+                {"name": c.name, "source": s, "config": c.config()} for c, s in zip(self._children, self._sources)
+            ],
+            "reference": ref,
+        }

@@ -1,0 +1,84 @@
+"""S3RR's reduction of model capacity: one AIRL run per level with fewer hidden layers."""
+
+from __future__ import annotations
+
+from typing import Any, Dict, List, Sequence, Tuple
+
+import numpy as np
+from imitation.data.types import Trajectory
+
+from s3rr_gym.degraders.base import DegradationContext, LevelSpec
+from s3rr_gym.degraders.multi_run import MultiRunDegrader, ReferenceOption
+from s3rr_gym.errors import ConfigError
+
+#: The paper's schedule: 1 … 5 hidden layers → η = 1.0, 0.75, 0.5, 0.25, 0.0.
+DEFAULT_LAYERS = (1, 2, 3, 4, 5)
+#: The paper's width for HalfCheetah (it used 8 for Ant).
+DEFAULT_WIDTH = 4
+
+
+class ModelCapacityDegrader(MultiRunDegrader):
+    """One AIRL run per level whose networks have L hidden layers of a fixed width.
+
+    L applies to every network of the level's AIRL run: the PPO policy's actor (pi)
+    and critic (vf) MLPs, and the discriminator's state-only reward g(s) and shaping
+    potential h(s). η = (L_max − L) / (L_max − L_min): the paper's 1 … 5 layers give
+    η = 1.0, 0.75, 0.5, 0.25, 0.0.
+
+    Args:
+        layers: the hidden-layer counts of the levels (distinct positive ints, ≥ 2).
+        width: units in every hidden layer (the paper: 4 for HalfCheetah, 8 for Ant).
+        reference: which reward scores all levels (default: the η = 0 run's g(s)).
+
+    Example:
+        >>> deg = ModelCapacityDegrader(layers=(1, 3), width=8)
+        >>> [(s.params["layers"], s.eta) for s in deg.levels([])]
+        [(3, 0.0), (1, 1.0)]
+    """
+
+    name = "model_capacity"
+    description = "S3RR: one AIRL run per level with 1..5 hidden layers of width 4 (policy and discriminator)"
+
+    def __init__(
+        self,
+        *,
+        layers: Sequence[int] = DEFAULT_LAYERS,
+        width: int = DEFAULT_WIDTH,
+        reference: ReferenceOption = "lowest_eta",
+    ):
+        super().__init__(reference=reference)
+        try:
+            values = tuple(layers)
+        except TypeError as exc:
+            raise ConfigError(f"layers must be a sequence of positive ints, got {layers!r}") from exc
+        if any(not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1 for v in values):
+            raise ConfigError(f"layers must be positive ints, got {layers!r}")
+        if len(values) < 2 or len(set(values)) != len(values):
+            raise ConfigError(f"layers must hold at least 2 distinct layer counts, got {layers!r}")
+        if not isinstance(width, (int, np.integer)) or isinstance(width, bool) or width < 1:
+            raise ConfigError(f"width must be a positive int, got {width!r}")
+        self._layers = tuple(sorted((int(v) for v in values), reverse=True))
+        self._width = int(width)
+
+    def levels(self, demos: Sequence[Trajectory]) -> List[LevelSpec]:
+        top, bottom = self._layers[0], self._layers[-1]
+        return [
+            LevelSpec(
+                eta=(top - n) / (top - bottom),
+                params={"index": i, "layers": n, "width": self._width, "hidden_sizes": [self._width] * n},
+            )
+            for i, n in enumerate(self._layers)
+        ]
+
+    def level_airl(
+        self, spec: LevelSpec, demos: Sequence[Trajectory], ctx: DegradationContext
+    ) -> Tuple[Sequence[Trajectory], Dict[str, Any]]:
+        sizes = [int(h) for h in spec.params["hidden_sizes"]]
+        return demos, {
+            "policy_net_arch": sizes,  # a list: the same sizes for SB3's pi and vf MLPs
+            "reward_hid_sizes": sizes,
+            "potential_hid_sizes": sizes,
+        }
+
+    def config(self) -> Dict[str, Any]:
+        return {"layers": sorted(self._layers), "width": self._width, **self._reference_config()}

@@ -1,0 +1,353 @@
+"""The built-in S3RR degraders (demo_reduction, model_capacity, weight_sparsity) and the
+composite: schedules and η, the work each level really does, reference rewards, and
+end-to-end fits with a tiny budget on Pendulum-v1."""
+
+from __future__ import annotations
+
+from typing import List, Sequence
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from imitation.data.types import TrajectoryWithRew
+from torch import nn
+
+from s3rr_gym import (
+    AIRLConfig,
+    ConfigError,
+    PPOConfig,
+    RegressionConfig,
+    RolloutConfig,
+    S3RRRewardLearner,
+    UnknownDegraderError,
+)
+from s3rr_gym.degraders import (
+    CompositeDegrader,
+    DegradationContext,
+    DemoReductionDegrader,
+    LevelSpec,
+    ModelCapacityDegrader,
+    NoiseDegrader,
+    WeightSparsityDegrader,
+    resolve,
+)
+from s3rr_gym.degraders.weight_sparsity import L1Adam, actor_sparsity, actor_weights
+
+ENV = "Pendulum-v1"
+
+
+def make_demos(lengths: Sequence[int], seed: int = 0) -> List[TrajectoryWithRew]:
+    """Random-action Pendulum episodes of the given lengths (distinct lengths let a test
+    tell from a transition count which demos an AIRL run saw)."""
+    env = gym.make(ENV)
+    env.action_space.seed(seed)
+    out = []
+    for i, n in enumerate(lengths):
+        obs = [env.reset(seed=seed + i)[0]]
+        acts, rews = [], []
+        for _ in range(n):
+            a = env.action_space.sample()
+            o, r, *_ = env.step(a)
+            obs.append(o)
+            acts.append(a)
+            rews.append(r)
+        out.append(TrajectoryWithRew(
+            obs=np.asarray(obs, np.float32), acts=np.asarray(acts, np.float32), infos=None,
+            terminal=False, rews=np.asarray(rews, np.float32),
+        ))
+    env.close()
+    return out
+
+
+def tiny_airl(**changes) -> AIRLConfig:
+    kwargs = dict(
+        total_timesteps=128, n_envs=2, demo_batch_size=32, n_disc_updates_per_round=1,
+        ppo=PPOConfig(n_steps=64, batch_size=64, n_epochs=1, net_arch=(8,)),
+        reward_hid_sizes=(8,), potential_hid_sizes=(8,),
+    )
+    kwargs.update(changes)
+    return AIRLConfig(**kwargs)
+
+
+ROLLOUT = RolloutConfig(rollouts_per_level=1, max_episode_steps=25)
+
+
+def tiny_learner(**changes) -> S3RRRewardLearner:
+    return S3RRRewardLearner(
+        seed=0, progress=False, airl=changes.pop("airl", tiny_airl()), rollout=ROLLOUT,
+        regression=RegressionConfig(
+            hidden_sizes=(8,), ensemble_size=1, iterations=5, n_snippets=40,
+            snippet_min_length=5, snippet_max_length=20,
+        ),
+        **changes,
+    )
+
+
+def context(airl: AIRLConfig = None, seed: int = 0) -> DegradationContext:
+    return DegradationContext(env_id=ENV, env_kwargs={}, airl=airl or tiny_airl(), rollout=ROLLOUT, seed=seed)
+
+
+def n_linear(module: nn.Module) -> List[int]:
+    """Output widths of the ``nn.Linear`` layers of a module, in order."""
+    return [m.out_features for m in module.modules() if isinstance(m, nn.Linear)]
+
+
+# --------------------------------------------------------------------------------------
+# demo_reduction
+
+
+def test_demo_reduction_default_schedule_follows_the_formula():
+    specs = DemoReductionDegrader().levels(make_demos([3] * 10))
+    counts = [s.params["n_demos"] for s in specs]
+    assert counts == [10, 6, 3, 1]
+    # eta = (N - n) / (N - 1) with N = 10: 0, 4/9, 7/9, 1 (the paper rounds to 0.44, 0.78)
+    assert [s.eta for s in specs] == pytest.approx([0.0, 4 / 9, 7 / 9, 1.0])
+    for s in specs:
+        idx = s.params["demo_indices"]
+        assert len(idx) == s.params["n_demos"] == len(set(idx)) and all(0 <= j < 10 for j in idx)
+    # nested subsets: a smaller level never holds a demo a larger one lacks
+    sets = [set(s.params["demo_indices"]) for s in specs]
+    assert all(small <= big for big, small in zip(sets, sets[1:]))
+
+
+def test_demo_reduction_subsets_depend_only_on_the_subset_seed():
+    demos = make_demos([3] * 10)
+    pick = lambda seed: [s.params["demo_indices"] for s in DemoReductionDegrader(subset_seed=seed).levels(demos)]
+    assert pick(3) == pick(3)
+    assert any(pick(3)[i] != pick(4)[i] for i in (1, 2, 3))
+
+
+def test_demo_reduction_refuses_too_few_demos_before_any_work():
+    deg = DemoReductionDegrader()
+    with pytest.raises(ConfigError, match=r"needs 10 demos but 4 were given"):
+        deg.levels(make_demos([3] * 4))
+    with pytest.raises(ConfigError, match="needs 10 demos"):
+        tiny_learner().fit(make_demos([3] * 4), ENV, degrader="demo_reduction")
+
+
+@pytest.mark.parametrize("counts", [(3,), (2, 2), (0, 2), (1.5, 3), "abc"])
+def test_demo_reduction_rejects_bad_schedules(counts):
+    with pytest.raises(ConfigError):
+        DemoReductionDegrader(counts=counts)
+
+
+def test_demo_reduction_fit_trains_each_level_on_exactly_its_demos():
+    lengths = [11, 13, 17, 19]  # every subset has its own transition count
+    demos = make_demos(lengths)
+    deg = DemoReductionDegrader(counts=(1, 2, 4), subset_seed=1)
+    result = tiny_learner().fit(demos, ENV, degrader=deg)
+    levels = result.diagnostics["levels"]
+    assert [lv["eta"] for lv in levels] == pytest.approx([0.0, 2 / 3, 1.0])
+    for lv in levels:
+        idx = lv["params"]["demo_indices"]
+        assert lv["airl"]["n_demos"] == lv["params"]["n_demos"] == len(idx)
+        assert lv["airl"]["demo_transitions"] == sum(lengths[j] for j in idx)
+    assert result.dataset.levels == pytest.approx((0.0, 2 / 3, 1.0))
+    assert {d.source for d in result.dataset} == {"demo_reduction"}
+    assert "eta=0" in result.diagnostics["reference_reward"]
+
+
+# --------------------------------------------------------------------------------------
+# model_capacity
+
+
+def test_model_capacity_default_schedule():
+    specs = ModelCapacityDegrader().levels([])
+    assert [(s.params["layers"], s.eta) for s in specs] == [(5, 0.0), (4, 0.25), (3, 0.5), (2, 0.75), (1, 1.0)]
+    assert all(s.params["hidden_sizes"] == [4] * s.params["layers"] for s in specs)
+
+
+@pytest.mark.parametrize("kwargs", [dict(layers=(2,)), dict(layers=(0, 1)), dict(width=0), dict(width=2.5)])
+def test_model_capacity_rejects_bad_settings(kwargs):
+    with pytest.raises(ConfigError):
+        ModelCapacityDegrader(**kwargs)
+
+
+def test_model_capacity_builds_networks_of_the_counted_depth_and_scores_with_the_deepest():
+    demos = make_demos([20, 20])
+    deg = ModelCapacityDegrader(layers=(1, 3), width=5)
+    ctx = context()
+    results = [deg.run_level(s, demos, ctx, deg.prepare(demos, ctx)) for s in deg.levels(demos)]
+    for r in results:
+        L, run = r.spec.params["layers"], r.airl
+        policy = run.policy.policy
+        assert n_linear(policy.mlp_extractor.policy_net) == [5] * L  # pi
+        assert n_linear(policy.mlp_extractor.value_net) == [5] * L  # vf
+        shaped = run.reward_net.base  # NormalizedRewardNet -> BasicShapedRewardNet
+        assert n_linear(shaped.base) == [5] * L + [1]  # g(s)
+        assert n_linear(shaped.potential) == [5] * L + [1]  # h(s)
+        assert run.stats["n_demos"] == 2
+    ref, source = deg.reference_reward(results, None)
+    deepest = next(r for r in results if r.spec.eta == 0.0)
+    assert ref is deepest.airl.reference_reward and "eta=0" in source
+
+    # reference override: a callable, and a fixed ReferenceReward
+    shallow = next(r for r in results if r.spec.eta == 1.0).airl.reference_reward
+    pick = ModelCapacityDegrader(layers=(1, 3), width=5, reference=lambda rs: (shallow, "shallowest"))
+    assert pick.reference_reward(results, None) == (shallow, "shallowest")
+    fixed = ModelCapacityDegrader(layers=(1, 3), reference=shallow)
+    assert fixed.reference_reward(results, None)[0] is shallow
+    with pytest.raises(ConfigError):
+        ModelCapacityDegrader(reference="highest_eta")
+
+
+def test_model_capacity_fit_yields_its_levels():
+    result = tiny_learner().fit(make_demos([20, 20]), ENV, degrader=ModelCapacityDegrader(layers=(1, 2, 3)))
+    levels = result.diagnostics["levels"]
+    assert [(lv["params"]["layers"], lv["eta"]) for lv in levels] == [(3, 0.0), (2, 0.5), (1, 1.0)]
+    assert result.dataset.levels == (0.0, 0.5, 1.0)
+    assert len(result.dataset) == 3 * ROLLOUT.rollouts_per_level
+
+
+# --------------------------------------------------------------------------------------
+# weight_sparsity
+
+
+def test_weight_sparsity_schedules():
+    paper = WeightSparsityDegrader(lambdas="paper").levels([])
+    assert [(s.params["l1"], s.eta) for s in paper] == [
+        (100.0, 1.0), (10.0, 0.75), (1.0, 0.5), (0.1, 0.25), (0.01, 0.0)
+    ]
+    default = WeightSparsityDegrader().levels([])
+    lams = [s.params["l1"] for s in default]
+    # calibrated to the measured useful range under Adam (0.003 .. 0.3), about geometric
+    assert max(lams) == pytest.approx(0.3) and min(lams) == pytest.approx(0.003)
+    ratios = np.array(lams[:-1]) / np.array(lams[1:])
+    assert np.all((ratios > 2.5) & (ratios < 4.0))
+    assert [s.eta for s in default] == [1.0, 0.75, 0.5, 0.25, 0.0]
+    assert all(s.params["penalty"] == "proximal" for s in default)
+    with pytest.raises(ConfigError, match="unknown lambda schedule"):
+        WeightSparsityDegrader(lambdas="tiny")
+    with pytest.raises(ConfigError):
+        WeightSparsityDegrader(lambdas=(1.0, -1.0))
+    with pytest.raises(ConfigError):
+        WeightSparsityDegrader(penalty="l2")
+
+
+def test_l1adam_proximal_step_soft_thresholds_only_the_chosen_parameters():
+    w = nn.Parameter(th.tensor([0.5, -0.5, 1e-5, 0.05, -0.3]))
+    other = nn.Parameter(th.tensor([0.5, 1e-5]))
+    opt = L1Adam([w, other], lr=0.1, l1=1.0)
+    with pytest.raises(RuntimeError, match="set_l1_params"):
+        opt.step()
+    opt.set_l1_params([w])
+    w.grad, other.grad = th.zeros(5), th.zeros(2)  # Adam moves nothing on a zero gradient
+    opt.step()
+    # threshold lr * l1 = 0.1: sign(w) * max(|w| - 0.1, 0)
+    assert w.detach().numpy() == pytest.approx([0.4, -0.4, 0.0, 0.0, -0.2])
+    assert other.detach().numpy() == pytest.approx([0.5, 1e-5])
+    opt.param_groups[0]["lr"] = 0.2  # SB3's schedule changes lr in place; the threshold follows
+    opt.step()
+    assert w.detach().numpy() == pytest.approx([0.2, -0.2, 0.0, 0.0, 0.0], abs=1e-6)  # float32
+
+
+def test_l1adam_subgradient_mode_adds_lambda_sign_before_adam():
+    w = nn.Parameter(th.tensor([0.5, -0.5]))
+    opt = L1Adam([w], lr=0.1, l1=3.0, penalty="subgradient")
+    opt.set_l1_params([w])
+    w.grad = th.zeros(2)
+    opt.step()
+    # Adam's first step on gradient g = 3 sign(w) is lr * g / |g| = 0.1 sign(w)
+    assert w.detach().numpy() == pytest.approx([0.4, -0.4], abs=1e-6)
+
+
+def test_larger_lambda_gives_a_sparser_actor_and_leaves_the_critic_alone():
+    # 2 rounds x 2 minibatches x 5 epochs = 20 Adam steps; with lambda = 300 the
+    # proximal threshold removes lr * 300 = 0.14 a step, 2.8 in all: more than any
+    # initial actor weight (orthogonal init, gain <= sqrt 2), and Adam can regrow a
+    # zeroed weight by at most about lr = 4.7e-4 < 1e-3 a step. With lambda = 1e-4 the
+    # threshold totals 1e-6: only weights born near zero count.
+    airl = tiny_airl(total_timesteps=256, ppo=PPOConfig(n_steps=64, batch_size=64, n_epochs=5, net_arch=(8,)))
+    demos = make_demos([20, 20])
+    deg = WeightSparsityDegrader(lambdas=(300.0, 1e-4))
+    ctx = context(airl)
+    res = {r.spec.params["l1"]: r for r in (deg.run_level(s, demos, ctx, None) for s in deg.levels(demos))}
+    big, small = res[300.0], res[1e-4]
+    assert big.stats["actor_sparsity"] >= 0.9
+    assert small.stats["actor_sparsity"] <= 0.2
+    # the stat is what it says: the fraction of actor weights with |w| < 1e-3
+    flat = th.cat([w.detach().reshape(-1) for w in actor_weights(big.airl.policy.policy)])
+    assert big.stats["actor_sparsity"] == pytest.approx(float((flat.abs() < 1e-3).double().mean()))
+    assert big.stats["actor_weights"] == 3 * 8 + 8 * 1  # Pendulum: obs 3 -> 8 -> action 1
+    # the critic is not penalised
+    critic = [m.weight for m in big.airl.policy.policy.mlp_extractor.value_net.modules() if isinstance(m, nn.Linear)]
+    assert float((th.cat([c.detach().reshape(-1) for c in critic]).abs() < 1e-3).double().mean()) < 0.2
+    assert actor_sparsity(small.airl.policy.policy)["actor_sparsity"] == pytest.approx(small.stats["actor_sparsity"])
+
+
+def test_weight_sparsity_fit_yields_its_levels_with_sparsity():
+    result = tiny_learner().fit(make_demos([20, 20]), ENV, degrader="weight_sparsity")
+    levels = result.diagnostics["levels"]
+    assert [(lv["params"]["l1"], lv["eta"]) for lv in levels] == [
+        (0.003, 0.0), (0.01, 0.25), (0.03, 0.5), (0.1, 0.75), (0.3, 1.0)
+    ]
+    assert all(0.0 <= lv["stats"]["actor_sparsity"] <= 1.0 for lv in levels)
+    assert result.dataset.levels == (0.0, 0.25, 0.5, 0.75, 1.0)
+    assert result.diagnostics["degrader_config"]["schedule"] == "calibrated"
+
+
+# --------------------------------------------------------------------------------------
+# composite
+
+
+def test_fit_with_a_list_pools_levels_and_keeps_each_source():
+    demos = make_demos([12] * 10)
+    result = tiny_learner().fit(demos, ENV, degrader=["noise", "demo_reduction"])
+    by_source = {}
+    for d in result.dataset:
+        by_source.setdefault(d.source, []).append(d.eta)
+    assert set(by_source) == {"noise", "demo_reduction"}
+    assert sorted(by_source["noise"]) == pytest.approx([round(0.05 * i, 2) for i in range(20)])
+    assert sorted(by_source["demo_reduction"]) == pytest.approx([0.0, 4 / 9, 7 / 9, 1.0])
+    # one reference reward (the first child's) scores every trajectory
+    assert result.diagnostics["reference_reward"].startswith("noise:")
+    assert result.diagnostics["degrader"] == "composite"
+    assert [c["name"] for c in result.diagnostics["degrader_config"]["children"]] == ["noise", "demo_reduction"]
+    sources = {lv["source"] for lv in result.diagnostics["levels"]}
+    assert sources == {"noise", "demo_reduction"}
+
+
+def test_composite_levels_reference_choice_and_duplicate_names():
+    demos = make_demos([15, 15])
+    comp = CompositeDegrader(
+        [NoiseDegrader(levels=(0.0, 1.0)), ModelCapacityDegrader(layers=(1, 2))], reference=1
+    )
+    specs = comp.levels(demos)
+    assert [(s.params["source"], s.eta) for s in specs] == [
+        ("noise", 0.0), ("noise", 1.0), ("model_capacity", 0.0), ("model_capacity", 1.0)
+    ]
+    ctx = context()
+    out = comp.degrade(demos, ctx)
+    assert [r.stats["source"] for r in out.levels] == ["noise", "noise", "model_capacity", "model_capacity"]
+    capacity0 = next(r for r in out.levels if r.stats["source"] == "model_capacity" and r.spec.eta == 0.0)
+    assert out.reference_reward is capacity0.airl.reference_reward
+    assert out.reference_source.startswith("model_capacity:")
+    twin = CompositeDegrader([NoiseDegrader(levels=(0.0, 1.0)), NoiseDegrader(levels=(0.0, 0.5))])
+    assert twin.sources == ("noise[0]", "noise[1]")
+    with pytest.raises(ConfigError):
+        CompositeDegrader(["noise"], reference=3)
+    with pytest.raises(ConfigError):
+        CompositeDegrader([])
+    with pytest.raises(UnknownDegraderError, match="available"):
+        CompositeDegrader(["noise", "no_such_degrader"])
+
+
+def test_resolve_turns_a_list_into_a_composite():
+    comp = resolve(["noise", ModelCapacityDegrader(layers=(1, 2))])
+    assert isinstance(comp, CompositeDegrader)
+    assert [type(c) for c in comp.children] == [NoiseDegrader, ModelCapacityDegrader]
+    with pytest.raises(UnknownDegraderError):
+        resolve([["noise"]])
+
+
+def test_level_specs_are_plain_json():
+    import json
+
+    demos = make_demos([5] * 10)
+    for deg in (DemoReductionDegrader(), ModelCapacityDegrader(), WeightSparsityDegrader(),
+                CompositeDegrader(["noise", "demo_reduction"])):
+        for s in deg.levels(demos):
+            assert json.loads(json.dumps(dict(s.params))) == dict(s.params)
+            assert isinstance(s, LevelSpec)
+        json.dumps(deg.config())
