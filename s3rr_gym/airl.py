@@ -141,6 +141,7 @@ def train_airl(
     venv_post_wrappers: Sequence[Callable[[gym.Env, int], gym.Env]] = (),
     round_callback: Optional[RoundCallback] = None,
     log_dir: Optional[str] = None,
+    learner_hook: Optional[Callable[[BaseAlgorithm], None]] = None,
 ) -> AIRLRun:
     """Run AIRL on ``demos`` and return the generator and the reward.
 
@@ -158,6 +159,8 @@ def train_airl(
         venv_post_wrappers: extra per-env wrappers of the generator env.
         round_callback: progress hook, ``callback(round_done, n_rounds)``.
         log_dir: folder for imitation's logs (a temporary one when ``None``).
+        learner_hook: called with the PPO generator right after it is built, before
+            any training (e.g. to point an L1 optimiser at the actor's weights).
     """
     started = time.perf_counter()
     rng = np.random.default_rng(seed)
@@ -183,6 +186,8 @@ def train_airl(
         clip_range=ppo.clip_range, ent_coef=ppo.ent_coef, vf_coef=ppo.vf_coef,
         max_grad_norm=ppo.max_grad_norm,
     )
+    if learner_hook is not None:
+        learner_hook(learner)
     reward_net = build_reward_net(
         venv.observation_space, venv.action_space, config,
         reward_hid_sizes=reward_hid_sizes, potential_hid_sizes=potential_hid_sizes,
