@@ -210,10 +210,20 @@ class LearnedReward(nn.Module):
         try:
             tensors = st_load_bytes(blob)
             arch = manifest["architecture"]
+            if arch.get("activation") != "relu":
+                raise ArtifactError(
+                    f"{mpath} asks for activation {arch.get('activation')!r}; this s3rr_gym "
+                    "builds 'relu' nets only"
+                )
             spaces = {}
             for name in ("observation_space", "action_space"):
                 shape = tuple(manifest[name]["shape"])
                 low, high = tensors.pop(f"{name}.low"), tensors.pop(f"{name}.high")
+                if low.shape != shape or high.shape != shape:
+                    raise ArtifactError(
+                        f"{mpath} gives the {name} shape {shape}, but the saved bounds in "
+                        f"{wpath.name} have shape {low.shape}"
+                    )
                 spaces[name] = gym.spaces.Box(
                     low.reshape(shape), high.reshape(shape), dtype=np.dtype(manifest[name]["dtype"])
                 )

@@ -34,7 +34,10 @@ class RunningRewardScale:
         self.mean, self.var, self.count = self.mean + delta * bn / tot, m2 / tot, tot
 
     def scale(self, x: np.ndarray) -> np.ndarray:
-        return np.asarray(x) / np.sqrt(self.var + self.epsilon)
+        # one sample has no spread (var 0): dividing by sqrt(epsilon) would blow the
+        # first reward up 1e4-fold, so leave rewards unscaled until there are two
+        var = self.var if self.count >= 2 else 1.0
+        return np.asarray(x) / np.sqrt(var + self.epsilon)
 
 
 def _check_reward(reward: Any) -> LearnedReward:
@@ -46,7 +49,7 @@ def _check_reward(reward: Any) -> LearnedReward:
     return reward
 
 
-class LearnedRewardWrapper(gym.Wrapper):
+class LearnedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Replace a Gymnasium env's reward by a learned reward.
 
     Args:
@@ -62,7 +65,9 @@ class LearnedRewardWrapper(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, reward: LearnedReward, *, normalize: bool = False, update_stats: bool = True):
-        super().__init__(env)
+        # recorded so that env.spec (and gymnasium's check_env) can re-create the wrapper
+        gym.utils.RecordConstructorArgs.__init__(self, reward=reward, normalize=normalize, update_stats=update_stats)
+        gym.Wrapper.__init__(self, env)
         self.reward = _check_reward(reward)
         self.reward.check_spaces(env.observation_space, env.action_space)
         self.normalize, self.update_stats = normalize, update_stats
