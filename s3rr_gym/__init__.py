@@ -11,9 +11,13 @@ from s3rr_gym.config import AIRLConfig, CurveConfig, PPOConfig, RegressionConfig
 from s3rr_gym.data import DegradationDataset, DegradedTrajectory, as_trajectories
 from s3rr_gym.errors import (
     ArtifactError,
+    CheckpointMismatchError,
     ConfigError,
     InvalidDemonstrationsError,
+    MissingDependencyError,
+    ParallelExecutionError,
     S3RRError,
+    SerializationError,
     SpaceMismatchError,
     UnknownDegraderError,
     UnknownEnvironmentError,
@@ -31,4 +35,5 @@ __all__ = [
     "RegressionConfig", "RolloutConfig", "S3RRError", "S3RRResult", "S3RRRewardLearner",
     "SpaceMismatchError", "UnknownDegraderError", "UnknownEnvironmentError",
     "UnsupportedSpaceError", "as_trajectories", "reward_correlation", "__version__",
+    "CheckpointMismatchError", "MissingDependencyError", "ParallelExecutionError", "SerializationError",
 ]

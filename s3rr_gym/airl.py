@@ -74,12 +74,16 @@ class AIRLRun:
         reward_net: imitation's full (shaped, normalised) discriminator reward net.
         reference_reward: its state-only base term g(s).
         stats: plain numbers: timesteps, rounds, wall time, final discriminator stats.
+        reward_net_spec: how ``reward_net`` was built (see :func:`reward_net_spec`), so the
+            run can be rebuilt from plain tensors (worker processes, checkpoints);
+            ``None`` for a run built some other way (it then cannot be serialised).
     """
 
     policy: BaseAlgorithm
     reward_net: reward_nets.RewardNet
     reference_reward: ReferenceReward
     stats: Mapping[str, Any]
+    reward_net_spec: Optional[Mapping[str, Any]] = None
 
 
 def make_env_fn(env_id: str, env_kwargs: Optional[Mapping[str, Any]]) -> Callable[[], gym.Env]:
@@ -101,19 +105,45 @@ def build_reward_net(
     g is state-only (``use_action=False``) so it can score any trajectory; the shaping
     discount is the PPO γ (imitation's default of 0.99 would silently differ).
     """
+    spec = reward_net_spec(config, reward_hid_sizes=reward_hid_sizes, potential_hid_sizes=potential_hid_sizes)
+    return reward_net_from_spec(observation_space, action_space, spec)
+
+
+def reward_net_spec(
+    config: AIRLConfig,
+    *,
+    reward_hid_sizes: Optional[Sequence[int]] = None,
+    potential_hid_sizes: Optional[Sequence[int]] = None,
+) -> Dict[str, Any]:
+    """The plain (JSON-able) description of the reward net :func:`build_reward_net` makes."""
+    return {
+        "kind": "basic_shaped",
+        "reward_hid_sizes": [int(h) for h in (reward_hid_sizes or config.reward_hid_sizes)],
+        "potential_hid_sizes": [int(h) for h in (potential_hid_sizes or config.potential_hid_sizes)],
+        "discount_factor": float(config.ppo.gamma),
+        "normalize_reward": bool(config.normalize_reward),
+    }
+
+
+def reward_net_from_spec(
+    observation_space: gym.Space, action_space: gym.Space, spec: Mapping[str, Any]
+) -> reward_nets.RewardNet:
+    """A fresh reward net as described by :func:`reward_net_spec` (load weights after)."""
+    if spec.get("kind") != "basic_shaped":
+        raise ValueError(f"unknown reward net kind {spec.get('kind')!r}; known: 'basic_shaped'")
     net: reward_nets.RewardNet = reward_nets.BasicShapedRewardNet(
         observation_space,
         action_space,
-        reward_hid_sizes=tuple(reward_hid_sizes or config.reward_hid_sizes),
-        potential_hid_sizes=tuple(potential_hid_sizes or config.potential_hid_sizes),
+        reward_hid_sizes=tuple(spec["reward_hid_sizes"]),
+        potential_hid_sizes=tuple(spec["potential_hid_sizes"]),
         use_state=True,
         use_action=False,
         use_next_state=False,
         use_done=False,
-        discount_factor=config.ppo.gamma,
+        discount_factor=float(spec["discount_factor"]),
         normalize_input_layer=networks.RunningNorm,
     )
-    if config.normalize_reward:
+    if spec["normalize_reward"]:
         net = reward_nets.NormalizedRewardNet(net, normalize_output_layer=networks.RunningNorm)
     return net
 
@@ -236,4 +266,7 @@ def train_airl(
         reward_net=reward_net,
         reference_reward=ReferenceReward(base_reward_term(reward_net)),
         stats=stats,
+        reward_net_spec=reward_net_spec(
+            config, reward_hid_sizes=reward_hid_sizes, potential_hid_sizes=potential_hid_sizes
+        ),
     )

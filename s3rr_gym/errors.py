@@ -45,3 +45,22 @@ class EvaluationError(S3RRError, ValueError):
 
 class UnsupportedRewardError(S3RRError, TypeError):
     """A reward to evaluate is neither a callable nor has ``trajectory_return``."""
+
+
+class CheckpointMismatchError(ArtifactError):
+    """A checkpoint directory belongs to a fit with other arguments (demos, env,
+    degrader settings, AIRL / rollout settings, seed or package version)."""
+
+
+class SerializationError(S3RRError, TypeError):
+    """A unit of work returned something that cannot be made plain (tensors, arrays,
+    JSON, SB3 zips) to cross a process boundary or be checkpointed."""
+
+
+class ParallelExecutionError(S3RRError, RuntimeError):
+    """Levels could not be run by the chosen executor (a worker died, a misuse of
+    process-based parallelism such as a missing ``if __name__ == "__main__":`` guard)."""
+
+
+class MissingDependencyError(S3RRError, ImportError):
+    """An optional dependency is not installed (e.g. ``pip install 's3rr-gym[ray]'``)."""

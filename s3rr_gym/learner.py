@@ -21,6 +21,7 @@ from s3rr_gym.data import DegradationDataset, DegradedTrajectory, as_trajectorie
 from s3rr_gym.degraders.base import DegradationContext, Degrader
 from s3rr_gym.degraders.registry import resolve
 from s3rr_gym.errors import ConfigError, UnknownEnvironmentError
+from s3rr_gym.executors import make_executor
 from s3rr_gym.regression import regress
 from s3rr_gym.reward import LearnedReward
 
@@ -114,6 +115,19 @@ class S3RRRewardLearner:
         regression_iterations: shortcut for ``regression.iterations``.
         progress: print progress lines to stderr.
         airl, rollout, curve, regression: full settings of each phase.
+        n_jobs: levels run at once in worker processes (``-1``: one per core). For the
+            same seed the result is identical to ``n_jobs=1``. Workers are started
+            with ``spawn``: call ``fit`` under ``if __name__ == "__main__":`` in a
+            script, and keep custom degraders and envs in importable modules (see
+            :mod:`s3rr_gym.executors`).
+        executor: ``"serial"``, ``"process"`` or ``"ray"`` (each level a Ray task;
+            ``pip install 's3rr-gym[ray]'``); ``None`` picks ``"process"`` when
+            ``n_jobs != 1``, else ``"serial"``.
+        ray_address: the Ray cluster for ``executor="ray"`` (``None``: the Ray this
+            process is connected to, else a local one started for the fit).
+        torch_threads: torch threads of each level, in this process or a worker
+            (default 1, so parallel levels do not oversubscribe the cores and every
+            executor gives the same numbers); ``None`` leaves torch's default.
 
     Example:
         >>> learner = S3RRRewardLearner(seed=0, airl_timesteps=100_000)
@@ -133,6 +147,10 @@ class S3RRRewardLearner:
         rollout: Optional[RolloutConfig] = None,
         curve: Optional[CurveConfig] = None,
         regression: Optional[RegressionConfig] = None,
+        n_jobs: int = 1,
+        executor: Optional[str] = None,
+        ray_address: Optional[str] = None,
+        torch_threads: Optional[int] = 1,
     ):
         if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
             raise ConfigError(f"seed must be an int, got {seed!r}")
@@ -148,6 +166,7 @@ class S3RRRewardLearner:
             regression = RegressionConfig(**{**config_to_dict(regression), "iterations": regression_iterations})
         self.airl, self.rollout, self.curve, self.regression = airl, rollout, curve or CurveConfig(), regression
         self.progress = bool(progress)
+        self.executor = make_executor(executor, n_jobs=n_jobs, torch_threads=torch_threads, ray_address=ray_address)
 
     def fit(
         self,
@@ -156,6 +175,7 @@ class S3RRRewardLearner:
         degrader: Union[str, Degrader, Sequence[Any]] = "noise",
         *,
         env_kwargs: Optional[Mapping[str, Any]] = None,
+        checkpoint_dir: Optional[Union[str, os.PathLike]] = None,
     ) -> S3RRResult:
         """Run phases 1–3 and return the learned reward.
 
@@ -164,6 +184,13 @@ class S3RRRewardLearner:
             env_id: a registered Gymnasium id, e.g. ``"HalfCheetah-v4"``.
             degrader: a registered name, a :class:`Degrader`, or a list of them.
             env_kwargs: passed to ``gymnasium.make``.
+            checkpoint_dir: a folder where every finished level (and the degrader's
+                shared step) is written as soon as it finishes; a fit restarted with
+                the same arguments reuses them and runs only the rest. A folder
+                written for other demos, env, degrader settings, AIRL / rollout
+                settings, seed or package version is refused
+                (:class:`~s3rr_gym.errors.CheckpointMismatchError`). Curve and
+                regression settings may change between runs.
 
         Raises:
             InvalidDemonstrationsError, SpaceMismatchError, UnsupportedSpaceError,
@@ -188,7 +215,7 @@ class S3RRRewardLearner:
                     env_id=env_id, env_kwargs=env_kwargs, airl=self.airl, rollout=self.rollout,
                     seed=self.seed, progress=progress,
                 )
-                out = deg.degrade(trajs, ctx)
+                out = deg.degrade(trajs, ctx, executor=self.executor, checkpoint_dir=checkpoint_dir)
                 items = []
                 for level in out.levels:
                     for traj in level.trajectories:
@@ -225,6 +252,7 @@ class S3RRRewardLearner:
             "seed": self.seed,
             "timings": timings,
             "shared_airl": dict(out.shared_stats),
+            "execution": dict(out.run_info),
             "levels": [
                 {
                     "eta": lv.spec.eta, "params": dict(lv.spec.params),

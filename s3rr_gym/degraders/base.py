@@ -87,12 +87,17 @@ class DegradationContext:
 
 @dataclass(frozen=True)
 class DegradationOutput:
-    """The levels and the reference reward that scores all of them."""
+    """The levels (in ``levels()`` order) and the reference reward that scores all of them.
+
+    ``run_info`` says how phase 1 ran: the executor, which units of work ran and which
+    were reused from a checkpoint, and each unit's wall time.
+    """
 
     levels: Tuple[LevelResult, ...]
     reference_reward: ReferenceReward
     reference_source: str
     shared_stats: Mapping[str, Any] = field(default_factory=dict)
+    run_info: Mapping[str, Any] = field(default_factory=dict)
 
 
 class Degrader(abc.ABC):
@@ -169,15 +174,26 @@ class Degrader(abc.ABC):
             )
         )
 
-    def degrade(self, demos: Sequence[Trajectory], ctx: DegradationContext) -> DegradationOutput:
-        """Run every level in order (the serial path) and pick the reference reward."""
-        shared = self.prepare(demos, ctx)
-        specs = self.levels(demos)
-        results = []
-        for i, spec in enumerate(specs):
-            results.append(self.run_level(spec, demos, ctx, shared))
-            if ctx.progress is not None:
-                ctx.progress(f"{self.name}: levels", i + 1, len(specs))
-        ref, source = self.reference_reward(results, shared)
-        shared_stats = dict(shared.stats) if isinstance(shared, AIRLRun) else {}
-        return DegradationOutput(tuple(results), ref, source, shared_stats)
+    def degrade(
+        self,
+        demos: Sequence[Trajectory],
+        ctx: DegradationContext,
+        *,
+        executor: Any = None,
+        checkpoint_dir: Any = None,
+    ) -> DegradationOutput:
+        """Run :meth:`prepare` (if overridden) and every level as units of work, then
+        pick the reference reward.
+
+        Each unit gets plain inputs and returns plain outputs (see
+        :mod:`s3rr_gym.checkpoint`), so the same code runs in this process
+        (``executor=None``), in worker processes or on Ray
+        (:mod:`s3rr_gym.executors`), and finished units can be checkpointed to
+        ``checkpoint_dir`` and reused by a restarted fit. Levels come back in
+        ``levels()`` order whatever order they finished in. Subclasses implement
+        ``levels`` / ``prepare`` / ``run_level`` / ``reference_reward`` / ``config``,
+        not this method.
+        """
+        from s3rr_gym.executors import run_degradation
+
+        return run_degradation(self, demos, ctx, executor=executor, checkpoint_dir=checkpoint_dir)
