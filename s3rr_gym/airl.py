@@ -30,6 +30,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from s3rr_gym.config import AIRLConfig
+from s3rr_gym.logs import current_metrics
 
 RoundCallback = Callable[[int, int], None]
 """Called as ``callback(round_done, n_rounds)`` after every AIRL round."""
@@ -224,7 +225,10 @@ def train_airl(
     ).to(config.device)
     capacity = config.gen_replay_buffer_capacity or max(config.round_timesteps, demo_batch)
     with tempfile.TemporaryDirectory(prefix="s3rr-airl-") as tmp:
-        folder = log_dir or tmp
+        folder, formats = log_dir or tmp, []
+        metrics = current_metrics()  # a fit with tensorboard_log: imitation writes TensorBoard scalars
+        if metrics is not None:
+            folder, formats = log_dir or str(metrics.new_run_folder("airl")), ["tensorboard"]
         trainer = trainer_cls(
             demonstrations=list(demos),
             demo_batch_size=demo_batch,
@@ -234,7 +238,7 @@ def train_airl(
             gen_algo=learner,
             reward_net=reward_net,
             disc_opt_kwargs=dict(lr=config.disc_learning_rate),
-            custom_logger=imit_logger.configure(folder, format_strs=[]),
+            custom_logger=imit_logger.configure(folder, format_strs=formats),
             log_dir=folder,
             allow_variable_horizon=True,
             **dict(trainer_kwargs or {}),

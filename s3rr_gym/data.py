@@ -7,6 +7,7 @@ Demos are converted and validated once, at the boundary (:func:`as_trajectories`
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass
 from typing import Any, Iterator, List, Mapping, Optional, Sequence, Tuple, Union, overload
 
@@ -70,7 +71,8 @@ def as_trajectories(demos: Any) -> List[Trajectory]:
     """Convert demos to a list of imitation ``Trajectory`` objects.
 
     Accepts a sequence of ``Trajectory`` / ``TrajectoryWithRew``, or of mappings with
-    ``obs`` (T+1 rows), ``acts`` (T rows) and optional ``rews`` (T values).
+    ``obs`` (T+1 rows), ``acts`` (T rows) and optional ``rews`` (T values); or a path
+    to a demonstrations file / a Minari dataset (read by :func:`s3rr_gym.demo_io.load_demos`).
 
     Raises:
         InvalidDemonstrationsError: empty input, unknown item type, bad lengths.
@@ -83,6 +85,10 @@ def as_trajectories(demos: Any) -> List[Trajectory]:
     """
     if demos is None:
         raise InvalidDemonstrationsError("demos is None; pass a non-empty sequence of trajectories")
+    if isinstance(demos, (str, os.PathLike)) or type(demos).__module__.startswith("minari"):
+        from s3rr_gym.demo_io import load_demos  # files and Minari datasets (see demo_io)
+
+        return load_demos(demos)
     if isinstance(demos, (Trajectory, Mapping)):
         demos = [demos]
     try:

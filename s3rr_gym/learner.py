@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import random
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +20,8 @@ from s3rr_gym.data import DegradationDataset, DegradedTrajectory, as_trajectorie
 from s3rr_gym.degraders.base import DegradationContext, Degrader
 from s3rr_gym.degraders.registry import resolve
 from s3rr_gym.errors import ConfigError, UnknownEnvironmentError
+from s3rr_gym.logs import get_logger, open_metrics
+from s3rr_gym.progress import Progress as _Progress
 from s3rr_gym.executors import make_executor
 from s3rr_gym.regression import regress
 from s3rr_gym.reward import LearnedReward
@@ -49,9 +50,10 @@ class S3RRResult:
     """The reference reward g(s) that scored the degradation data (AIRL's state-only
     term; for evaluation, e.g. as a baseline). Not saved by :meth:`save`."""
 
-    def save(self, path: Union[str, os.PathLike]) -> Path:
+    def save(self, path: Union[str, os.PathLike], *, report: bool = True) -> Path:
         """Write the reward (``reward/``), the curve and the diagnostics (JSON), and the
-        dataset (``dataset.npz``: per-trajectory arrays, η, returns) into ``path``."""
+        dataset (``dataset.npz``: per-trajectory arrays, η, returns) into ``path``;
+        with ``report``, also ``report.json`` and ``plots/`` (see :mod:`s3rr_gym.report`)."""
         folder = Path(path)
         folder.mkdir(parents=True, exist_ok=True)
         self.reward_net.save(folder / "reward")
@@ -68,6 +70,10 @@ class S3RRResult:
             arrays[f"acts_{i}"] = d.trajectory.acts
             arrays[f"rews_{i}"] = d.trajectory.rews
         np.savez_compressed(folder / "dataset.npz", **arrays)
+        if report:
+            from s3rr_gym.report import write_report
+
+            write_report(self, folder)
         return folder
 
 
@@ -83,26 +89,7 @@ def _jsonable(x: Any) -> Any:
     return x
 
 
-class _Progress:
-    """Minimal progress lines on stderr: one line per update on a terminal, sparse
-    lines (every 10 %) when piped, nothing when disabled."""
-
-    def __init__(self, enabled: bool):
-        self.enabled = enabled
-        self.tty = sys.stderr.isatty()
-        self._last: Dict[str, int] = {}
-
-    def __call__(self, label: str, done: int, total: int) -> None:
-        if not self.enabled:
-            return
-        pct = int(100 * done / max(total, 1))
-        if self.tty:
-            end = "\n" if done >= total else ""
-            sys.stderr.write(f"\r{label}: {done}/{total} ({pct}%)\x1b[K{end}")
-        elif pct // 10 != self._last.get(label, -1) or done >= total:
-            self._last[label] = pct // 10
-            sys.stderr.write(f"{label}: {done}/{total} ({pct}%)\n")
-        sys.stderr.flush()
+log = get_logger("learner")
 
 
 class S3RRRewardLearner:
@@ -113,7 +100,10 @@ class S3RRRewardLearner:
         airl_timesteps: shortcut for ``airl.total_timesteps``.
         rollouts_per_level: shortcut for ``rollout.rollouts_per_level``.
         regression_iterations: shortcut for ``regression.iterations``.
-        progress: print progress lines to stderr.
+        progress: print progress lines to stderr (live bars on a terminal, plain
+            lines when piped; see :mod:`s3rr_gym.progress`).
+        tensorboard_log: a folder for TensorBoard scalars (AIRL and regression
+            losses, per-level returns); ``None`` writes none. Needs ``tensorboard``.
         airl, rollout, curve, regression: full settings of each phase.
         n_jobs: levels run at once in worker processes (``-1``: one per core). For the
             same seed the result is identical to ``n_jobs=1``. Workers are started
@@ -143,6 +133,7 @@ class S3RRRewardLearner:
         rollouts_per_level: Optional[int] = None,
         regression_iterations: Optional[int] = None,
         progress: bool = True,
+        tensorboard_log: Optional[str] = None,
         airl: Optional[AIRLConfig] = None,
         rollout: Optional[RolloutConfig] = None,
         curve: Optional[CurveConfig] = None,
@@ -166,6 +157,7 @@ class S3RRRewardLearner:
             regression = RegressionConfig(**{**config_to_dict(regression), "iterations": regression_iterations})
         self.airl, self.rollout, self.curve, self.regression = airl, rollout, curve or CurveConfig(), regression
         self.progress = bool(progress)
+        self.tensorboard_log = None if tensorboard_log is None else str(tensorboard_log)
         self.executor = make_executor(executor, n_jobs=n_jobs, torch_threads=torch_threads, ray_address=ray_address)
 
     def fit(
@@ -204,6 +196,8 @@ class S3RRRewardLearner:
         deg = resolve(degrader)
         deg.levels(trajs)  # schedule errors (e.g. too few demos) surface before any work
         progress = _Progress(self.progress)
+        log.info("fit on %s: %d demos, degrader %s, seed %d", env_id, len(trajs), deg.name, self.seed)
+        metrics = open_metrics(self.tensorboard_log)
         timings: Dict[str, float] = {}
         # SB3 seeds the global RNGs; keep the caller's state as it was.
         py_state, np_state = random.getstate(), np.random.get_state()
@@ -226,11 +220,17 @@ class S3RRRewardLearner:
                         ))
                 dataset = DegradationDataset(items)
                 timings["degradation_s"] = time.perf_counter() - t
+                log.info("phase 1 done: %d trajectories at %d levels (%.1f s)",
+                         len(dataset), len(dataset.levels), timings["degradation_s"])
+                if metrics is not None:
+                    metrics.log_dataset(dataset)
 
                 t = time.perf_counter()
                 levels, means = dataset.level_means("reference")
                 curve = fit_sigmoid(levels, means, self.curve)
                 timings["curve_s"] = time.perf_counter() - t
+                log.info("phase 2 done: sigmoid fit r2=%.3g%s", curve.r2,
+                         f" (degenerate: {curve.reason})" if curve.degenerate else "")
 
                 t = time.perf_counter()
                 reward = LearnedReward(
@@ -240,9 +240,14 @@ class S3RRRewardLearner:
                 )
                 reg = regress(reward, dataset, curve, self.regression, seed=self.seed, progress=progress)
                 timings["regression_s"] = time.perf_counter() - t
+                log.info("phase 3 done: %d reward net(s) regressed (%.1f s)",
+                         reward.ensemble_size, timings["regression_s"])
             finally:
                 random.setstate(py_state)
                 np.random.set_state(np_state)
+                progress.close()
+                if metrics is not None:
+                    metrics.close()
         timings["total_s"] = time.perf_counter() - started
         diagnostics = {
             "env_id": env_id,

@@ -19,6 +19,7 @@ from s3rr_gym.config import RegressionConfig
 from s3rr_gym.curve import SigmoidCurve
 from s3rr_gym.data import DegradationDataset
 from s3rr_gym.errors import ConfigError
+from s3rr_gym.logs import current_metrics
 from s3rr_gym.reward import LearnedReward
 
 ProgressFn = Callable[[str, int, int], None]
@@ -196,6 +197,7 @@ def regress(
         horizon = config.horizon or int(flat.lengths.max())
         seeds = np.random.SeedSequence(seed).spawn(reward.ensemble_size)
         loss_fn = _regression_loss if config.loss == "regression" else _ranking_loss
+        metrics = current_metrics()  # TensorBoard scalars when the fit asked for them
         members = []
         total_flops = 0.0
         row_flops = _flops_per_row(reward)
@@ -222,6 +224,8 @@ def regress(
                 total.backward()
                 opt.step()
                 losses.append(loss.item())
+                if metrics is not None and ((it + 1) % 50 == 0 or it + 1 == config.iterations):
+                    metrics.scalar(f"regression/member_{mi}/train_loss", float(np.mean(losses[-50:])), it + 1)
                 if progress is not None and ((it + 1) % 50 == 0 or it + 1 == config.iterations):
                     progress(f"regression: member {mi + 1}/{reward.ensemble_size}", it + 1, config.iterations)
             wall = time.perf_counter() - t0
@@ -231,6 +235,8 @@ def regress(
                 with th.no_grad():
                     chunks = np.array_split(val_idx, max(1, len(val_idx) // 256))
                     val_loss = float(np.mean([float(loss_fn(net, z, flat, snippets, c)) for c in chunks]))
+            if metrics is not None and np.isfinite(val_loss):
+                metrics.scalar(f"regression/member_{mi}/val_loss", val_loss, config.iterations)
             flops = row_flops * _rows_per_item(snippets) * config.batch_size * config.iterations
             total_flops += flops
             tail = losses[-max(1, len(losses) // 10):]

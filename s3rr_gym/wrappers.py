@@ -159,3 +159,26 @@ class LearnedRewardVecWrapper(VecEnvWrapper):
             info["original_reward"] = float(true_rewards[i])
         self._last_obs = obs
         return obs, r.astype(np.float32), dones, infos
+
+
+def rl_zoo_wrapper(env: gym.Env, reward_path: str, normalize: bool = False) -> LearnedRewardWrapper:
+    """A :class:`LearnedRewardWrapper` built from a saved reward, for rl-zoo's
+    ``env_wrapper`` setting (rl-zoo calls ``wrapper(env, **kwargs)`` on each env)::
+
+        HalfCheetah-v4:
+          env_wrapper:
+            - s3rr_gym.wrappers.rl_zoo_wrapper:
+                reward_path: runs/cheetah
+
+    rl-zoo puts its ``Monitor`` inside this wrapper, so its logged episode returns are
+    the env's true returns while the agent learns from the learned reward.
+
+    Args:
+        env: the env rl-zoo made.
+        reward_path: a run folder or a saved reward folder (``LearnedReward.load``).
+        normalize: divide the learned reward by its running std.
+
+    Example:
+        >>> # env = rl_zoo_wrapper(gym.make("HalfCheetah-v4"), reward_path="runs/cheetah")
+    """
+    return LearnedRewardWrapper(env, LearnedReward.load(reward_path), normalize=normalize)

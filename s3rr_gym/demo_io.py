@@ -1,0 +1,380 @@
+"""Demonstration files in and out: ``.npz``, imitation's saved trajectories, Minari.
+
+:func:`load_demos` reads a path (or a Minari dataset id / object) into imitation
+``TrajectoryWithRew`` / ``Trajectory`` objects; :func:`s3rr_gym.as_trajectories` calls
+it for any ``str`` / ``os.PathLike`` it is given, so ``learner.fit("demos.npz", ...)``
+and ``s3rr-gym fit demos.npz ...`` work directly. Every reader validates what it
+read and fails with :class:`~s3rr_gym.InvalidDemonstrationsError` naming the file and
+the problem. Nothing is ever unpickled (``np.load(allow_pickle=False)``).
+
+Formats:
+
+**s3rr-gym ``.npz``** (what :func:`save_npz` and ``s3rr-gym demos`` write, and the
+``dataset.npz`` of a run folder): one group of arrays per episode ``i = 0 … N-1``,
+numbered without gaps:
+
+============== ============== ===========================================
+key            shape          meaning
+============== ============== ===========================================
+``obs_i``      (T_i + 1, …)   observations, including the final one
+``acts_i``     (T_i, …)       actions
+``rews_i``     (T_i,)         rewards (optional; needed for true returns)
+``terminal_i`` ()             bool, the episode ended in a terminal state
+                              (optional, default ``True``)
+============== ============== ===========================================
+
+Other keys are ignored (a run's ``dataset.npz`` adds ``eta``, ``reference_return``,
+…). Object arrays (``np.array(list_of_episodes, dtype=object)``) need pickle and are
+refused; save one key per episode instead.
+
+**imitation's flat ``.npz``** (``imitation.data.serialize`` before 1.0): ``obs`` (all
+episodes' observations concatenated, T_i + 1 rows each), ``acts`` (concatenated),
+``indices`` (the N − 1 split points of ``acts``), optional ``rews`` and ``terminal``.
+
+**imitation's trajectory folder** (``imitation.data.serialize.save``, a HuggingFace
+``datasets`` folder): read with ``imitation.data.serialize.load``.
+
+**Minari** (optional: ``pip install s3rr-gym[minari]``): a dataset id known locally
+(``minari:ID`` or a bare ID, never downloaded), a dataset folder (the one holding
+``data/``), or a ``minari.MinariDataset``. Observations and actions must be ``Box``.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import zipfile
+from pathlib import Path
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
+
+import numpy as np
+from imitation.data.types import Trajectory
+
+from s3rr_gym.errors import InvalidDemonstrationsError
+
+PathLike = Union[str, os.PathLike]
+
+_EPISODE_KEY = re.compile(r"^(obs|acts|rews|terminal)_(\d+)$")
+MINARI_PREFIX = "minari:"
+
+
+# -- writing ---------------------------------------------------------------------------
+def save_npz(path: PathLike, trajectories: Sequence[Any], **extra: Any) -> Path:
+    """Write trajectories in the s3rr-gym ``.npz`` layout (see the module docstring).
+
+    Args:
+        path: the file; ``.npz`` is appended when missing (as ``numpy`` does).
+        trajectories: imitation trajectories or mappings with ``obs``/``acts``[/``rews``].
+        extra: more arrays to store (e.g. ``returns``); names must not look like an
+            episode key.
+
+    Returns:
+        The path written.
+
+    Example:
+        >>> import numpy as np, tempfile, os
+        >>> f = os.path.join(tempfile.mkdtemp(), "d.npz")
+        >>> _ = save_npz(f, [{"obs": np.zeros((3, 2)), "acts": np.zeros((2, 1)), "rews": np.ones(2)}])
+        >>> [len(t) for t in load_npz(f)]
+        [2]
+    """
+    from s3rr_gym.data import as_trajectories
+
+    trajs = as_trajectories(list(trajectories))
+    arrays: Dict[str, np.ndarray] = {}
+    for k, v in extra.items():
+        if _EPISODE_KEY.match(k):
+            raise InvalidDemonstrationsError(f"extra array name {k!r} clashes with the episode keys")
+        arrays[k] = np.asarray(v)
+    for i, t in enumerate(trajs):
+        arrays[f"obs_{i}"] = np.asarray(t.obs)
+        arrays[f"acts_{i}"] = np.asarray(t.acts)
+        if getattr(t, "rews", None) is not None:
+            arrays[f"rews_{i}"] = np.asarray(t.rews)
+        arrays[f"terminal_{i}"] = np.asarray(bool(t.terminal))
+    out = Path(path)
+    if out.suffix != ".npz":
+        out = out.with_name(out.name + ".npz")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(out, **arrays)
+    return out
+
+
+# -- reading ---------------------------------------------------------------------------
+def load_demos(source: Any) -> List[Trajectory]:
+    """Read demonstrations from a file, a folder, a Minari id or a Minari dataset.
+
+    Args:
+        source: a path to an ``.npz`` file, an imitation trajectory folder or a Minari
+            dataset folder; ``"minari:ID"`` or a bare local Minari id; or a
+            ``minari.MinariDataset``.
+
+    Returns:
+        A list of ``TrajectoryWithRew`` (``Trajectory`` where a file has no rewards).
+
+    Raises:
+        InvalidDemonstrationsError: the source does not exist, cannot be read, or
+            holds malformed episodes (the message names the file and the problem).
+    """
+    if _is_minari_dataset(source):
+        return load_minari(source)
+    if not isinstance(source, (str, os.PathLike)):
+        raise InvalidDemonstrationsError(
+            f"cannot read demonstrations from a {type(source).__name__}; pass a path or a "
+            "Minari dataset"
+        )
+    text = os.fspath(source)
+    if isinstance(text, bytes):
+        text = os.fsdecode(text)
+    if text.startswith(MINARI_PREFIX):
+        return load_minari(text[len(MINARI_PREFIX):])
+    path = Path(text)
+    if path.is_dir():
+        if (path / "data" / "metadata.json").is_file() or (path / "metadata.json").is_file():
+            return load_minari(path)
+        if (path / "dataset_info.json").is_file() or (path / "state.json").is_file():
+            return load_imitation_folder(path)
+        raise InvalidDemonstrationsError(
+            f"{path} is a folder but neither a Minari dataset (data/metadata.json) nor an "
+            "imitation trajectory folder (dataset_info.json)"
+        )
+    if path.is_file():
+        return load_npz(path)
+    if path.suffix == "" and "/" in text and _minari_installed() and _minari_id_exists(text):
+        return load_minari(text)
+    raise InvalidDemonstrationsError(
+        f"demonstrations file {text!r} does not exist"
+        + (" (nor is it a local Minari dataset id)" if "/" in text and path.suffix == "" else "")
+    )
+
+
+def load_npz(path: PathLike) -> List[Trajectory]:
+    """Read an ``.npz`` in the s3rr-gym per-episode layout or imitation's flat layout.
+
+    Raises:
+        InvalidDemonstrationsError: unreadable file, pickled (object) arrays, missing or
+            inconsistent keys, bad lengths.
+    """
+    path = Path(path)
+    try:
+        npz = np.load(path, allow_pickle=False)
+    except FileNotFoundError as exc:
+        raise InvalidDemonstrationsError(f"demonstrations file {str(path)!r} does not exist") from exc
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise InvalidDemonstrationsError(
+            f"cannot read {path} as an .npz file ({type(exc).__name__}: {exc})"
+        ) from exc
+    if not isinstance(npz, np.lib.npyio.NpzFile):
+        raise InvalidDemonstrationsError(
+            f"{path} holds a single array, not an .npz archive of episodes (expected keys "
+            "obs_0, acts_0, ...)"
+        )
+    with npz:
+        keys = set(npz.files)
+        try:
+            if any(_EPISODE_KEY.match(k) for k in keys):
+                return _episodes_from_keys(npz, keys, path)
+            if {"obs", "acts", "indices"} <= keys:
+                return _episodes_from_flat(npz, keys, path)
+        except ValueError as exc:
+            if isinstance(exc, InvalidDemonstrationsError):
+                raise
+            if "allow_pickle" in str(exc) or "Object arrays" in str(exc):
+                raise InvalidDemonstrationsError(
+                    f"{path} stores object (pickled) arrays, which s3rr_gym never loads; "
+                    "save one array per episode as obs_0, acts_0, rews_0, ... instead"
+                ) from exc
+            raise InvalidDemonstrationsError(f"cannot read {path}: {exc}") from exc
+        except (OSError, EOFError, zipfile.BadZipFile) as exc:
+            raise InvalidDemonstrationsError(
+                f"{path} is a damaged .npz file ({type(exc).__name__}: {exc})"
+            ) from exc
+        if {"obs", "acts"} <= keys:
+            raise InvalidDemonstrationsError(
+                f"{path} has 'obs' and 'acts' but no per-episode keys (obs_0, acts_0, ...) "
+                "and no 'indices' to split them into episodes; if they are object arrays "
+                "of episodes, save one key per episode instead"
+            )
+        raise InvalidDemonstrationsError(
+            f"{path} holds no episodes: expected keys obs_0, acts_0[, rews_0] ... (one per "
+            f"episode); found {sorted(keys)[:10]}"
+        )
+
+
+def _episode(obs: np.ndarray, acts: np.ndarray, rews: Optional[np.ndarray], terminal: bool,
+             where: str) -> Trajectory:
+    from s3rr_gym.data import as_trajectories
+
+    item: Dict[str, Any] = {"obs": obs, "acts": acts, "terminal": terminal}
+    if rews is not None:
+        rews = np.asarray(rews)
+        item["rews"] = rews.reshape(-1) if rews.ndim == 2 and rews.shape[1] == 1 else rews
+    try:
+        return as_trajectories([item])[0]
+    except InvalidDemonstrationsError as exc:
+        raise InvalidDemonstrationsError(f"{where}: {re.sub(r'^demo 0:? ?', '', str(exc))}") from exc
+
+
+def _episodes_from_keys(npz: Any, keys: set, path: Path) -> List[Trajectory]:
+    found: Dict[str, set] = {"obs": set(), "acts": set(), "rews": set(), "terminal": set()}
+    for k in keys:
+        m = _EPISODE_KEY.match(k)
+        if m:
+            found[m.group(1)].add(int(m.group(2)))
+    n = len(found["obs"])
+    expected = set(range(n))
+    if found["obs"] != expected:
+        gaps = sorted(expected - found["obs"])[:5]
+        raise InvalidDemonstrationsError(
+            f"{path}: episode keys must be numbered 0..N-1 without gaps; obs_{gaps[0] if gaps else '?'} "
+            f"is missing (found obs_ indices {sorted(found['obs'])[:10]})"
+        )
+    for name in ("acts", "rews", "terminal"):
+        extra = sorted(found[name] - expected)
+        if extra:
+            raise InvalidDemonstrationsError(f"{path}: {name}_{extra[0]} has no matching obs_{extra[0]}")
+    missing = sorted(expected - found["acts"])
+    if missing:
+        i = missing[0]
+        raise InvalidDemonstrationsError(f"{path}: episode {i} has obs_{i} but no acts_{i}")
+    if found["rews"] and found["rews"] != expected:
+        i = sorted(expected - found["rews"])[0]
+        raise InvalidDemonstrationsError(
+            f"{path}: rews_ is given for some episodes but not for episode {i}; give it for all or none"
+        )
+    out = []
+    for i in range(n):
+        rews = npz[f"rews_{i}"] if i in found["rews"] else None
+        terminal = bool(np.asarray(npz[f"terminal_{i}"]).reshape(-1)[0]) if i in found["terminal"] else True
+        out.append(_episode(npz[f"obs_{i}"], npz[f"acts_{i}"], rews, terminal, f"{path}, episode {i}"))
+    return out
+
+
+def _episodes_from_flat(npz: Any, keys: set, path: Path) -> List[Trajectory]:
+    obs, acts = np.asarray(npz["obs"]), np.asarray(npz["acts"])
+    indices = np.asarray(npz["indices"]).astype(np.int64).reshape(-1)
+    n = len(indices) + 1
+    if np.any(np.diff(indices) < 0) or (len(indices) and (indices[0] < 0 or indices[-1] > len(acts))):
+        raise InvalidDemonstrationsError(f"{path}: 'indices' must be ascending split points within acts")
+    if len(obs) != len(acts) + n:
+        raise InvalidDemonstrationsError(
+            f"{path}: imitation's flat layout needs len(obs) == len(acts) + episodes "
+            f"({len(acts)} + {n}), got {len(obs)}"
+        )
+    obs_parts = np.split(obs, indices + np.arange(1, n))
+    act_parts = np.split(acts, indices)
+    rew_parts = np.split(np.asarray(npz["rews"]), indices) if "rews" in keys else [None] * n
+    terminal = np.asarray(npz["terminal"]).reshape(-1) if "terminal" in keys else np.ones(n, dtype=bool)
+    if len(terminal) != n:
+        raise InvalidDemonstrationsError(f"{path}: 'terminal' has {len(terminal)} entries for {n} episodes")
+    return [
+        _episode(o, a, r, bool(t), f"{path}, episode {i}")
+        for i, (o, a, r, t) in enumerate(zip(obs_parts, act_parts, rew_parts, terminal))
+    ]
+
+
+def load_imitation_folder(path: PathLike) -> List[Trajectory]:
+    """Read a folder written by ``imitation.data.serialize.save``."""
+    from imitation.data import serialize
+
+    try:
+        trajs = list(serialize.load(str(path)))
+    except Exception as exc:  # datasets raises many kinds on a damaged folder
+        raise InvalidDemonstrationsError(
+            f"cannot read {path} as an imitation trajectory folder ({type(exc).__name__}: {exc})"
+        ) from exc
+    if not trajs:
+        raise InvalidDemonstrationsError(f"{path} holds no trajectories")
+    out = []
+    for i, t in enumerate(trajs):
+        rews = getattr(t, "rews", None)
+        out.append(_episode(np.asarray(t.obs), np.asarray(t.acts), rews, bool(t.terminal),
+                            f"{path}, episode {i}"))
+    return out
+
+
+# -- Minari ------------------------------------------------------------------------------
+def _minari_installed() -> bool:
+    try:
+        import minari  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _is_minari_dataset(obj: Any) -> bool:
+    return type(obj).__module__.startswith("minari") and hasattr(obj, "iterate_episodes")
+
+
+def _minari_id_exists(dataset_id: str) -> bool:
+    from minari.storage.datasets_root_dir import get_dataset_path
+
+    try:
+        return (Path(get_dataset_path(dataset_id)) / "data").is_dir()
+    except Exception:  # an id minari cannot parse
+        return False
+
+
+def _require_minari() -> Any:
+    try:
+        import minari
+    except ImportError as exc:
+        raise InvalidDemonstrationsError(
+            "reading Minari datasets needs the minari package: pip install 's3rr-gym[minari]'"
+        ) from exc
+    return minari
+
+
+def load_minari(source: Any) -> List[Trajectory]:
+    """Read a Minari dataset (an object, a local id, or a dataset folder); no download.
+
+    Raises:
+        InvalidDemonstrationsError: minari is missing, the dataset is unknown or
+            damaged, or its spaces are not ``Box``.
+    """
+    if _is_minari_dataset(source):
+        dataset, where = source, "Minari dataset"
+    else:
+        minari = _require_minari()
+        from minari.dataset.minari_dataset import MinariDataset
+
+        text = os.fspath(source)
+        path = Path(text)
+        try:
+            if path.is_dir():
+                data = path / "data" if (path / "data").is_dir() else path
+                dataset, where = MinariDataset(str(data)), f"Minari dataset at {path}"
+            else:
+                dataset, where = minari.load_dataset(text, download=False), f"Minari dataset {text!r}"
+        except FileNotFoundError as exc:
+            raise InvalidDemonstrationsError(
+                f"no local Minari dataset {text!r} (s3rr_gym never downloads; see "
+                "minari.list_local_datasets())"
+            ) from exc
+        except Exception as exc:  # h5py / json / pydantic errors on damaged files
+            raise InvalidDemonstrationsError(
+                f"cannot read Minari dataset {text!r} ({type(exc).__name__}: {exc})"
+            ) from exc
+    out: List[Trajectory] = []
+    try:
+        for i, ep in enumerate(dataset.iterate_episodes()):
+            obs, acts = ep.observations, ep.actions
+            if isinstance(obs, Mapping) or isinstance(acts, Mapping) or isinstance(obs, tuple):
+                raise InvalidDemonstrationsError(
+                    f"{where}: episode {i} has Dict/Tuple observations or actions; s3rr_gym "
+                    "supports Box spaces only (flatten the dataset's env)"
+                )
+            terms = np.asarray(ep.terminations).reshape(-1)
+            terminal = bool(terms[-1]) if len(terms) else False
+            out.append(_episode(np.asarray(obs), np.asarray(acts), np.asarray(ep.rewards), terminal,
+                                f"{where}, episode {i}"))
+    except InvalidDemonstrationsError:
+        raise
+    except Exception as exc:
+        raise InvalidDemonstrationsError(
+            f"cannot read the episodes of {where} ({type(exc).__name__}: {exc})"
+        ) from exc
+    if not out:
+        raise InvalidDemonstrationsError(f"{where} holds no episodes")
+    return out
+

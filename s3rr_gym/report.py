@@ -1,0 +1,198 @@
+"""The run folder's ``report.json`` and plots: what a fit did, readable without code.
+
+:meth:`S3RRResult.save` writes the artifacts (``reward/``, ``dataset.npz``,
+``curve.json``, ``diagnostics.json``) and then calls :func:`write_report`, which adds
+
+* ``report.json``: env, degrader, seed, per-level returns (reference, true and
+  learned), the curve fit and whether it is degenerate, correlations of the learned
+  return with the true return on the data the reward was fitted on (optimistic: say
+  so when quoting it) and, when given, on the demos, timings, and the file list;
+* ``plots/degradation_curve.png`` and ``plots/return_scatter.png`` (learned vs true
+  return; needs matplotlib, skipped with a warning without it).
+
+Example:
+    >>> # result.save("runs/x")   # report.json and plots/ included
+    >>> # json.load(open("runs/x/report.json"))["correlation"]["degradation_data"]["pearson"]
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+from pathlib import Path
+from typing import Any, Dict, Mapping, Optional, Sequence, Union
+
+import numpy as np
+
+from s3rr_gym.logs import get_logger
+
+log = get_logger("report")
+
+REPORT_FILE = "report.json"
+PLOTS_DIR = "plots"
+CURVE_PLOT = "degradation_curve.png"
+SCATTER_PLOT = "return_scatter.png"
+
+
+def jsonable(x: Any) -> Any:
+    """Plain JSON types; NaN and inf become ``None`` (JSON has no NaN)."""
+    if isinstance(x, Mapping):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, (np.bool_,)):
+        return bool(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    if isinstance(x, (str, int, bool)) or x is None:
+        return x
+    return str(x)
+
+
+def _corr(reward: Any, trajs: Sequence[Any], note: str) -> Optional[Dict[str, Any]]:
+    from s3rr_gym.errors import S3RRError
+    from s3rr_gym.evaluation import reward_correlation
+
+    try:
+        c = reward_correlation(reward, trajs)
+    except S3RRError as exc:  # too few trajectories, no rewards: report why
+        return {"pearson": None, "spearman": None, "n": len(trajs), "note": f"not computed: {exc}"}
+    return {"pearson": c.pearson, "spearman": c.spearman, "n": c.n, "note": note}
+
+
+def build_report(result: Any, *, demos: Optional[Sequence[Any]] = None,
+                 extra: Optional[Mapping[str, Any]] = None) -> Dict[str, Any]:
+    """The content of ``report.json`` for an :class:`~s3rr_gym.S3RRResult`."""
+    from s3rr_gym import __version__
+
+    diag = dict(result.diagnostics or {})
+    reward, dataset = result.reward_net, result.dataset
+    trajs = [d.trajectory for d in dataset]
+    learned = np.array([reward.trajectory_return(t) for t in trajs], dtype=np.float64)
+    etas = np.array([d.eta for d in dataset], dtype=np.float64)
+    ref = np.array([d.reference_return for d in dataset], dtype=np.float64)
+    true = np.array([d.true_return for d in dataset], dtype=np.float64)
+    levels = []
+    for e in dataset.levels:
+        m = etas == e
+        levels.append({
+            "eta": e, "n": int(m.sum()), "reference_return_mean": float(ref[m].mean()),
+            "true_return_mean": float(true[m].mean()), "learned_return_mean": float(learned[m].mean()),
+        })
+    ref_vs_true = None
+    if len(true) >= 2 and np.ptp(true) > 0 and np.ptp(ref) > 0:
+        ref_vs_true = float(np.corrcoef(ref, true)[0, 1])
+    curve = result.curve
+    report: Dict[str, Any] = {
+        "package_version": __version__,
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "env_id": diag.get("env_id", reward.env_id),
+        "degrader": diag.get("degrader"),
+        "degrader_config": diag.get("degrader_config"),
+        "seed": diag.get("seed"),
+        "reference_reward": diag.get("reference_reward"),
+        "n_trajectories": len(dataset),
+        "levels": levels,
+        "curve": {
+            "x0": curve.x0, "y0": curve.y0, "c": curve.c, "k": curve.k, "r2": curve.r2,
+            "rmse": curve.rmse, "degenerate": curve.degenerate, "reason": curve.reason,
+            "fallback": curve.fallback,
+        },
+        "correlation": {
+            "degradation_data": _corr(
+                reward, trajs,
+                "learned vs true return on the degradation data the reward was fitted on "
+                "(optimistic; use `s3rr-gym evaluate --trajectories` for held-out data)",
+            ),
+            "reference_vs_true_pearson": ref_vs_true,
+        },
+        "timings": diag.get("timings"),
+        "reward": {
+            "ensemble_size": reward.ensemble_size, "hidden_sizes": list(reward.hidden_sizes),
+            "use_actions": reward.use_actions,
+        },
+    }
+    if demos is not None:
+        demo_list = list(demos)
+        with_rews = [t for t in demo_list if getattr(t, "rews", None) is not None]
+        returns = [float(np.sum(t.rews)) for t in with_rews]
+        report["demos"] = {
+            "n": len(demo_list),
+            "true_return_mean": float(np.mean(returns)) if returns else None,
+            "true_return_max": float(np.max(returns)) if returns else None,
+        }
+        if len(with_rews) >= 2:
+            report["correlation"]["demos"] = _corr(reward, with_rews, "learned vs true return on the demos")
+    if extra:
+        report.update(dict(extra))
+    return report
+
+
+def write_plots(
+    result: Any, folder: Union[str, Path], *, demos: Optional[Sequence[Any]] = None
+) -> Dict[str, str]:
+    """Write the degradation curve and the return scatter into ``folder/plots``.
+
+    Returns ``{name: relative path}`` of what was written; empty (with a warning in
+    the log) when matplotlib is missing or a plot cannot be drawn.
+    """
+    folder = Path(folder)
+    try:
+        from s3rr_gym.plots import plot_degradation_curve, plot_return_scatter
+    except ImportError as exc:
+        log.warning("no plots: %s", exc)
+        return {}
+    out: Dict[str, str] = {}
+    diag = result.diagnostics or {}
+    name = f"{diag.get('env_id', '')} · {diag.get('degrader', '')}".strip(" ·")
+    jobs = [
+        ("degradation_curve", CURVE_PLOT,
+         lambda p: plot_degradation_curve(result.dataset, result.curve, p,
+                                          title=f"Degradation curve: {name}")),
+        ("return_scatter", SCATTER_PLOT,
+         lambda p: plot_return_scatter(
+             result.reward_net, p, dataset=result.dataset,
+             demos=[t for t in (demos or []) if getattr(t, "rews", None) is not None] or None,
+             title=f"Learned vs true return: {name}")),
+    ]
+    for key, file, draw in jobs:
+        try:
+            draw(folder / PLOTS_DIR / file)
+        except ImportError as exc:
+            log.warning("no plots: %s", exc)
+            return out
+        except Exception as exc:  # a plot must never lose a finished fit
+            log.warning("could not draw %s: %s: %s", file, type(exc).__name__, exc)
+            continue
+        out[key] = f"{PLOTS_DIR}/{file}"
+    return out
+
+
+def write_report(result: Any, folder: Union[str, Path], *, demos: Optional[Sequence[Any]] = None,
+                 extra: Optional[Mapping[str, Any]] = None, plots: bool = True) -> Path:
+    """Write ``report.json`` (and the plots) into a saved run folder; returns its path."""
+    folder = Path(folder)
+    report = build_report(result, demos=demos, extra=extra)
+    files = {name: name for name in ("reward", "dataset.npz", "curve.json", "diagnostics.json")
+             if (folder / name).exists()}
+    files.update(write_plots(result, folder, demos=demos) if plots else {})
+    report["files"] = files
+    path = folder / REPORT_FILE
+    path.write_text(json.dumps(jsonable(report), indent=2))
+    return path
+
+
+def read_report(folder: Union[str, Path]) -> Dict[str, Any]:
+    """``report.json`` of a run folder (empty dict when absent or unreadable)."""
+    path = Path(folder) / REPORT_FILE
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
