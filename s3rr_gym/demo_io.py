@@ -50,7 +50,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
 import numpy as np
 from imitation.data.types import Trajectory
 
-from s3rr_gym.errors import InvalidDemonstrationsError
+from s3rr_gym.errors import InvalidDemonstrationsError, MissingDependencyError
 
 PathLike = Union[str, os.PathLike]
 
@@ -319,7 +319,7 @@ def _require_minari() -> Any:
     try:
         import minari
     except ImportError as exc:
-        raise InvalidDemonstrationsError(
+        raise MissingDependencyError(
             "reading Minari datasets needs the minari package: pip install 's3rr-gym[minari]'"
         ) from exc
     return minari
@@ -329,8 +329,9 @@ def load_minari(source: Any) -> List[Trajectory]:
     """Read a Minari dataset (an object, a local id, or a dataset folder); no download.
 
     Raises:
-        InvalidDemonstrationsError: minari is missing, the dataset is unknown or
-            damaged, or its spaces are not ``Box``.
+        MissingDependencyError: minari is not installed.
+        InvalidDemonstrationsError: the dataset is unknown or damaged, or its spaces
+            are not ``Box``.
     """
     if _is_minari_dataset(source):
         dataset, where = source, "Minari dataset"

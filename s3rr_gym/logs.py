@@ -22,7 +22,7 @@ import threading
 from pathlib import Path
 from typing import IO, Any, Mapping, Optional, Union
 
-from s3rr_gym.errors import ConfigError
+from s3rr_gym.errors import MissingDependencyError
 
 LOGGER_NAME = "s3rr_gym"
 
@@ -74,7 +74,7 @@ class MetricsLog:
             rest goes to ``folder/s3rr``.
 
     Raises:
-        ConfigError: the ``tensorboard`` package is not installed.
+        MissingDependencyError: the ``tensorboard`` package is not installed.
 
     Example:
         >>> # with MetricsLog("runs/x/tb") as m: m.scalar("regression/loss", 0.5, step=10)
@@ -82,7 +82,7 @@ class MetricsLog:
 
     def __init__(self, folder: Union[str, Path]):
         if not tensorboard_available():
-            raise ConfigError(
+            raise MissingDependencyError(
                 "TensorBoard logging needs the tensorboard package: "
                 "pip install tensorboard (or s3rr-gym[tensorboard])"
             )

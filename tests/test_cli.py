@@ -200,6 +200,15 @@ def test_fit_bad_input_is_one_line(session, capsys, tmp_path):
     _one_error_line(code, err, "--overwrite")
 
 
+def test_fit_tensorboard_without_the_package(session, capsys, monkeypatch, tmp_path):
+    from s3rr_gym import logs
+
+    monkeypatch.setattr(logs, "tensorboard_available", lambda: False)
+    code, _, err = main_inproc(["fit", str(session.demos), "Pendulum-v1", "-o", str(tmp_path / "r"),
+                                "--config", str(session.root / "tiny.json"), "--tensorboard", "-q"], capsys)
+    _one_error_line(code, err, "pip install tensorboard")
+
+
 def test_fit_reads_toml_config(tmp_path):
     (tmp_path / "c.toml").write_text('seed = 5\n[airl]\nn_envs = 2\n[airl.ppo]\nn_steps = 32\n'
                                      '[degrader]\nname = "noise"\nlevels = [0.0, 1.0]\n')

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 import warnings
 import zipfile
 
@@ -255,3 +256,11 @@ def test_damaged_and_unknown_minari_datasets(minari_dataset, tmp_path):
     meta.write_text(json.dumps({"nonsense": True}))
     with pytest.raises(InvalidDemonstrationsError, match="Minari"):
         as_trajectories(folder)
+
+
+def test_minari_without_the_extra_says_how_to_install(monkeypatch):
+    from s3rr_gym.errors import MissingDependencyError
+
+    monkeypatch.setitem(sys.modules, "minari", None)  # import minari -> ImportError
+    with pytest.raises(MissingDependencyError, match=r"s3rr-gym\[minari\]"):
+        as_trajectories("minari:some/dataset-v0")
