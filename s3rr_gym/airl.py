@@ -197,9 +197,12 @@ def train_airl(
     rng = np.random.default_rng(seed)
     th.manual_seed(seed)
     post = [lambda env, _: RolloutInfoWrapper(env), *venv_post_wrappers]
+    make_kwargs = dict(env_kwargs or {})
+    # imitation's make_vec_env passes max_episode_steps to gym.make itself
+    max_steps = make_kwargs.pop("max_episode_steps", None)
     venv = make_vec_env(
         env_id, rng=rng, n_envs=config.n_envs, post_wrappers=post,
-        env_make_kwargs=dict(env_kwargs or {}),
+        env_make_kwargs=make_kwargs, max_episode_steps=max_steps,
     )
     n_transitions = sum(len(t) for t in demos)
     demo_batch = min(config.demo_batch_size, n_transitions)

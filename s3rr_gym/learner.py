@@ -20,9 +20,9 @@ from s3rr_gym.data import DegradationDataset, DegradedTrajectory, as_trajectorie
 from s3rr_gym.degraders.base import DegradationContext, Degrader
 from s3rr_gym.degraders.registry import resolve
 from s3rr_gym.errors import ConfigError, UnknownEnvironmentError
+from s3rr_gym.executors import make_executor
 from s3rr_gym.logs import get_logger, open_metrics
 from s3rr_gym.progress import Progress as _Progress
-from s3rr_gym.executors import make_executor
 from s3rr_gym.regression import regress
 from s3rr_gym.reward import LearnedReward
 
