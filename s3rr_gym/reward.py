@@ -302,8 +302,49 @@ class NumpyRewardPredictor:
         # last layer: mean_m (h_m . v_m + c_m) = h_flat . (v_flat / M) + mean(c)
         self.w_last = (np.concatenate([w(ls[-1])[:, 0] for ls in layers]) / m_count).astype(np.float32)
         self.b_last = float(np.mean([b(ls[-1])[0] for ls in layers]))
-        # batch-1 buffers
-        self._h1 = [np.empty(m_count * h, dtype=np.float32) for h in self.widths]
+        self._build_single(m_count)
+
+    def _build_single(self, m_count: int) -> None:
+        """Batch-1 form: every bias folded into its matrix through a constant unit.
+
+        The input gets a trailing 1 and each member's hidden block a unit that is
+        always 1 (zero weights, bias 1, unchanged by ReLU), so a layer is one ``dot``
+        and one in-place ReLU: per-call overhead, not arithmetic, dominates here.
+        """
+        d = self.w0.shape[0]
+        self._x1 = np.ones(d + 1, dtype=np.float32)
+        blocks = []
+        for layer_i, width in enumerate(self.widths):
+            if layer_i == 0:
+                w = np.zeros((d + 1, m_count * (width + 1)), dtype=np.float32)
+                for m in range(m_count):
+                    cols = slice(m * (width + 1), m * (width + 1) + width)
+                    w[:d, cols] = self.w0[:, m * width:(m + 1) * width]
+                    w[d, cols] = self.b0[m * width:(m + 1) * width]
+                    w[d, m * (width + 1) + width] = 1.0
+                blocks.append([w])
+            else:
+                width_in = self.widths[layer_i - 1]
+                per_member = []
+                for m, (wm, bm) in enumerate(self.middle[layer_i - 1]):
+                    w = np.zeros((width_in + 1, width + 1), dtype=np.float32)
+                    w[:width_in, :width] = wm
+                    w[width_in, :width] = bm
+                    w[width_in, width] = 1.0
+                    per_member.append(w)
+                blocks.append(per_member)
+        last_width = self.widths[-1]
+        w_last = np.zeros(m_count * (last_width + 1), dtype=np.float32)
+        for m in range(m_count):
+            w_last[m * (last_width + 1):m * (last_width + 1) + last_width] = (
+                self.w_last[m * last_width:(m + 1) * last_width]
+            )
+        # the constant units carry the mean of the last biases
+        w_last[last_width::last_width + 1] = self.b_last / m_count
+        self._blocks = blocks
+        self._w_last1 = w_last
+        self._h1 = [np.empty(m_count * (w + 1), dtype=np.float32) for w in self.widths]
+        self._zero = np.float32(0.0)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Ensemble-mean reward ``(n,)`` (float64) of raw input rows ``x``."""
@@ -325,25 +366,19 @@ class NumpyRewardPredictor:
         return (h @ self.w_last).astype(np.float64) + self.b_last
 
     def _one(self, x: np.ndarray) -> float:
+        xa = self._x1
+        xa[:-1] = x
         h = self._h1[0]
-        np.dot(x, self.w0, out=h)
-        h += self.b0
-        np.maximum(h, 0.0, out=h)
-        for li, layer in enumerate(self.middle):
-            width_in, width_out = self.widths[li], self.widths[li + 1]
-            nxt = self._h1[li + 1]
-            for m, (wm, bm) in enumerate(layer):
-                np.dot(h[m * width_in:(m + 1) * width_in], wm, out=nxt[m * width_out:(m + 1) * width_out])
-            nxt += self._bias_cat(li)
-            np.maximum(nxt, 0.0, out=nxt)
+        np.dot(xa, self._blocks[0][0], out=h)
+        np.maximum(h, self._zero, out=h)
+        for li in range(1, len(self._blocks)):
+            nxt = self._h1[li]
+            wi, wo = self.widths[li - 1] + 1, self.widths[li] + 1
+            for m, wm in enumerate(self._blocks[li]):
+                np.dot(h[m * wi:(m + 1) * wi], wm, out=nxt[m * wo:(m + 1) * wo])
+            np.maximum(nxt, self._zero, out=nxt)
             h = nxt
-        return float(np.dot(h, self.w_last)) + self.b_last
-
-    def _bias_cat(self, li: int) -> np.ndarray:
-        cache = self.__dict__.setdefault("_bias_cache", {})
-        if li not in cache:
-            cache[li] = np.concatenate([bm for _, bm in self.middle[li]])
-        return cache[li]
+        return float(np.dot(h, self._w_last1))
 
     def predict(self, obs: Any, acts: Any, next_obs: Any) -> np.ndarray:
         return self(self.inputs(obs, acts, next_obs))
