@@ -79,26 +79,20 @@ def bench_wrappers(steps: int, repeats: int) -> dict:
     out["wrapper_ensemble3_us"] = 1e6 * _median(
         lambda: _time_gym(LearnedRewardWrapper(gym.make(ENV), three), steps, actions), repeats
     )
-    for n in (1, 8):
+    def vec(n: int, wrap) -> float:
         vsteps = max(steps // n, 200)
-        out[f"vec{n}_raw_us_per_env_step"] = 1e6 * _median(
-            lambda: _time_vec(DummyVecEnv([lambda: gym.make(ENV)] * n), vsteps, actions), repeats
-        )
-        out[f"vec{n}_wrapper_ensemble3_us_per_env_step"] = 1e6 * _median(
-            lambda: _time_vec(LearnedRewardVecWrapper(DummyVecEnv([lambda: gym.make(ENV)] * n), three), vsteps, actions),
-            repeats,
-        )
-        out[f"vec{n}_wrapper_1net_us_per_env_step"] = 1e6 * _median(
-            lambda: _time_vec(LearnedRewardVecWrapper(DummyVecEnv([lambda: gym.make(ENV)] * n), one), vsteps, actions),
-            repeats,
-        )
+        return 1e6 * _median(lambda: _time_vec(wrap(DummyVecEnv([lambda: gym.make(ENV)] * n)), vsteps, actions), repeats)
+
+    for n in (1, 8):
+        out[f"vec{n}_raw_us_per_env_step"] = vec(n, lambda v: v)
         for name, net in (("1net", one), ("ensemble3", three)):
+            out[f"vec{n}_wrapper_{name}_us_per_env_step"] = vec(n, lambda v, net=net: LearnedRewardVecWrapper(v, net))
+
             def reward_fn(obs, acts, next_obs, dones, net=net):
                 return net.predict(obs, acts, next_obs)
 
-            out[f"vec{n}_imitation_{name}_us_per_env_step"] = 1e6 * _median(
-                lambda: _time_vec(RewardVecEnvWrapper(DummyVecEnv([lambda: gym.make(ENV)] * n), reward_fn), vsteps, actions),
-                repeats,
+            out[f"vec{n}_imitation_{name}_us_per_env_step"] = vec(
+                n, lambda v, fn=reward_fn: RewardVecEnvWrapper(v, fn)
             )
     raw = out["raw_us"]
     out["overhead_1net_pct"] = 100 * (out["wrapper_1net_us"] - raw) / raw
@@ -147,8 +141,9 @@ def bench_regression(iterations: int) -> dict:
     levels, means = ds.level_means("reference")
     curve = fit_sigmoid(levels, means)
     cfg = RegressionConfig(iterations=iterations, ensemble_size=1)
-    reward = LearnedReward(ds[0].trajectory and gym.make(ENV).observation_space, gym.make(ENV).action_space)
-    reward = LearnedReward(gym.make(ENV).observation_space, gym.make(ENV).action_space, ensemble_size=1)
+    env = gym.make(ENV)
+    reward = LearnedReward(env.observation_space, env.action_space, ensemble_size=1)
+    env.close()
     t = time.perf_counter()
     res = regress(reward, ds, curve, cfg, seed=0)
     wall = time.perf_counter() - t

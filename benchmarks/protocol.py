@@ -1094,8 +1094,8 @@ def _details_markdown(env_res: Mapping[str, Any]) -> List[str]:
             if r.get("status") != "ok":
                 rows.append(f"| {cell} | {seed} | failed: {r.get('error', '')[:200]} | | | |")
                 continue
-            lv = ", ".join(f"{l['eta']:.2f}: {_f(l['true_return_mean'], 0)} ({_f(l['reference_return_mean'], 1)})"
-                           for l in r.get("levels", []))
+            lv = ", ".join(f"{lvl['eta']:.2f}: {_f(lvl['true_return_mean'], 0)} ({_f(lvl['reference_return_mean'], 1)})"
+                           for lvl in r.get("levels", []))
             curve = r.get("curve") or {}
             cv = f"r²={_f(curve.get('r2'), 2)}" + (f", degenerate: {curve.get('reason')}" if curve.get("degenerate") else "")
             mem = (r.get("regression") or {}).get("members") or [{}]

@@ -12,12 +12,12 @@ the true return while PPO learns from the learned one.
 
 from __future__ import annotations
 
+from _common import load, parse, parser
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import VecNormalize
 
-from _common import load, parse, parser
 from s3rr_gym import LearnedRewardVecWrapper
 
 

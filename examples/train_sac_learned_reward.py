@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+from _common import load, parse, parser
 from stable_baselines3 import SAC
 
-from _common import load, parse, parser
 from s3rr_gym import LearnedRewardWrapper
 
 

@@ -8,17 +8,15 @@ shaped reward net.
 
 from __future__ import annotations
 
-import dataclasses
 import tempfile
 import time
 from dataclasses import dataclass
-from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence
 
 import gymnasium as gym
 import numpy as np
 import torch as th
 from imitation.algorithms.adversarial.airl import AIRL
-from imitation.data import rollout
 from imitation.data.types import Trajectory
 from imitation.data.wrappers import RolloutInfoWrapper
 from imitation.policies.base import NormalizeFeaturesExtractor

@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from dataclasses import dataclass
-from typing import Any, Iterator, List, Mapping, Optional, Sequence, Tuple, Union, overload
+from typing import Any, Iterator, List, Mapping, Sequence, Tuple, Union, overload
 
 import gymnasium as gym
 import numpy as np

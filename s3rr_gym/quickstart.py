@@ -19,8 +19,7 @@ import json
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, Optional, Sequence
 
 import gymnasium as gym
 import numpy as np

@@ -13,7 +13,7 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Dict, List, Optional, Sequence, Union
 
 import gymnasium as gym
 import numpy as np
@@ -326,7 +326,7 @@ class NumpyRewardPredictor:
             else:
                 width_in = self.widths[layer_i - 1]
                 per_member = []
-                for m, (wm, bm) in enumerate(self.middle[layer_i - 1]):
+                for wm, bm in self.middle[layer_i - 1]:
                     w = np.zeros((width_in + 1, width + 1), dtype=np.float32)
                     w[:width_in, :width] = wm
                     w[width_in, :width] = bm

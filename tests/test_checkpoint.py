@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch as th
-
-import s3rr_gym
 from conftest import TINY_ENV, random_demos, tiny_learner
 from counting_degrader import CountingDegrader, read_counts
+
+import s3rr_gym
 from s3rr_gym.airl import AIRLRun
 from s3rr_gym.checkpoint import Checkpoint, fit_arguments, pack, unpack
 from s3rr_gym.degraders.base import DegradationContext, LevelResult, LevelSpec
@@ -218,6 +218,7 @@ def test_noise_fit_checkpoints_its_shared_airl_run(tiny_fit, tmp_path):
     """The built-in noise degrader: its AIRL run (the shared step) and its rollout
     levels are checkpointed; a level recomputed on resume uses the stored AIRL run."""
     from conftest import TINY_LEVELS
+
     from s3rr_gym.degraders.noise import NoiseDegrader
 
     ck = tmp_path / "ck"

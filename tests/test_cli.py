@@ -20,8 +20,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from s3rr_gym import LearnedReward, reward_correlation
-from s3rr_gym import cli
+from s3rr_gym import LearnedReward, cli, reward_correlation
 from s3rr_gym.demo_io import load_npz, save_npz
 from s3rr_gym.rollouts import collect_episodes
 

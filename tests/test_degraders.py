@@ -113,7 +113,9 @@ def test_demo_reduction_default_schedule_follows_the_formula():
 
 def test_demo_reduction_subsets_depend_only_on_the_subset_seed():
     demos = make_demos([3] * 10)
-    pick = lambda seed: [s.params["demo_indices"] for s in DemoReductionDegrader(subset_seed=seed).levels(demos)]
+    def pick(seed):
+        return [s.params["demo_indices"] for s in DemoReductionDegrader(subset_seed=seed).levels(demos)]
+
     assert pick(3) == pick(3)
     assert any(pick(3)[i] != pick(4)[i] for i in (1, 2, 3))
 

@@ -11,12 +11,12 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from conftest import TINY_ROLLOUTS, tiny_learner
 from imitation.data.types import TrajectoryWithRew
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 
-from conftest import TINY_ROLLOUTS, tiny_learner
 from s3rr_gym import (
     ConfigError,
     DegradationDataset,

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch as th
-
 from conftest import TINY_ENV, TINY_LEVELS, tiny_learner
 from counting_degrader import CountingDegrader
+
 from s3rr_gym.degraders.base import DegradationContext
 from s3rr_gym.degraders.noise import NoiseDegrader
 from s3rr_gym.errors import ConfigError, MissingDependencyError, S3RRError

@@ -11,8 +11,12 @@ pytest.importorskip("matplotlib")
 from matplotlib import colors as mcolors  # noqa: E402
 from matplotlib import image as mimage  # noqa: E402
 
-from s3rr_gym import CurveConfig, DegradationDataset, DegradedTrajectory  # noqa: E402
-from s3rr_gym import plots  # noqa: E402
+from s3rr_gym import (  # noqa: E402
+    CurveConfig,
+    DegradationDataset,
+    DegradedTrajectory,
+    plots,  # noqa: E402
+)
 from s3rr_gym.curve import fit_sigmoid  # noqa: E402
 from s3rr_gym.errors import EvaluationError  # noqa: E402
 

@@ -8,8 +8,8 @@ import sys
 
 import pytest
 import torch as th
-
 from conftest import TINY_LEVELS, tiny_learner
+
 from s3rr_gym.degraders.noise import NoiseDegrader
 
 ray = pytest.importorskip("ray")

@@ -71,7 +71,7 @@ def test_reward_equals_predict_and_info_keeps_true_reward(reward, reward_factory
     tobs, _ = twin.reset(seed=5)
     np.testing.assert_array_equal(obs, tobs)
     learned, on_prev = [], []
-    for t in range(60):
+    for _t in range(60):
         action = rng.uniform(-2.0, 2.0, size=(1,)).astype(np.float32)
         nobs, r, term, trunc, info = wrapped.step(action)
         tnobs, tr, tterm, ttrunc, _ = twin.step(action)
@@ -181,7 +181,7 @@ def test_vec_wrapper_across_auto_reset_equals_batched_predict(reward):
     obs = venv.reset()
     np.testing.assert_array_equal(obs, twin.reset())
     n_done = 0
-    for t in range(16):
+    for _t in range(16):
         actions = rng.uniform(-2, 2, (len(LENGTHS), 1)).astype(np.float32)
         new_obs, r, dones, infos = venv.step(actions)
         tobs, trew, tdones, tinfos = twin.step(actions)

@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Sequence
 
 import numpy as np
 from imitation.data.types import Trajectory
 
 from s3rr_gym.airl import AIRLRun
-from s3rr_gym.noisy_airl import SSRR_NOISY_EPSILONS, NoisyAIRL, check_epsilons
 from s3rr_gym.degraders.base import DegradationContext, Degrader, LevelResult, LevelSpec
 from s3rr_gym.errors import ConfigError
+from s3rr_gym.noisy_airl import SSRR_NOISY_EPSILONS, NoisyAIRL, check_epsilons
 
 #: [SSRR] levels 0, 0.05, ..., 0.95 (the S3RR paper says 21 levels in [0, 1]).
 DEFAULT_NOISE_LEVELS = tuple(round(0.05 * i, 2) for i in range(20))
