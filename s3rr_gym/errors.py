@@ -44,7 +44,8 @@ class EvaluationError(S3RRError, ValueError):
 
 
 class UnsupportedRewardError(S3RRError, TypeError):
-    """A reward to evaluate is neither a callable nor has ``trajectory_return``."""
+    """A reward of the wrong kind: not a LearnedReward for the wrappers, neither a
+    callable nor an object with ``trajectory_return`` for the evaluation."""
 
 
 class CheckpointMismatchError(ArtifactError):

@@ -171,6 +171,7 @@ class LearnedReward(nn.Module):
         blob = st_save_bytes(self._tensors())
         manifest = self.manifest()
         manifest["weights_sha256"] = hashlib.sha256(blob).hexdigest()
+        manifest["manifest_sha256"] = _manifest_digest(manifest)
         _atomic_write(folder / WEIGHTS_FILE, blob)
         _atomic_write(folder / MANIFEST_FILE, json.dumps(manifest, indent=2).encode())
         return folder
@@ -201,6 +202,11 @@ class LearnedReward(nn.Module):
                 f"{mpath} has format_version {manifest.get('format_version')!r}; this "
                 f"s3rr_gym reads version {FORMAT_VERSION}"
             )
+        if manifest.get("manifest_sha256") != _manifest_digest(manifest):
+            raise ArtifactError(
+                f"{mpath} does not match its own SHA-256: the manifest was edited after "
+                "saving; refusing to load it"
+            )
         blob = wpath.read_bytes()
         if hashlib.sha256(blob).hexdigest() != manifest.get("weights_sha256"):
             raise ArtifactError(
@@ -227,6 +233,7 @@ class LearnedReward(nn.Module):
                 spaces[name] = gym.spaces.Box(
                     low.reshape(shape), high.reshape(shape), dtype=np.dtype(manifest[name]["dtype"])
                 )
+            _check_tensor_shapes(tensors, manifest, wpath)
             reward = cls(
                 spaces["observation_space"], spaces["action_space"],
                 hidden_sizes=arch["hidden_sizes"], ensemble_size=arch["ensemble_size"],
@@ -382,6 +389,36 @@ class NumpyRewardPredictor:
 
     def predict(self, obs: Any, acts: Any, next_obs: Any) -> np.ndarray:
         return self(self.inputs(obs, acts, next_obs))
+
+
+def _manifest_digest(manifest: Mapping[str, Any]) -> str:
+    """SHA-256 of the manifest's canonical JSON, without the digest itself."""
+    body = {k: v for k, v in manifest.items() if k != "manifest_sha256"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+
+
+def _check_tensor_shapes(tensors: Mapping[str, np.ndarray], manifest: Mapping[str, Any], wpath: Path) -> None:
+    """Compare the saved tensors with the manifest's architecture before building it,
+    so a manifest asking for a huge net fails without allocating one."""
+    arch = manifest["architecture"]
+    obs_dim = int(np.prod(manifest["observation_space"]["shape"]))
+    act_dim = int(np.prod(manifest["action_space"]["shape"]))
+    in_size = obs_dim + (act_dim if arch["use_actions"] else 0)
+    sizes = [in_size, *[int(h) for h in arch["hidden_sizes"]], 1]
+    expected = {"input_mean": (in_size,), "input_std": (in_size,)}
+    for m in range(int(arch["ensemble_size"])):
+        for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+            expected[f"members.{m}.{2 * i}.weight"] = (b, a)
+            expected[f"members.{m}.{2 * i}.bias"] = (b,)
+    got = {k: tuple(v.shape) for k, v in tensors.items()}
+    if got != expected:
+        missing = sorted(set(expected) - set(got))[:3]
+        extra = sorted(set(got) - set(expected))[:3]
+        wrong = sorted(k for k in set(got) & set(expected) if got[k] != expected[k])[:3]
+        raise ArtifactError(
+            f"{wpath} holds tensors that do not match the manifest's architecture "
+            f"(missing {missing}, unexpected {extra}, wrong shape {wrong})"
+        )
 
 
 def _atomic_write(path: Path, data: bytes) -> None:

@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from s3rr_gym.errors import S3RRError
+from s3rr_gym.errors import S3RRError, UnsupportedRewardError
 from s3rr_gym.reward import LearnedReward
 
 
@@ -40,9 +40,13 @@ class RunningRewardScale:
         return np.asarray(x) / np.sqrt(var + self.epsilon)
 
 
+class ResetNeeded(S3RRError, RuntimeError):
+    """The wrapped env was stepped before it was reset."""
+
+
 def _check_reward(reward: Any) -> LearnedReward:
     if not isinstance(reward, LearnedReward):
-        raise TypeError(
+        raise UnsupportedRewardError(
             f"reward must be a s3rr_gym LearnedReward (e.g. result.reward_net or "
             f"LearnedReward.load(path)), got {type(reward).__name__}"
         )
@@ -86,10 +90,10 @@ class LearnedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, info
 
     def step(self, action: Any):
+        if self.reward.use_actions and self._last_obs is None:
+            raise ResetNeeded("LearnedRewardWrapper.step() called before reset()")
         obs, true_reward, terminated, truncated, info = self.env.step(action)
         if self.reward.use_actions:
-            if self._last_obs is None:
-                raise S3RRError("step() called before reset()")
             x = self._predict.inputs(self._last_obs, action, obs)
         else:
             x = np.asarray(obs, dtype=np.float32).reshape(1, self._obs_dim)

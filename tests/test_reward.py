@@ -15,7 +15,7 @@ import torch as th
 from safetensors.numpy import save as st_save
 
 from s3rr_gym import ArtifactError, LearnedReward, S3RRError, UnsupportedSpaceError
-from s3rr_gym.reward import MANIFEST_FILE, WEIGHTS_FILE
+from s3rr_gym.reward import MANIFEST_FILE, WEIGHTS_FILE, _manifest_digest
 
 OBS = gym.spaces.Box(-np.inf, np.inf, (5,), np.float32)
 ACT = gym.spaces.Box(np.array([-1.0, 0.0]), np.array([1.0, 3.0]), dtype=np.float32)
@@ -114,16 +114,26 @@ def _evil_pickle(marker: Path) -> bytes:
 
 
 def _rehash(folder: Path) -> None:
-    """What an attacker who controls both files does: make the manifest's hash match."""
+    """What an attacker who controls both files does: make the manifest's hashes match."""
     m = json.loads((folder / MANIFEST_FILE).read_text())
     m["weights_sha256"] = hashlib.sha256((folder / WEIGHTS_FILE).read_bytes()).hexdigest()
+    m["manifest_sha256"] = _manifest_digest(m)
     (folder / MANIFEST_FILE).write_text(json.dumps(m))
 
 
-def _edit_manifest(folder: Path, edit) -> None:
+def _edit_manifest(folder: Path, edit, *, forge: bool = True) -> None:
+    """Edit the manifest; ``forge`` also recomputes its own digest (so the deeper
+    checks, not the digest, must catch the edit)."""
     m = json.loads((folder / MANIFEST_FILE).read_text())
     edit(m)
+    if forge and "manifest_sha256" in m:
+        m["manifest_sha256"] = _manifest_digest(m)
     (folder / MANIFEST_FILE).write_text(json.dumps(m))
+
+
+def test_manifest_edit_without_forged_digest_is_refused(saved):
+    _edit_manifest(saved, lambda m: m.update(env_id="Other-v0"), forge=False)
+    _refused(saved, "edited after saving")
 
 
 @pytest.fixture
