@@ -23,12 +23,12 @@ from typing import Dict, Optional, Sequence
 
 import gymnasium as gym
 import numpy as np
-import torch as th
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
 from s3rr_gym.config import AIRLConfig, PPOConfig, RegressionConfig
+from s3rr_gym.demos import ObsNormalizer, agent_action_fn, ppo_hyperparams, sb3_kwargs
 from s3rr_gym.evaluation import reward_correlation
 from s3rr_gym.learner import S3RRRewardLearner
 from s3rr_gym.rollouts import collect_episodes
@@ -57,35 +57,22 @@ TINY = QuickstartBudget(
 )
 
 
-def _normalised_policy(model: PPO, norm: VecNormalize):
-    """An action function for raw observations (the demo agent trains on VecNormalize)."""
-    stats_mean, stats_var, eps, clip = norm.obs_rms.mean.copy(), norm.obs_rms.var.copy(), norm.epsilon, norm.clip_obs
-
-    def act(obs: np.ndarray) -> np.ndarray:
-        z = np.clip((obs - stats_mean) / np.sqrt(stats_var + eps), -clip, clip)
-        return model.predict(z, deterministic=False)[0]
-
-    return act
-
-
 def train_demonstrator(env_id: str, timesteps: int, n_checkpoints: int, seed: int, env_kwargs=None):
-    """PPO (rl-zoo's MuJoCo settings, VecNormalize) on the true reward; returns one
-    action function per checkpoint, from early to last."""
-    venv = VecNormalize(make_vec_env(env_id, n_envs=1, seed=seed, env_kwargs=env_kwargs), norm_reward=True)
-    model = PPO(
-        "MlpPolicy", venv, seed=seed, verbose=0, batch_size=64, n_steps=512, gamma=0.98,
-        learning_rate=2.0633e-4, ent_coef=4e-4, clip_range=0.1, n_epochs=20, gae_lambda=0.92,
-        max_grad_norm=0.8, vf_coef=0.58,
-        policy_kwargs=dict(log_std_init=-2, ortho_init=False, activation_fn=th.nn.ReLU,
-                           net_arch=dict(pi=[256, 256], vf=[256, 256])),
-    )
+    """PPO with rl-zoo's settings (:func:`s3rr_gym.demos.ppo_hyperparams`) on the true
+    reward; returns one action function on raw observations per checkpoint, early to last."""
+    hp = ppo_hyperparams(env_id)
+    venv = make_vec_env(env_id, n_envs=hp["n_envs"], seed=seed, env_kwargs=env_kwargs)
+    if hp["normalize"]:
+        venv = VecNormalize(venv, gamma=hp.get("gamma", 0.99))
+    model = PPO("MlpPolicy", venv, seed=seed, verbose=0, **sb3_kwargs(hp))
     checkpoints = []
     chunk = max(timesteps // n_checkpoints, 512)
     for _ in range(n_checkpoints):
         model.learn(chunk, reset_num_timesteps=False)
         snapshot = PPO("MlpPolicy", venv, seed=seed, policy_kwargs=model.policy_kwargs)
         snapshot.policy.load_state_dict(model.policy.state_dict())
-        checkpoints.append(_normalised_policy(snapshot, venv))
+        norm = ObsNormalizer(venv if isinstance(venv, VecNormalize) else None)
+        checkpoints.append(agent_action_fn(snapshot, norm))
     venv.close()
     return checkpoints
 
@@ -105,7 +92,6 @@ def run(
     env_kwargs = {} if budget.max_episode_steps is None else {"max_episode_steps": budget.max_episode_steps}
     env_fn = lambda: gym.make(env_id, **env_kwargs)  # noqa: E731
     log(f"[1/4] training a demonstrator on the true reward ({budget.demo_agent_timesteps} PPO steps)")
-    th.manual_seed(seed)
     checkpoints = train_demonstrator(env_id, budget.demo_agent_timesteps, budget.n_checkpoints, seed, env_kwargs)
     demos = collect_episodes(checkpoints[-1], env_fn, budget.n_demos, seed=seed + 1000)
     demo_returns = [float(np.sum(t.rews)) for t in demos]
