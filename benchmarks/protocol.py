@@ -1126,6 +1126,8 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
     ap.add_argument("--cache", help="demos and held-out trajectories (default runs/protocol-cache)")
     ap.add_argument("--resume", action="store_true", help="keep finished cells of an earlier run with the same budgets")
     ap.add_argument("--no-policy", action="store_true", help="skip Table 2 (policy learning)")
+    ap.add_argument("--airl-timesteps", type=int, help="override the profile's AIRL steps per run")
+    ap.add_argument("--regression-iterations", type=int, help="override the profile's regression iterations")
     ap.add_argument("--dry-run", action="store_true", help="print the budgets and the cells, run nothing")
     return ap.parse_args(argv)
 
@@ -1143,6 +1145,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         changes["seeds"] = tuple(args.seeds)
     if args.cells:
         changes["cells"] = tuple(c for c in CELLS if c in args.cells)
+    if args.airl_timesteps:
+        changes["airl"] = {**profile.airl, "total_timesteps": args.airl_timesteps}
+    if args.regression_iterations:
+        changes["regression"] = {**profile.regression, "iterations": args.regression_iterations}
     if changes:
         profile = dataclasses.replace(profile, **changes)
     if args.jobs < 1:
