@@ -13,7 +13,7 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence, Union
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
 
 import gymnasium as gym
 import numpy as np
@@ -267,6 +267,60 @@ class LearnedReward(nn.Module):
             )
 
 
+class _SingleThreadedBlas:
+    """Run numpy's OpenBLAS on one thread for the duration of a small product.
+
+    A wrapper's batch (a few envs × 256 units) is far too small to split across
+    threads, and when the other cores are busy (the RL update, other envs) OpenBLAS's
+    threads wait on each other: measured here with one core busy, 8 × 2×256 rewards
+    took 242 µs with 2 BLAS threads and 83 µs with 1. The previous thread count is
+    restored on exit, so nothing outlasts the call. A BLAS other than OpenBLAS (or
+    none found) is left alone.
+    """
+
+    def __init__(self) -> None:
+        self._ready = False
+        self._get = self._set = None
+
+    def _find(self) -> None:
+        self._ready = True
+        try:
+            import ctypes
+
+            from threadpoolctl import threadpool_info
+        except ImportError:
+            return
+        for lib in threadpool_info():
+            if lib.get("internal_api") != "openblas" or "numpy" not in str(lib.get("filepath", "")):
+                continue
+            try:
+                dll = ctypes.CDLL(lib["filepath"])
+            except OSError:
+                return
+            for prefix in ("openblas", "scipy_openblas"):
+                for suffix in ("", "64_"):
+                    get = getattr(dll, f"{prefix}_get_num_threads{suffix}", None)
+                    set_ = getattr(dll, f"{prefix}_set_num_threads{suffix}", None)
+                    if get is not None and set_ is not None:
+                        self._get, self._set = get, set_
+                        return
+
+    def __enter__(self) -> None:
+        if not self._ready:
+            self._find()
+        if self._set is not None:
+            self._old = self._get()
+            if self._old != 1:
+                self._set(1)
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._set is not None and self._old != 1:
+            self._set(self._old)
+
+
+_single_threaded_blas = _SingleThreadedBlas()
+
+
 class NumpyRewardPredictor:
     """A numpy copy of a :class:`LearnedReward`'s weights for per-step use.
 
@@ -358,6 +412,12 @@ class NumpyRewardPredictor:
         x = np.asarray(x, dtype=np.float32)
         if len(x) == 1:
             return np.array([self._one(x[0])])
+        if len(x) > 256:  # large batches (offline scoring) may use every BLAS thread
+            return self._batch(x)
+        with _single_threaded_blas:
+            return self._batch(x)
+
+    def _batch(self, x: np.ndarray) -> np.ndarray:
         h = x @ self.w0
         h += self.b0
         np.maximum(h, 0.0, out=h)
