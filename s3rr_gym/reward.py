@@ -432,6 +432,10 @@ class NumpyRewardPredictor:
             h = nxt
         return (h @ self.w_last).astype(np.float64) + self.b_last
 
+    def single(self, x: np.ndarray) -> float:
+        """The reward of one raw input row (1-d, any float dtype), as a float."""
+        return self._one(x)
+
     def _one(self, x: np.ndarray) -> float:
         xa = self._x1
         xa[:-1] = x

@@ -94,17 +94,17 @@ class LearnedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise ResetNeeded("LearnedRewardWrapper.step() called before reset()")
         obs, true_reward, terminated, truncated, info = self.env.step(action)
         if self.reward.use_actions:
-            x = self._predict.inputs(self._last_obs, action, obs)
+            r = float(self._predict(self._predict.inputs(self._last_obs, action, obs))[0])
         else:
-            x = np.asarray(obs, dtype=np.float32).reshape(1, self._obs_dim)
+            # the hot path: one observation straight into the batch-1 kernel
+            r = self._predict.single(np.ravel(obs))
         self._last_obs = obs
-        r = self._predict(x)
         if self.normalize:
             if self.update_stats:
-                self.stats.update(r)
-            r = self.stats.scale(r)
+                self.stats.update(np.array([r]))
+            r = float(self.stats.scale(r))
         info["original_reward"] = true_reward
-        return obs, float(r[0]), terminated, truncated, info
+        return obs, r, terminated, truncated, info
 
 
 class LearnedRewardVecWrapper(VecEnvWrapper):
