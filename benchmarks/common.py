@@ -18,9 +18,11 @@ import platform
 import subprocess
 import time
 from pathlib import Path
-from typing import Any, Dict, Mapping, Optional
+from typing import Any, Dict, Optional
 
 import numpy as np
+
+from s3rr_gym.report import jsonable  # noqa: E402,F401  (re-exported for the benchmark scripts)
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
@@ -145,21 +147,6 @@ def machine_info() -> Dict[str, Any]:
         "processor": platform.processor(), "python": platform.python_version(), "packages": versions,
         "git_commit": commit, "git_dirty": dirty,
     }
-
-
-def jsonable(x: Any) -> Any:
-    """Plain JSON types (numpy scalars/arrays, tuples, non-finite floats → None)."""
-    if isinstance(x, Mapping):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        return float(x) if np.isfinite(x) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
 
 
 def write_atomic(path: Path, text: str) -> None:

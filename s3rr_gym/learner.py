@@ -24,6 +24,7 @@ from s3rr_gym.executors import make_executor
 from s3rr_gym.logs import get_logger, open_metrics
 from s3rr_gym.progress import Progress as _Progress
 from s3rr_gym.regression import regress
+from s3rr_gym.report import jsonable
 from s3rr_gym.reward import LearnedReward
 
 
@@ -58,7 +59,7 @@ class S3RRResult:
         folder.mkdir(parents=True, exist_ok=True)
         self.reward_net.save(folder / "reward")
         (folder / "curve.json").write_text(json.dumps(self.curve.to_dict(), indent=2))
-        (folder / "diagnostics.json").write_text(json.dumps(_jsonable(self.diagnostics), indent=2))
+        (folder / "diagnostics.json").write_text(json.dumps(jsonable(self.diagnostics), indent=2))
         arrays: Dict[str, np.ndarray] = {
             "eta": np.array([d.eta for d in self.dataset]),
             "reference_return": np.array([d.reference_return for d in self.dataset]),
@@ -75,18 +76,6 @@ class S3RRResult:
 
             write_report(self, folder)
         return folder
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, Mapping):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    return x
 
 
 log = get_logger("learner")

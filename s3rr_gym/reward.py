@@ -11,7 +11,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
 
@@ -23,6 +22,7 @@ from safetensors.numpy import load as st_load_bytes
 from safetensors.numpy import save as st_save_bytes
 from torch import nn
 
+from s3rr_gym._io import atomic_write as _atomic_write
 from s3rr_gym.data import check_box_space
 from s3rr_gym.errors import ArtifactError, SpaceMismatchError
 
@@ -483,17 +483,3 @@ def _check_tensor_shapes(tensors: Mapping[str, np.ndarray], manifest: Mapping[st
             f"{wpath} holds tensors that do not match the manifest's architecture "
             f"(missing {missing}, unexpected {extra}, wrong shape {wrong})"
         )
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
