@@ -13,6 +13,7 @@ from s3rr_gym.errors import (
     ArtifactError,
     CheckpointMismatchError,
     ConfigError,
+    EvaluationError,
     InvalidDemonstrationsError,
     MissingDependencyError,
     ParallelExecutionError,
@@ -21,6 +22,7 @@ from s3rr_gym.errors import (
     SpaceMismatchError,
     UnknownDegraderError,
     UnknownEnvironmentError,
+    UnsupportedRewardError,
     UnsupportedSpaceError,
 )
 from s3rr_gym.evaluation import Correlation, reward_correlation
@@ -35,5 +37,5 @@ __all__ = [
     "RegressionConfig", "RolloutConfig", "S3RRError", "S3RRResult", "S3RRRewardLearner",
     "SpaceMismatchError", "UnknownDegraderError", "UnknownEnvironmentError",
     "UnsupportedSpaceError", "as_trajectories", "reward_correlation", "__version__",
-    "CheckpointMismatchError", "MissingDependencyError", "ParallelExecutionError", "SerializationError",
+    "CheckpointMismatchError", "EvaluationError", "UnsupportedRewardError", "MissingDependencyError", "ParallelExecutionError", "SerializationError",
 ]
