@@ -4,13 +4,12 @@ end-to-end fits with a tiny budget on Pendulum-v1."""
 
 from __future__ import annotations
 
-from typing import List, Sequence
+from typing import List
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from imitation.data.types import TrajectoryWithRew
+from demo_helpers import make_demos
 from torch import nn
 
 from s3rr_gym import (
@@ -35,29 +34,6 @@ from s3rr_gym.degraders import (
 from s3rr_gym.degraders.weight_sparsity import L1Adam, actor_sparsity, actor_weights
 
 ENV = "Pendulum-v1"
-
-
-def make_demos(lengths: Sequence[int], seed: int = 0) -> List[TrajectoryWithRew]:
-    """Random-action Pendulum episodes of the given lengths (distinct lengths let a test
-    tell from a transition count which demos an AIRL run saw)."""
-    env = gym.make(ENV)
-    env.action_space.seed(seed)
-    out = []
-    for i, n in enumerate(lengths):
-        obs = [env.reset(seed=seed + i)[0]]
-        acts, rews = [], []
-        for _ in range(n):
-            a = env.action_space.sample()
-            o, r, *_ = env.step(a)
-            obs.append(o)
-            acts.append(a)
-            rews.append(r)
-        out.append(TrajectoryWithRew(
-            obs=np.asarray(obs, np.float32), acts=np.asarray(acts, np.float32), infos=None,
-            terminal=False, rews=np.asarray(rews, np.float32),
-        ))
-    env.close()
-    return out
 
 
 def tiny_airl(**changes) -> AIRLConfig:

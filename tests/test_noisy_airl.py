@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch as th
 import torch.nn.functional as F
-from imitation.data.types import TrajectoryWithRew
+from demo_helpers import make_demos
 from imitation.util.util import make_vec_env
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -97,19 +97,7 @@ def test_one_epsilon_per_env_is_required():
 
 
 def _demos(n: int, length: int):
-    env = gym.make("Pendulum-v1")
-    env.action_space.seed(0)
-    out = []
-    for i in range(n):
-        obs = [env.reset(seed=i)[0]]
-        acts = []
-        for _ in range(length):
-            a = env.action_space.sample()
-            obs.append(env.step(a)[0])
-            acts.append(a)
-        out.append(TrajectoryWithRew(obs=np.array(obs, np.float32), acts=np.array(acts, np.float32),
-                                     infos=None, terminal=False, rews=np.zeros(length, np.float32)))
-    return out
+    return make_demos([length] * n)
 
 
 def test_discriminator_step_weights_the_generator_term():

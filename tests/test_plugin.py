@@ -3,10 +3,9 @@
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 import pytest
-from imitation.data.types import TrajectoryWithRew
+from demo_helpers import make_demos
 
 import s3rr_gym.degraders as degraders
 from s3rr_gym import AIRLConfig, PPOConfig, RegressionConfig, RolloutConfig, S3RRRewardLearner
@@ -18,21 +17,7 @@ plugin = pytest.importorskip(
 
 
 def _demos(n: int, length: int):
-    env = gym.make("Pendulum-v1")
-    env.action_space.seed(0)
-    out = []
-    for i in range(n):
-        obs = [env.reset(seed=i)[0]]
-        acts, rews = [], []
-        for _ in range(length):
-            a = env.action_space.sample()
-            o, r, *_ = env.step(a)
-            obs.append(o)
-            acts.append(a)
-            rews.append(r)
-        out.append(TrajectoryWithRew(obs=np.array(obs, np.float32), acts=np.array(acts, np.float32),
-                                     infos=None, terminal=False, rews=np.array(rews, np.float32)))
-    return out
+    return make_demos([length] * n)
 
 
 def test_the_plugin_is_registered_through_its_entry_point():
