@@ -64,6 +64,7 @@ sys.path.insert(0, str(ROOT))
 from benchmarks.common import RLZOO_HALFCHEETAH_POLICY, RLZOO_HALFCHEETAH_PPO  # noqa: E402
 from benchmarks.common import machine_info as _common_machine_info  # noqa: E402
 from benchmarks.common import write_atomic as _write_atomic  # noqa: E402
+from s3rr_gym.report import jsonable  # noqa: E402
 
 # --------------------------------------------------------------------------------------
 # The paper's numbers (S3RR, Tables 1 and 2; v3 envs, mean ± std over 5 trials).
@@ -246,21 +247,6 @@ def _key(obj: Any) -> str:
     return hashlib.sha1(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
 
-def _clean(x: Any) -> Any:
-    """JSON-ready: NaN/inf → None, numpy → Python."""
-    if isinstance(x, Mapping):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 def env_kwargs_for(env_id: str, profile: Profile, extra: Optional[Mapping[str, Any]] = None) -> Dict[str, Any]:
     # The episode cap (profile.episode_steps) is not an env kwarg: imitation's
     # make_vec_env passes max_episode_steps itself, so gym.make would get it twice.
@@ -292,7 +278,7 @@ def save_trajectories(path: Path, trajs: Sequence[Any], labels: Sequence[str], m
     tmp = path.with_name(f".{path.stem}.tmp.npz")
     np.savez_compressed(tmp, **arrays)
     os.replace(tmp, path)
-    _write_atomic(path.with_suffix(".json"), json.dumps(_clean(meta), indent=2))
+    _write_atomic(path.with_suffix(".json"), json.dumps(jsonable(meta), indent=2))
 
 
 def load_trajectories(path: Path) -> Tuple[List[Any], List[str]]:
@@ -767,8 +753,8 @@ class Protocol:
 
     def save(self) -> None:
         self.results["wall_s"] = time.time() - self.started
-        _write_atomic(self.out / "results.json", json.dumps(_clean(self.results), indent=2))
-        _write_atomic(self.out / "results.md", render_markdown(_clean(self.results)))
+        _write_atomic(self.out / "results.json", json.dumps(jsonable(self.results), indent=2))
+        _write_atomic(self.out / "results.md", render_markdown(jsonable(self.results)))
 
     # -- the schedule -----------------------------------------------------------------
     def run(self) -> int:
