@@ -182,7 +182,28 @@ class RegressionConfig:
     normalize_inputs: bool = True
     """Standardise inputs with the dataset's mean and std (stored with the reward)."""
     loss: str = "regression"
-    """``"regression"`` (SSRR) or ``"ranking"`` (D-REX/T-REX Bradley-Terry pairs)."""
+    """``"regression"`` (SSRR: snippet sums regressed on σ(η)), ``"ranking"``
+    (D-REX/T-REX Bradley-Terry pairs) or ``"both"`` (regression + ``ranking_weight``
+    × ranking)."""
+    ranking_weight: float = 1.0
+    """Weight of the ranking term when ``loss="both"``."""
+    formulation: str = "gather"
+    """How a step computes its snippet sums: ``"gather"`` (SSRR: every snippet's
+    states through the net, a fixed pool of ``n_snippets``) or ``"prefix"`` (a few
+    whole trajectories through the net once, the snippets read off their prefix sums;
+    fresh snippets every step). Same loss and gradient for the same snippets."""
+    trajectories_per_batch: int = 2
+    """``formulation="prefix"``: trajectories evaluated per step (the ranking loss
+    uses ``trajectories_per_batch // 2`` pairs of them); the step's ``batch_size``
+    snippets are drawn on them."""
+    use_demos: bool = False
+    """Add the demos (passed to ``regress(demos=...)``) as an extra level above every
+    degraded one."""
+    demo_margin: float = 0.0
+    """The demos' σ: max σ(levels) + demo_margin × (max − min σ(levels))."""
+    flush_denormal: bool = True
+    """Flush subnormal floats to zero during the regression (``torch.set_flush_denormal``;
+    the caller's setting is restored)."""
     snippet_min_length: int = 50
     """Shortest snippet (inclusive)."""
     snippet_max_length: int = 500
@@ -227,8 +248,16 @@ class RegressionConfig:
                 f"snippet_max_length ({self.snippet_max_length}) must exceed "
                 f"snippet_min_length ({self.snippet_min_length})"
             )
-        if self.loss not in ("regression", "ranking"):
-            raise ConfigError(f"loss must be 'regression' or 'ranking', got {self.loss!r}")
+        if self.loss not in ("regression", "ranking", "both"):
+            raise ConfigError(f"loss must be 'regression', 'ranking' or 'both', got {self.loss!r}")
+        if self.formulation not in ("gather", "prefix"):
+            raise ConfigError(f"formulation must be 'gather' or 'prefix', got {self.formulation!r}")
+        _int_positive("trajectories_per_batch", self.trajectories_per_batch)
+        _positive("ranking_weight", self.ranking_weight)
+        _positive("demo_margin", self.demo_margin, allow_zero=True)
+        for name in ("use_demos", "flush_denormal"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name} must be True or False, got {getattr(self, name)!r}")
         if not 0.0 <= self.validation_fraction < 1.0:
             raise ConfigError(
                 f"validation_fraction must be in [0, 1), got {self.validation_fraction!r}"

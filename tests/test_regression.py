@@ -273,3 +273,158 @@ def test_snippets_follow_the_ssrr_recipe():
     # target = sigma(eta) * L / T * 10 with sigma(0) = 1, sigma(1) = 0 (normalised)
     np.testing.assert_allclose(s["target"], curve(etas) * s["length"] / T * 10.0)
     np.testing.assert_allclose(s["target"][etas == 0.0], s["length"][etas == 0.0] / T * 10.0, rtol=1e-6)
+
+
+# -- the prefix-sum formulation, the combined loss, the demos, subnormal floats -------
+
+from s3rr_gym.regression import (  # noqa: E402
+    _batch_loss,
+    _demo_setup,
+    _ranking_pairs,
+    denormals_flushed,
+    flush_denormals,
+)
+
+
+def _same_snippets_batch(flat, curve, cfg, rng):
+    return {
+        "reg": draw_snippets(flat, curve, cfg, rng, horizon=T, n=64),
+        "rank": _ranking_pairs(flat, cfg, rng, n=64),
+    }
+
+
+@pytest.mark.parametrize("loss", ["regression", "ranking", "both"])
+def test_prefix_and_gather_give_the_same_loss_and_gradients(state_data, loss):
+    ds, curve, _ = state_data
+    cfg = _config(loss=loss, ranking_weight=0.7)
+    reward = _new_reward(cfg)
+    flat = _flatten(reward, ds)
+    _demo_setup(flat, curve, cfg)
+    z = ((flat.x - flat.x.mean(0)) / flat.x.std(0)).contiguous()
+    batch = _same_snippets_batch(flat, curve, cfg, np.random.default_rng(3))
+    batch = {k: v for k, v in batch.items() if (k == "reg") != (loss == "ranking") or loss == "both"}
+    net = reward.members[0]
+    out = {}
+    for prefix in (False, True):
+        net.zero_grad(set_to_none=True)
+        value, rows = _batch_loss(net, z, flat, batch, cfg, prefix=prefix)
+        value.backward()
+        out[prefix] = (value.item(), [p.grad.clone() for p in net.parameters()], rows)
+    assert out[True][0] == pytest.approx(out[False][0], rel=1e-5)
+    for g_prefix, g_gather in zip(out[True][1], out[False][1]):
+        th.testing.assert_close(g_prefix, g_gather, rtol=1e-4, atol=1e-6)
+    # each state of a trajectory the batch touches goes through the net once
+    used = np.unique(np.concatenate([v[k] for v in batch.values() for k in ("traj", "a", "b") if k in v]))
+    assert out[True][2] == flat.lengths[used].sum()
+    assert out[False][2] == sum(int(v[k].sum()) for v in batch.values() for k in ("length", "la", "lb") if k in v)
+
+
+@pytest.mark.parametrize("loss", ["regression", "ranking", "both"])
+def test_prefix_formulation_learns_the_reward(state_data, loss):
+    ds, curve, held = state_data
+    reward, res = _fit(ds, curve, _config(formulation="prefix", loss=loss, trajectories_per_batch=4))
+    learned, true = _returns(reward, held)
+    assert stats.pearsonr(learned, true)[0] > 0.95
+    assert stats.spearmanr(learned, true)[0] > 0.95
+    for m in res.members:
+        assert m["train_loss_last"] < m["train_loss_first"]
+        assert m["rows_per_iteration"] <= 4 * T  # whole trajectories, not 64 snippets
+        assert np.isfinite(m["val_loss"])
+
+
+def test_combined_loss_is_the_weighted_sum(state_data):
+    ds, curve, _ = state_data
+    reward = _new_reward(_config())
+    flat = _flatten(reward, ds)
+    batch = _same_snippets_batch(flat, curve, _config(), np.random.default_rng(4))
+    z = flat.x
+    net = reward.members[0]
+    with th.no_grad():
+        reg = float(_batch_loss(net, z, flat, {"reg": batch["reg"]}, _config(), prefix=True)[0])
+        rank = float(_batch_loss(net, z, flat, {"rank": batch["rank"]}, _config(loss="ranking"), prefix=True)[0])
+        both = float(_batch_loss(net, z, flat, batch, _config(loss="both", ranking_weight=2.5), prefix=True)[0])
+    assert both == pytest.approx(reg + 2.5 * rank, rel=1e-6)
+
+
+def _far_demo(rng, n=5):
+    # "demos" whose states sit in a corner of their own, far from the origin: by the
+    # truth they are bad, so a reward learned from the degradation data alone ranks
+    # them below the eta = 0 level
+    out = []
+    for _ in range(n):
+        s = (np.array([3.0, 0.0, 0.0]) + rng.normal(0.0, 0.1, (T + 1, 3))).astype(np.float32)
+        a = rng.uniform(-1.0, 1.0, (T, 1)).astype(np.float32)
+        out.append(TrajectoryWithRew(obs=s, acts=a, infos=None, terminal=False,
+                                     rews=(-np.linalg.norm(s[1:], axis=1)).astype(np.float32)))
+    return out
+
+
+def test_demos_join_as_the_top_level(state_data):
+    ds, curve, _ = state_data
+    demos = _far_demo(np.random.default_rng(11))
+    cfg = _config(formulation="prefix", use_demos=True, demo_margin=0.2, iterations=400)
+    best = [d.trajectory for d in ds.at(0.0)]
+
+    without, res0 = _fit(ds, curve, cfg.__class__(**{**cfg.__dict__, "use_demos": False}))
+    with_demos = _new_reward(cfg)
+    res1 = regress(with_demos, ds, curve, cfg, seed=0, demos=demos)
+    assert res0.members[0]["n_demos"] == 0 and res1.members[0]["n_demos"] == 5
+    sig = np.asarray(curve(np.array(ds.levels)))
+    assert res1.members[0]["demo_sigma"] == pytest.approx(sig.max() + 0.2 * (sig.max() - sig.min()))
+    assert res1.members[0]["demo_eta"] < min(ds.levels)
+
+    def mean_return(reward, trajs):
+        return np.mean([reward.trajectory_return(t) for t in trajs])
+
+    assert mean_return(without, demos) < mean_return(without, best)
+    assert mean_return(with_demos, demos) > mean_return(with_demos, best)
+    # the demos' states enter the input standardisation too
+    assert not th.allclose(with_demos.input_mean, without.input_mean)
+    # use_demos=False ignores demos passed in
+    ignored = _new_reward(cfg)
+    regress(ignored, ds, curve, cfg.__class__(**{**cfg.__dict__, "use_demos": False}), seed=0, demos=demos)
+    assert all(th.equal(v, without.state_dict()[k]) for k, v in ignored.state_dict().items())
+
+
+@pytest.mark.parametrize("formulation", ["gather", "prefix"])
+def test_demos_with_ranking_rank_above_every_level(state_data, formulation):
+    ds, curve, _ = state_data
+    demos = _far_demo(np.random.default_rng(12))
+    cfg = _config(formulation=formulation, loss="ranking", use_demos=True, iterations=200, n_snippets=600)
+    reward = _new_reward(cfg)
+    regress(reward, ds, curve, cfg, seed=0, demos=demos)
+    top = np.mean([reward.trajectory_return(d.trajectory) for d in ds.at(0.0)])
+    assert np.mean([reward.trajectory_return(t) for t in demos]) > top
+
+
+def test_flush_denormal_is_scoped_to_the_regression(state_data):
+    ds, curve, cfg = _small(state_data)
+    seen = []
+    for caller in (False, True):
+        th.set_flush_denormal(caller)
+        try:
+            if not th.set_flush_denormal(caller) and caller:
+                pytest.skip("this CPU cannot flush subnormal floats")
+            assert denormals_flushed() is caller
+            regress(_new_reward(cfg), ds, curve, cfg, seed=0, progress=lambda *a: seen.append(denormals_flushed()))
+            assert denormals_flushed() is caller  # the caller's setting is back
+            with flush_denormals(False):
+                assert denormals_flushed() is caller
+        finally:
+            th.set_flush_denormal(False)
+    assert seen and all(seen)  # flushed during the regression, whatever the caller had
+    assert (th.tensor([1e-30]) * th.tensor([1e-10]))[0] > 0  # and back to IEEE here
+
+
+@pytest.mark.parametrize("field, value, match", [
+    ("loss", "mse", "'regression', 'ranking' or 'both'"),
+    ("formulation", "cumsum", "'gather' or 'prefix'"),
+    ("trajectories_per_batch", 0, "trajectories_per_batch"),
+    ("ranking_weight", -1.0, "ranking_weight"),
+    ("demo_margin", -0.1, "demo_margin"),
+    ("use_demos", "yes", "use_demos"),
+    ("flush_denormal", 1, "flush_denormal"),
+])
+def test_new_settings_are_validated(field, value, match):
+    with pytest.raises(ConfigError, match=match):
+        RegressionConfig(**{field: value})
