@@ -202,8 +202,10 @@ class RegressionConfig:
     demo_margin: float = 0.0
     """The demos' σ: max σ(levels) + demo_margin × (max − min σ(levels))."""
     flush_denormal: bool = True
-    """Flush subnormal floats to zero during the regression (``torch.set_flush_denormal``;
-    the caller's setting is restored)."""
+    """Keep subnormal floats out of phase 3 (they made it ~2x slower as it trained):
+    weights and Adam moments below 1e-20 in magnitude (dead units' weights, decayed by
+    the L2 term) are zeroed after each step, and ``torch.set_flush_denormal`` is on
+    during the regression (the caller's setting is restored)."""
     snippet_min_length: int = 50
     """Shortest snippet (inclusive)."""
     snippet_max_length: int = 500

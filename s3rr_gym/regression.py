@@ -391,6 +391,26 @@ class flush_denormals:
             th.set_flush_denormal(False)
 
 
+#: Magnitude below which a weight or an Adam moment is set to zero after each step.
+#: Units that are dead for the whole dataset get no gradient from the loss, only the
+#: L2 term's 2·l2·W; Adam divides it by a second moment that still remembers earlier,
+#: larger gradients, so their weights decay exponentially -- through the tiny normal
+#: floats (whose products with activations and gradients are subnormal) into the
+#: subnormal range itself. A float32 product involving a subnormal is ~100x slower on
+#: x86, and ``torch.set_flush_denormal`` only reaches the calling thread, not torch's
+#: intra-op workers. Below 1e-20 a weight is far under float32's resolution of any
+#: sum it enters (live weights are > 1e-6), so zeroing it changes no output.
+TINY = 1e-20
+
+
+def _zero_tiny_(net: nn.Module, opt: th.optim.Optimizer) -> None:
+    with th.no_grad():
+        for p in net.parameters():
+            tensors = [p] + [v for v in opt.state.get(p, {}).values() if th.is_tensor(v) and v.shape == p.shape]
+            for t in tensors:
+                t.masked_fill_(t.abs() < TINY, 0.0)
+
+
 # -- the regression -------------------------------------------------------------------
 
 
@@ -486,6 +506,8 @@ def _regress(reward, dataset, curve, config, seed, progress, demos, started) -> 
             opt.zero_grad(set_to_none=True)
             total.backward()
             opt.step()
+            if config.flush_denormal:
+                _zero_tiny_(net, opt)
             losses.append(loss.item())
             if metrics is not None and ((it + 1) % 50 == 0 or it + 1 == config.iterations):
                 metrics.scalar(f"regression/member_{mi}/train_loss", float(np.mean(losses[-50:])), it + 1)

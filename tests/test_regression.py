@@ -428,3 +428,44 @@ def test_flush_denormal_is_scoped_to_the_regression(state_data):
 def test_new_settings_are_validated(field, value, match):
     with pytest.raises(ConfigError, match=match):
         RegressionConfig(**{field: value})
+
+
+def test_tiny_weights_and_moments_are_zeroed_and_nothing_else():
+    from s3rr_gym.regression import TINY, _zero_tiny_
+
+    net = th.nn.Sequential(th.nn.Linear(3, 4), th.nn.ReLU(), th.nn.Linear(4, 1))
+    opt = th.optim.Adam(net.parameters(), lr=1e-3)
+    net(th.ones(2, 3)).sum().backward()
+    opt.step()
+    w = net[0].weight
+    with th.no_grad():
+        w[0, 0], w[0, 1], w[0, 2] = 1e-39, -1e-25, 1e-19  # subnormal, tiny, kept
+        opt.state[w]["exp_avg"][1, 0] = 1e-40
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    _zero_tiny_(net, opt)
+    assert w[0, 0] == 0 and w[0, 1] == 0 and float(w[0, 2].detach()) == pytest.approx(1e-19)
+    assert opt.state[w]["exp_avg"][1, 0] == 0
+    after = net.state_dict()
+    for k, v in before.items():
+        keep = v.abs() >= TINY
+        assert th.equal(after[k][keep], v[keep])
+    assert opt.state[w]["step"] > 0  # Adam's step count is left alone
+
+
+def test_dead_units_weights_decay_into_subnormals_unless_flushed(state_data):
+    # the cause of phase 3's slowdown, in miniature: a wide net with many units dead for
+    # the whole dataset; L2 + Adam decays their weights exponentially
+    ds, curve, _ = state_data
+    cfg = _config(hidden_sizes=(64, 64), ensemble_size=1, iterations=800, learning_rate=1e-3, l2=0.1,
+                  init_std=0.001, n_snippets=200, formulation="prefix", trajectories_per_batch=1)
+    tiny = {}
+    rewards = {}
+    for flush in (False, True):
+        reward, _ = _fit(ds, curve, RegressionConfig(**{**cfg.__dict__, "flush_denormal": flush}))
+        tiny[flush] = sum(int(((p != 0) & (p.abs() < 1e-20)).sum()) for p in reward.parameters())
+        rewards[flush] = reward
+    assert tiny[False] > 0 and tiny[True] == 0
+    # and flushing them changes no reward
+    t = ds[0].trajectory
+    np.testing.assert_allclose(rewards[True].predict(t.obs[:-1], t.acts, t.obs[1:]),
+                               rewards[False].predict(t.obs[:-1], t.acts, t.obs[1:]), rtol=1e-5, atol=1e-7)
