@@ -268,20 +268,22 @@ def predictor_check(reward: LearnedReward, x: np.ndarray) -> Dict[str, Any]:
     """The wrappers' numpy predictor on the trained weights: subnormal entries in its
     arrays and activations, and its batch / single-row time as built and with tiny
     entries zeroed (numpy has no flush-to-zero mode)."""
+    import s3rr_gym.reward as reward_module
     from s3rr_gym.reward import NumpyRewardPredictor
 
     x = np.ascontiguousarray(x[:4096], dtype=np.float32)
     out: Dict[str, Any] = {}
+    tiny = reward_module._TINY
     for label, flush in (("as_trained", False), ("tiny_zeroed", True)):
-        pred = NumpyRewardPredictor(reward)
+        reward_module._TINY = tiny if flush else 0.0  # 0: the predictor keeps every weight as trained
+        try:
+            pred = NumpyRewardPredictor(reward)
+        finally:
+            reward_module._TINY = tiny
         arrays = {"w0": pred.w0, "b0": pred.b0, "w_last": pred.w_last}
         for i, layer in enumerate(pred.middle):
             for m, (w, b) in enumerate(layer):
                 arrays[f"middle{i}.{m}.w"], arrays[f"middle{i}.{m}.b"] = w, b
-        if flush:
-            for a in arrays.values():
-                a[np.abs(a) < 1e-20] = 0.0
-            pred._build_single(pred.n_members)
         sub = {k: int(((a != 0) & (np.abs(a) < np.finfo(np.float32).tiny)).sum()) for k, a in arrays.items()}
         h = np.maximum(x @ pred.w0 + pred.b0, 0)
         sub_h = int(((h != 0) & (np.abs(h) < np.finfo(np.float32).tiny)).sum())

@@ -321,6 +321,10 @@ class _SingleThreadedBlas:
 _single_threaded_blas = _SingleThreadedBlas()
 
 
+#: Weights below this magnitude are zeroed in the numpy predictor (see regression.TINY).
+_TINY = 1e-20
+
+
 class NumpyRewardPredictor:
     """A numpy copy of a :class:`LearnedReward`'s weights for per-step use.
 
@@ -363,6 +367,10 @@ class NumpyRewardPredictor:
         # last layer: mean_m (h_m . v_m + c_m) = h_flat . (v_flat / M) + mean(c)
         self.w_last = (np.concatenate([w(ls[-1])[:, 0] for ls in layers]) / m_count).astype(np.float32)
         self.b_last = float(np.mean([b(ls[-1])[0] for ls in layers]))
+        # numpy has no flush-to-zero mode: a subnormal weight (a reward regressed before
+        # phase 3 zeroed them) makes every product it enters ~100x slower on x86
+        for a in [self.w0, self.b0, self.w_last] + [t for layer in self.middle for pair in layer for t in pair]:
+            a[np.abs(a) < _TINY] = 0.0
         self._build_single(m_count)
 
     def _build_single(self, m_count: int) -> None:

@@ -469,3 +469,20 @@ def test_dead_units_weights_decay_into_subnormals_unless_flushed(state_data):
     t = ds[0].trajectory
     np.testing.assert_allclose(rewards[True].predict(t.obs[:-1], t.acts, t.obs[1:]),
                                rewards[False].predict(t.obs[:-1], t.acts, t.obs[1:]), rtol=1e-5, atol=1e-7)
+
+
+def test_numpy_predictor_zeroes_subnormal_weights():
+    from s3rr_gym.reward import NumpyRewardPredictor
+
+    reward = LearnedReward(OBS, ACT, hidden_sizes=(8, 8), ensemble_size=2)
+    with th.no_grad():
+        for net in reward.members:
+            net[2].weight[:3] = 1e-39  # as an unflushed regression leaves dead units' weights
+    pred = NumpyRewardPredictor(reward)
+    for layer in pred.middle:
+        for w, _ in layer:
+            assert not np.any((w != 0) & (np.abs(w) < np.finfo(np.float32).tiny))
+    x = np.random.default_rng(0).normal(size=(5, 3)).astype(np.float32)
+    with th.no_grad():
+        np.testing.assert_allclose(pred(x), reward(th.from_numpy(x)).numpy(), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(pred.single(x[0]), float(reward(th.from_numpy(x[:1]))[0]), rtol=1e-5, atol=1e-6)
