@@ -125,7 +125,7 @@ class Bench:
 
     def run(self, name: str, seed: int, *, demos: bool = False, **overrides: Any) -> Dict[str, Any]:
         key = f"{name}/seed{seed}"
-        if key in self.results["runs"]:
+        if key in self.results["runs"] and "heldout" in self.results["runs"][key]:
             return self.results["runs"][key]
         cfg = RegressionConfig(**{"ensemble_size": 1, "torch_threads": 1, **overrides})
         reward = LearnedReward(self.obs_space, self.act_space, hidden_sizes=cfg.hidden_sizes,
@@ -136,9 +136,15 @@ class Bench:
         def progress(label: str, done: int, total: int) -> None:
             stamps.append(time.perf_counter())
             cpu_stamps.append(time.process_time())
+            if done % 250 == 0:  # partial record: a killed run still leaves its rate so far
+                self.results["runs"][key + "/partial"] = {
+                    "iterations_done": done, "wall_s": stamps[-1] - t_start, "cpu_s": cpu_stamps[-1] - cpu0,
+                    "wall_stamps": [t - t_start for t in stamps], "cpu_stamps": [c - cpu0 for c in cpu_stamps],
+                }
+                self.save()
 
         th.set_flush_denormal(False)  # every run starts from IEEE behaviour (the default)
-        cpu0 = time.process_time()
+        cpu0, t_start = time.process_time(), time.perf_counter()
         res = regress(reward, self.data["dataset"], self.data["curve"], cfg, seed=seed, progress=progress,
                       demos=self.data["demos"] if demos else None)
         m = res.members[0]
@@ -168,6 +174,7 @@ class Bench:
             rec["predictor"] = predictor_check(reward, x)
             reward.save(self.out.parent / "regression_runs" / key.replace("/", "_"))  # gitignored
         self.results["runs"][key] = rec
+        self.results["runs"].pop(key + "/partial", None)
         self.save()
         h = rec["heldout"]
         print(f"{key}: {res.wall_s:.1f} s wall, {cpu_s:.1f} s CPU, {rec['gflops_per_cpu_s']:.1f} GFLOP/CPU-s "
@@ -308,6 +315,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--iterations", type=int, default=3000, help="iterations of every run (SSRR: 3000)")
     ap.add_argument("--census-iterations", type=int, default=1500)
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--formulation", default="prefix", help="formulation of the demos and loss stages")
+    ap.add_argument("--k", type=int, default=1, help="trajectories_per_batch of the demos and loss stages")
+    ap.add_argument("--margin", type=float, default=0.0, help="demo_margin of the loss stage's demo runs")
     a = ap.parse_args(argv)
     bench = Bench(a.out, load_data())
     its = a.iterations
@@ -329,6 +339,19 @@ def main(argv: Optional[List[str]] = None) -> int:
             for k in (1, 2, 4):
                 for seed in a.seeds:
                     bench.run(f"prefix_k{k}", seed, formulation="prefix", trajectories_per_batch=k, iterations=its)
+        elif stage == "demos":
+            f = dict(formulation=a.formulation, trajectories_per_batch=a.k, iterations=its)
+            for margin in (0.0, 0.5):
+                for seed in a.seeds:
+                    bench.run(f"{a.formulation}_k{a.k}_demos_margin{margin}", seed, demos=True, use_demos=True,
+                              demo_margin=margin, **f)
+        elif stage == "loss":
+            f = dict(formulation=a.formulation, trajectories_per_batch=a.k, iterations=its)
+            for loss in ("ranking", "both"):
+                for demos in (False, True):
+                    for seed in a.seeds:
+                        bench.run(f"{a.formulation}_k{a.k}_{loss}" + ("_demos" if demos else ""), seed, demos=demos,
+                                  use_demos=demos, demo_margin=a.margin, loss=loss, **f)
         elif stage == "noflush":
             # the same decay without the fix, on the cheap formulation: the rate over a long
             # run, and trained weights with subnormals for the numpy predictor's check
