@@ -7,10 +7,14 @@ paper) and, for AIRL, ``imitation``'s tuned seals-HalfCheetah settings.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Optional, Tuple
 
 from s3rr_gym.errors import ConfigError
+
+#: Values of ``CurveConfig.method``.
+CURVE_FIT_METHODS = ("sigmoid", "sigmoid_unconstrained", "isotonic")
 
 
 def _positive(name: str, value: Any, *, allow_zero: bool = False) -> None:
@@ -158,15 +162,43 @@ class RolloutConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class CurveConfig:
-    """Phase 2: the sigmoid fit of the degradation-performance curve."""
+    """Phase 2: the fit of the degradation-performance curve (see :mod:`s3rr_gym.curve`)."""
 
+    method: str = "sigmoid"
+    """``"sigmoid"``: the sigmoid constrained to be non-increasing in eta with its
+    inflection in [0, 1], replaced by a monotone (isotonic) curve when it does not fit;
+    ``"sigmoid_unconstrained"``: the [SSRR] paper's free least-squares fit;
+    ``"isotonic"``: always the isotonic (non-increasing) curve."""
     normalize: bool = True
     """Min-max normalise the per-level mean returns to [0, 1] before fitting ([SSRR])."""
     max_evaluations: int = 20_000
-    """Function-evaluation budget of ``scipy.optimize.curve_fit``."""
+    """Function-evaluation budget of each least-squares fit."""
+    min_r2: float = 0.5
+    """The constrained sigmoid is used only when its r2 (fitted units, at the levels)
+    reaches this; below it the isotonic curve is used."""
+    max_spearman: float = -0.5
+    """The level means count as monotone when Spearman rho(eta, mean) <= this (-1 = they
+    fall monotonically); otherwise the sigmoid is not used and the curve says so."""
+    max_steepness: float = 100.0
+    """Bound on the constrained sigmoid's steepness |k| (per unit of eta)."""
+    min_gap: float = 1e-6
+    """Smallest drop of the constrained sigmoid between neighbouring levels, as a share of
+    the means' range, for it to count as keeping their order; a (near-)step fit that gives
+    neighbouring levels the same target is replaced by the isotonic curve."""
 
     def __post_init__(self) -> None:
+        if self.method not in CURVE_FIT_METHODS:
+            raise ConfigError(
+                f"method must be one of {', '.join(repr(m) for m in CURVE_FIT_METHODS)}, got {self.method!r}"
+            )
         _int_positive("max_evaluations", self.max_evaluations)
+        _positive("max_steepness", self.max_steepness)
+        if not math.isfinite(self.max_steepness):
+            raise ConfigError(f"max_steepness must be finite, got {self.max_steepness!r}")
+        for name, lo in (("min_r2", -math.inf), ("max_spearman", -1.0), ("min_gap", 0.0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= 1.0:
+                raise ConfigError(f"{name} must be a number in [{lo:g}, 1], got {value!r}")
 
 
 @dataclass(frozen=True, kw_only=True)

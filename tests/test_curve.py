@@ -1,4 +1,8 @@
-"""Phase 2: the sigmoid fit of the degradation-performance curve."""
+"""Phase 2: the degradation-performance curve.
+
+The first half tests the [SSRR] paper's free sigmoid fit (``method="sigmoid_unconstrained"``,
+as it always was); the second half the default constrained fit, its monotone fallbacks
+and the reasons it records."""
 
 from __future__ import annotations
 
@@ -8,11 +12,15 @@ import numpy as np
 import pytest
 
 from s3rr_gym import ConfigError, CurveConfig, S3RRError
-from s3rr_gym.curve import SigmoidCurve, fit_sigmoid, sigmoid
+from s3rr_gym.curve import SigmoidCurve, fit_curve, fit_sigmoid, level_spearman, sigmoid
 
 ETA = np.linspace(0.0, 1.0, 21)
-RAW = CurveConfig(normalize=False)
-NORM = CurveConfig(normalize=True)
+# the paper's free fit (these tests' assertions predate the constrained default)
+RAW = CurveConfig(normalize=False, method="sigmoid_unconstrained")
+NORM = CurveConfig(normalize=True, method="sigmoid_unconstrained")
+# the default: constrained to be non-increasing with x0 in [0, 1], monotone fallback
+CON_RAW = CurveConfig(normalize=False)
+CON = CurveConfig()
 
 # (x0, y0, c, k): decreasing (k < 0, the usual shape) and increasing curves, inflection
 # inside [0, 1].
@@ -138,7 +146,7 @@ def test_inflection_on_the_border_is_not_degenerate():
     assert not curve.degenerate
 
 
-@pytest.mark.parametrize("config", [RAW, NORM], ids=["raw", "normalised"])
+@pytest.mark.parametrize("config", [RAW, NORM, CON_RAW, CON], ids=["raw", "normalised", "con-raw", "con"])
 def test_degenerate_constant_means(config):
     curve = fit_sigmoid(ETA, np.full(ETA.shape, -42.0), config)
     assert curve.degenerate and curve.fallback
@@ -148,11 +156,12 @@ def test_degenerate_constant_means(config):
     assert np.ptp(curve(np.linspace(0, 1, 7))) == 0.0
 
 
+@pytest.mark.parametrize("config", [NORM, CON], ids=["free", "constrained"])
 @pytest.mark.parametrize("n", [2, 3])
-def test_degenerate_too_few_levels_interpolates(n):
+def test_degenerate_too_few_levels_interpolates(n, config):
     levels = np.linspace(0.0, 1.0, n)
     means = np.array([300.0, 120.0, -50.0][:n])
-    curve = fit_sigmoid(levels, means, NORM)
+    curve = fit_sigmoid(levels, means, config)
     assert curve.degenerate and curve.fallback
     assert f"{n} levels" in curve.reason
     # linear interpolation of the points (a sigmoid has 4 parameters)
@@ -162,9 +171,10 @@ def test_degenerate_too_few_levels_interpolates(n):
     assert 0.0 <= float(curve(mid)) <= 1.0
 
 
-def test_four_levels_are_enough():
+@pytest.mark.parametrize("config", [RAW, CON_RAW], ids=["free", "constrained"])
+def test_four_levels_are_enough(config):
     levels = np.array([0.0, 0.3, 0.6, 1.0])
-    curve = fit_sigmoid(levels, sigmoid(levels, 0.5, 0.0, 1.0, -6.0), RAW)
+    curve = fit_sigmoid(levels, sigmoid(levels, 0.5, 0.0, 1.0, -6.0), config)
     assert not curve.fallback and not curve.degenerate
     assert curve.x0 == pytest.approx(0.5, abs=1e-3)
 
@@ -187,10 +197,197 @@ def test_bad_input_raises(levels, means, match):
     assert isinstance(info.value, S3RRError) and isinstance(info.value, ValueError)
 
 
-def test_dict_round_trip_and_frozen():
-    curve = fit_sigmoid(ETA, 50.0 * sigmoid(ETA, *PARAMS[0]), NORM)
+@pytest.mark.parametrize("config", [NORM, CON], ids=["free", "constrained"])
+def test_dict_round_trip_and_frozen(config):
+    curve = fit_sigmoid(ETA, 50.0 * sigmoid(ETA, *PARAMS[0]), config)
     again = SigmoidCurve.from_dict(curve.to_dict())
     assert again == curve
     np.testing.assert_array_equal(again(ETA), curve(ETA))
     with pytest.raises(dataclasses.FrozenInstanceError):
         curve.x0 = 0.1  # type: ignore[misc]
+
+
+# --- the default: constrained sigmoid, monotone fallbacks, reasons ---------------------------
+
+DECREASING = PARAMS[:3]
+
+
+def _strictly_decreasing(curve, levels=ETA):
+    return bool(np.all(np.diff(curve(np.asarray(levels))) < 0))
+
+
+def _in_bounds(curve):
+    return 0.0 <= curve.x0 <= 1.0 and curve.c >= 0.0 and curve.k <= 0.0
+
+
+@pytest.mark.parametrize("p", DECREASING + [(0.95, 0.0, 1.0, -10.0), (0.0, 0.1, 0.8, -4.0)])
+def test_constrained_recovers_clean_parameters(p):
+    curve = fit_curve(ETA, sigmoid(ETA, *p), CON_RAW)
+    assert curve.method == "sigmoid" and not curve.degenerate and not curve.fallback
+    assert curve.reason == "" and curve.monotone and curve.spearman == pytest.approx(-1.0)
+    np.testing.assert_allclose(_params(curve), p, rtol=1e-4, atol=1e-5)
+    assert curve.r2 == pytest.approx(1.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("p", DECREASING)
+def test_constrained_recovers_clean_parameters_normalised(p):
+    scale, shift = 800.0, -250.0
+    expected, _, _ = _normalised_params(p, scale, shift)
+    curve = fit_curve(ETA, scale * sigmoid(ETA, *p) + shift, CON)
+    assert curve.method == "sigmoid"
+    np.testing.assert_allclose(_params(curve), expected, rtol=1e-4, atol=1e-5)
+
+
+def test_constrained_fit_needs_no_normalisation():
+    # the free fit fails on raw returns in the hundreds (fixed initial guess); the
+    # constrained one solves (y0, c) exactly on a grid of (x0, k) and does not
+    p = (0.4, 100.0, 500.0, -10.0)
+    assert fit_sigmoid(ETA, sigmoid(ETA, *p), RAW).degenerate
+    curve = fit_curve(ETA, sigmoid(ETA, *p), CON_RAW)
+    assert curve.method == "sigmoid"
+    np.testing.assert_allclose(_params(curve), p, rtol=1e-4)
+
+
+@pytest.mark.parametrize(
+    "levels, truth, sd, free_loses",
+    [
+        (ETA, lambda e: sigmoid(e, 0.4, 0.0, 1.0, -6.0), 0.15, 0),
+        (ETA, lambda e: 1.0 - e, 0.4, 3),  # noise of 40 % of the range
+        (np.linspace(0.0, 1.0, 5), lambda e: sigmoid(e, 0.5, 0.0, 1.0, -5.0), 0.15, 3),
+    ],
+    ids=["sigmoid-21", "linear-21-very-noisy", "sigmoid-5"],
+)
+def test_constrained_keeps_the_eta_ordering_on_noisy_monotone_data(levels, truth, sd, free_loses):
+    # 40 noise draws: every constrained curve strictly decreases over the levels, so no
+    # two levels share a target; on the noisier cases the free fit on the same draws
+    # loses the ordering (6 and 6 of 40 when written)
+    free_lost = 0
+    for seed in range(40):
+        means = 500.0 * (truth(levels) + np.random.default_rng(seed).normal(0.0, sd, levels.shape)) - 900.0
+        curve = fit_curve(levels, means, CON)
+        assert curve.method in ("sigmoid", "isotonic"), (seed, curve.reason)
+        assert _strictly_decreasing(curve, levels), (seed, curve.method, curve.reason)
+        assert bool(curve.reason) == curve.degenerate == curve.fallback
+        if curve.method == "sigmoid":
+            assert _in_bounds(curve) and curve.r2 >= CON.min_r2
+        free_lost += not _strictly_decreasing(fit_sigmoid(levels, means, NORM), levels)
+    assert free_lost >= free_loses
+
+
+def test_non_monotone_data_is_flagged_and_the_fallback_is_non_increasing():
+    means = np.array([5.0, 9.0, 1.0, 6.0, 0.0, 7.0, -2.0, 4.0])
+    levels = np.linspace(0.0, 1.0, len(means))
+    curve = fit_curve(levels, means, CON)
+    rho = level_spearman(levels, means)
+    assert curve.spearman == pytest.approx(rho) and rho > CON.max_spearman
+    assert not curve.monotone and curve.degenerate and curve.fallback
+    assert curve.method == "isotonic"
+    assert "not monotone" in curve.reason and f"{rho:.2f}" in curve.reason
+    assert _strictly_decreasing(curve, levels)
+    # the knots are the pooled blocks of the non-increasing isotonic fit, in fitted units
+    y = (means - curve.offset) / curve.scale
+    kx, ky = np.array(curve.knot_levels), np.array(curve.knot_values)
+    assert np.all(np.diff(kx) > 0) and np.all(np.diff(ky) < 0) and 2 <= len(kx) < len(levels)
+    # the blocks' values are means of consecutive points: the first block is {5, 9}
+    assert ky[0] == pytest.approx((y[0] + y[1]) / 2) and kx[0] == pytest.approx((levels[0] + levels[1]) / 2)
+    assert 0.0 < curve.r2 < 1.0
+
+
+def test_means_rising_with_eta_give_a_linear_curve_that_says_so():
+    # g ranks the levels backwards: no decreasing trend is left (one isotonic block),
+    # so the targets follow the degrader's ordering alone, over the data's range
+    levels = np.array([0.0, 0.44, 0.78, 1.0])
+    means = np.array([-6596.0, -7017.6, -6520.1, -5800.9])  # demo_reduction, quick profile
+    curve = fit_curve(levels, means, CON)
+    assert curve.method == "linear" and curve.degenerate and not curve.monotone
+    assert "no decreasing trend" in curve.reason and "not monotone" in curve.reason
+    np.testing.assert_allclose(curve.raw(levels[[0, -1]]), [means.max(), means.min()])
+    assert _strictly_decreasing(curve, levels)
+
+
+def test_measured_weight_sparsity_case_keeps_its_order():
+    # level means of weight_sparsity at 303k AIRL steps (benchmarks/results/quick_airl300k):
+    # the free fit is degenerate and flat, so every level got the same target
+    levels = np.linspace(0.0, 1.0, 5)
+    means = np.array([-7778.4, -8493.6, -7415.6, -8115.2, -8829.7])
+    free = fit_sigmoid(levels, means, NORM)
+    assert free.degenerate and np.ptp(free(levels)) < 1e-3
+    curve = fit_curve(levels, means, CON)
+    assert _strictly_decreasing(curve, levels) and np.ptp(curve(levels)) > 0.5
+    assert curve.spearman == pytest.approx(-0.5)
+
+
+def test_poor_fit_falls_back_with_its_r2():
+    y = 1.0 - ETA + np.random.default_rng(3).normal(0.0, 0.2, ETA.shape)
+    strict = CurveConfig(min_r2=0.999)
+    curve = fit_curve(ETA, y, strict)
+    assert curve.method == "isotonic" and "fits poorly" in curve.reason and "< 0.999" in curve.reason
+    assert _strictly_decreasing(curve)
+    assert fit_curve(ETA, y, CON).method == "sigmoid"
+
+
+def test_step_data_do_not_collapse_levels():
+    # a near-step (|k| at its bound) gives whole groups of levels the same target: refused
+    y = np.where(ETA < 0.5, 1.0, 0.0) + np.random.default_rng(0).normal(0.0, 0.02, ETA.shape)
+    curve = fit_curve(ETA, y, CON)
+    assert curve.method == "isotonic" and "same target" in curve.reason
+    assert _strictly_decreasing(curve)
+
+
+@pytest.mark.parametrize("config", [CON_RAW, CON], ids=["raw", "normalised"])
+def test_flat_data_give_a_flat_curve_and_say_so(config):
+    curve = fit_curve(ETA, np.full(ETA.shape, 17.5), config)
+    assert curve.method == "flat" and curve.degenerate and "flat" in curve.reason
+    assert np.ptp(curve(ETA)) == 0.0
+    np.testing.assert_allclose(curve.raw(ETA), 17.5)
+    assert np.isnan(curve.spearman) and not curve.monotone
+    assert SigmoidCurve.from_dict(curve.to_dict()) == curve  # NaN fields round-trip
+
+
+def test_forced_isotonic_method():
+    y = sigmoid(ETA, 0.5, 0.0, 1.0, -8.0)
+    curve = fit_curve(ETA, y, CurveConfig(method="isotonic"))
+    assert curve.method == "isotonic" and not curve.degenerate and curve.reason == ""
+    np.testing.assert_allclose(curve.raw(ETA), y, atol=1e-12)  # monotone data: through every point
+
+
+def test_curve_methods_round_trip_through_json():
+    import json
+
+    rng = np.random.default_rng(0)
+    for means in (sigmoid(ETA, 0.5, 0.0, 1.0, -8.0), rng.normal(size=ETA.shape), ETA.copy()):
+        curve = fit_curve(ETA, means, CON)
+        again = SigmoidCurve.from_dict(json.loads(json.dumps(curve.to_dict())))
+        assert again == curve and again.method == curve.method
+        np.testing.assert_array_equal(again(ETA), curve(ETA))
+
+
+def test_dicts_written_before_method_still_load():
+    old = {"x0": 0.5, "y0": 0.0, "c": 1.0, "k": -1.0, "levels": [0.0, 1.0], "means": [2.0, 0.0],
+           "offset": 0.0, "scale": 2.0, "degenerate": True, "reason": "2 levels", "rmse": 0.0,
+           "r2": float("nan"), "fallback": True}
+    curve = SigmoidCurve.from_dict(old)
+    assert curve.method == "interpolation"
+    np.testing.assert_allclose(curve.raw([0.0, 0.5, 1.0]), [2.0, 1.0, 0.0])
+    free = SigmoidCurve.from_dict({**old, "fallback": False, "degenerate": False, "k": -8.0})
+    assert free.method == "sigmoid_unconstrained"
+    np.testing.assert_allclose(free(0.5), 0.5)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"method": "spline"}, "'sigmoid', 'sigmoid_unconstrained', 'isotonic'"),
+        ({"min_r2": 1.5}, "min_r2"),
+        ({"min_r2": float("nan")}, "min_r2"),
+        ({"max_spearman": -1.5}, "max_spearman"),
+        ({"max_spearman": True}, "max_spearman"),
+        ({"min_gap": -0.1}, "min_gap"),
+        ({"max_steepness": 0.0}, "max_steepness"),
+        ({"max_steepness": float("inf")}, "max_steepness"),
+    ],
+)
+def test_curve_config_validation(kwargs, match):
+    with pytest.raises(ConfigError, match=match) as info:
+        CurveConfig(**kwargs)
+    assert isinstance(info.value, ValueError) and repr(next(iter(kwargs.values()))) in str(info.value)
