@@ -1,0 +1,400 @@
+"""``degrader="auto"``: run several candidate degraders and keep the one whose levels the
+reference reward orders best, without ground truth.
+
+The S3RR paper finds no degrader best everywhere (weight sparsity wins on HalfCheetah,
+noise on Ant), and a user cannot check a choice against true returns. What a degrader
+does guarantee is the *order* of its levels: η = 0 is its best policy, η = 1 its worst.
+A candidate whose reference reward g (the reward that scores its levels and that the
+regression starts from) reproduces that order carries information into phase 3; one
+whose g-scored levels come out flat or shuffled does not (the weight_sparsity cell of
+``benchmarks/results/quick_airl300k``: true returns fall with η, Spearman −0.90, the
+g-scored means do not, −0.50, and its learned reward reached a held-out Pearson of 0.09
+against noise's 0.71).
+
+Each candidate runs through its own :meth:`Degrader.degrade` (so its units of work,
+checkpoints and reference reward are exactly those of the candidate run alone) and is
+scored on its levels, as scored by its own reference reward, by four criteria in [0, 1]:
+
+* ``monotonicity``: max(0, −ρ), ρ = Spearman(η, level mean return);
+* ``concordance``: max(0, 2p − 1), p = the share of pairs of trajectories from
+  different levels that g orders as η does, each pair weighted by |Δη| (ties count ½);
+* ``fit``: the r² (clipped to [0, 1]) of the phase-2 curve
+  (:func:`s3rr_gym.curve.fit_curve`) on the level means;
+* ``separation``: the between-level share of the variance of the trajectory returns
+  (η², i.e. the spread of level means relative to the within-level spread).
+
+The score is their weighted mean (``weights``, equal by default). ``mode="select"``
+keeps the best candidate's levels and reference reward; ``mode="pool"`` keeps every
+candidate scoring at least ``pool_fraction`` of the best, all scored by the best
+candidate's reference reward. Every candidate's criteria, score and the decision are in
+the output's ``shared_stats["auto"]`` (the learner's ``diagnostics["shared_airl"]["auto"]``).
+
+Default candidates, by cost: ``("noise", "demo_reduction")``. Phase 1 is AIRL-bound:
+noise trains 1 AIRL run, demo_reduction 4, weight_sparsity and model_capacity 5 each.
+In the quick profile (``benchmarks/results/quick``, 122,880 AIRL steps a run, 2 jobs)
+the fits took 4.2, 10.4, 11.8 and 12.3 min, so the default costs about 14.6 min, 1.2×
+the dearest single degrader and 0.38× all four together (38.7 min); those two were also
+the best two cells there by held-out Pearson (0.383, 0.382). Add ``"weight_sparsity"``
+(the paper's HalfCheetah winner) when 5 more AIRL runs are affordable.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
+from imitation.data.types import Trajectory
+
+from s3rr_gym.config import CurveConfig
+from s3rr_gym.curve import fit_curve, level_spearman
+from s3rr_gym.degraders.base import (
+    DegradationContext,
+    DegradationOutput,
+    Degrader,
+    LevelResult,
+    LevelSpec,
+)
+from s3rr_gym.errors import ConfigError
+
+#: The criteria of a candidate's score, in the order they are reported.
+CRITERIA = ("monotonicity", "concordance", "fit", "separation")
+#: Default candidates: the two cheapest degraders (1 and 4 AIRL runs), see the module docstring.
+DEFAULT_CANDIDATES = ("noise", "demo_reduction")
+MODES = ("select", "pool")
+
+
+@dataclass(frozen=True)
+class CandidateScore:
+    """How well one candidate's reference reward orders its levels (no ground truth).
+
+    Attributes:
+        source: the candidate's label (its name, ``name[i]`` when two share a name).
+        score: the weighted mean of ``criteria``, in [0, 1].
+        criteria: each criterion of :data:`CRITERIA`, in [0, 1].
+        level_spearman: Spearman ρ(η, level mean) (−1 = the means fall with η).
+        concordance: the |Δη|-weighted share of cross-level trajectory pairs ordered as η.
+        curve_method, curve_r2, curve_reason: the phase-2 curve fitted to its level means.
+        separation: the between-level share of the variance of trajectory returns.
+        levels, level_means: η and mean reference return of each level.
+        n_trajectories: trajectories scored.
+        reference: which reward scored them (the candidate's ``reference_source``).
+    """
+
+    source: str
+    score: float
+    criteria: Mapping[str, float]
+    level_spearman: float
+    concordance: float
+    curve_method: str
+    curve_r2: float
+    curve_reason: str
+    separation: float
+    levels: Tuple[float, ...]
+    level_means: Tuple[float, ...]
+    n_trajectories: int
+    reference: str
+
+    def to_dict(self) -> Dict[str, Any]:
+        """Plain data (for diagnostics)."""
+        return {
+            "source": self.source, "score": self.score, "criteria": dict(self.criteria),
+            "level_spearman": self.level_spearman, "concordance": self.concordance,
+            "curve": {"method": self.curve_method, "r2": self.curve_r2, "reason": self.curve_reason},
+            "separation": self.separation, "levels": list(self.levels),
+            "level_means": list(self.level_means), "n_trajectories": self.n_trajectories,
+            "reference": self.reference,
+        }
+
+
+def _finite_or(value: float, default: float) -> float:
+    return float(value) if math.isfinite(value) else default
+
+
+def weighted_concordance(etas: np.ndarray, returns: np.ndarray) -> float:
+    """The |Δη|-weighted share of trajectory pairs from different levels whose returns
+    are ordered as η says (lower η, higher return); ties count ½. NaN with one level."""
+    etas, returns = np.asarray(etas, dtype=np.float64), np.asarray(returns, dtype=np.float64)
+    i, j = np.triu_indices(len(etas), k=1)
+    d_eta = etas[j] - etas[i]
+    keep = d_eta != 0.0
+    if not np.any(keep):
+        return float("nan")
+    w = np.abs(d_eta[keep])
+    agree = np.sign(d_eta[keep]) * np.sign(returns[i][keep] - returns[j][keep])  # +1: as η says
+    return float(np.sum(w * (agree > 0) + 0.5 * w * (agree == 0)) / np.sum(w))
+
+
+def between_level_share(etas: np.ndarray, returns: np.ndarray) -> float:
+    """η² = SS_between / SS_total of the returns grouped by level (NaN when all equal)."""
+    etas, returns = np.asarray(etas, dtype=np.float64), np.asarray(returns, dtype=np.float64)
+    total = float(np.sum((returns - returns.mean()) ** 2))
+    if total <= 0.0:
+        return float("nan")
+    between = sum(
+        float(np.sum(etas == e)) * (float(returns[etas == e].mean()) - float(returns.mean())) ** 2
+        for e in np.unique(etas)
+    )
+    return min(1.0, between / total)
+
+
+def score_candidate(
+    source: str,
+    levels: Sequence[LevelResult],
+    reference: Any,
+    reference_source: str = "",
+    *,
+    weights: Optional[Mapping[str, float]] = None,
+    curve: Optional[CurveConfig] = None,
+) -> CandidateScore:
+    """Score one candidate's levels as ``reference`` (a ``ReferenceReward``) scores them.
+
+    Raises:
+        ConfigError: the candidate produced no trajectories.
+    """
+    weights = _check_weights(weights)
+    etas, returns = [], []
+    for level in levels:
+        for traj in level.trajectories:
+            etas.append(level.spec.eta)
+            returns.append(float(reference.trajectory_return(traj)))
+    if not etas:
+        raise ConfigError(f"candidate {source!r} produced no trajectories to score")
+    e, r = np.asarray(etas), np.asarray(returns)
+    lv = np.unique(e)
+    means = np.array([r[e == x].mean() for x in lv])
+    rho = level_spearman(lv, means) if len(lv) > 1 else float("nan")
+    conc = weighted_concordance(e, r)
+    sep = between_level_share(e, r)
+    if len(lv) > 1:
+        fitted = fit_curve(lv, means, curve or CurveConfig())
+        method, r2, reason = fitted.method, fitted.r2, fitted.reason
+    else:
+        method, r2, reason = "none", float("nan"), "one level: no curve"
+    crit = {
+        "monotonicity": max(0.0, -_finite_or(rho, 0.0)),
+        "concordance": max(0.0, 2.0 * _finite_or(conc, 0.5) - 1.0),
+        "fit": min(1.0, max(0.0, _finite_or(r2, 0.0))),
+        "separation": _finite_or(sep, 0.0),
+    }
+    total = sum(weights.values())
+    score = sum(weights[k] * crit[k] for k in CRITERIA) / total
+    return CandidateScore(
+        source=source, score=float(score), criteria=crit, level_spearman=rho, concordance=conc,
+        curve_method=method, curve_r2=float(r2), curve_reason=reason, separation=sep,
+        levels=tuple(float(x) for x in lv), level_means=tuple(float(m) for m in means),
+        n_trajectories=len(etas), reference=reference_source,
+    )
+
+
+def _check_weights(weights: Optional[Mapping[str, float]]) -> Dict[str, float]:
+    if weights is None:
+        return {k: 1.0 for k in CRITERIA}
+    if not isinstance(weights, Mapping):
+        raise ConfigError(f"weights must be a mapping of {', '.join(CRITERIA)} to numbers, got {weights!r}")
+    unknown = sorted(set(weights) - set(CRITERIA))
+    if unknown:
+        raise ConfigError(f"unknown weight(s) {unknown!r}; valid: {', '.join(CRITERIA)}")
+    out = {k: 0.0 for k in CRITERIA}
+    for k, v in weights.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise ConfigError(f"weight {k!r} must be a finite number >= 0, got {v!r}")
+        out[k] = float(v)
+    if sum(out.values()) <= 0.0:
+        raise ConfigError(f"at least one weight must be > 0, got {dict(weights)!r}")
+    return out
+
+
+class AutoDegrader(Degrader):
+    """Runs candidate degraders and keeps the one whose levels its reference reward
+    orders best (see the module docstring for the criteria and the default).
+
+    Args:
+        candidates: registered names or :class:`Degrader` instances (a list inside
+            the list becomes a composite candidate).
+        mode: ``"select"`` (keep the best candidate) or ``"pool"`` (keep every
+            candidate scoring at least ``pool_fraction`` of the best, all scored by the
+            best candidate's reference reward).
+        weights: weight of each criterion of :data:`CRITERIA` (missing ones are 0;
+            default: all 1).
+        curve: the phase-2 settings of the ``fit`` criterion (default ``CurveConfig()``).
+        pool_fraction: in ``"pool"`` mode, the share of the best score a candidate needs.
+
+    Example:
+        >>> auto = AutoDegrader(["noise", "demo_reduction"])
+        >>> auto.sources
+        ('noise', 'demo_reduction')
+    """
+
+    name = "auto"
+    description = ("runs candidate degraders (default noise, demo_reduction) and keeps the one whose "
+                   "reference-scored levels follow eta best (no ground truth)")
+
+    def __init__(
+        self,
+        candidates: Sequence[Union[str, Degrader, Sequence[Any]]] = DEFAULT_CANDIDATES,
+        *,
+        mode: str = "select",
+        weights: Optional[Mapping[str, float]] = None,
+        curve: Optional[CurveConfig] = None,
+        pool_fraction: float = 0.8,
+    ):
+        from s3rr_gym.degraders.registry import resolve  # the registry may import this module
+
+        if isinstance(candidates, (str, Degrader)):
+            raise ConfigError("AutoDegrader takes a list of candidate degraders, got a single one")
+        resolved: List[Degrader] = []
+        for c in candidates:
+            d = resolve(c)
+            if isinstance(d, AutoDegrader):
+                raise ConfigError("an AutoDegrader cannot be a candidate of another AutoDegrader")
+            resolved.append(d)
+        if not resolved:
+            raise ConfigError("AutoDegrader needs at least one candidate degrader")
+        if mode not in MODES:
+            raise ConfigError(f"mode must be one of {', '.join(repr(m) for m in MODES)}, got {mode!r}")
+        if curve is not None and not isinstance(curve, CurveConfig):
+            raise ConfigError(f"curve must be a CurveConfig, got {type(curve).__name__}")
+        if isinstance(pool_fraction, bool) or not isinstance(pool_fraction, (int, float)) or not 0.0 < pool_fraction <= 1.0:
+            raise ConfigError(f"pool_fraction must be a number in (0, 1], got {pool_fraction!r}")
+        self._candidates: Tuple[Degrader, ...] = tuple(resolved)
+        names = [d.name or type(d).__name__ for d in resolved]
+        self._sources = tuple(n if names.count(n) == 1 else f"{n}[{i}]" for i, n in enumerate(names))
+        self._mode = mode
+        self._weights = _check_weights(weights)
+        self._curve = curve or CurveConfig()
+        self._pool_fraction = float(pool_fraction)
+
+    @property
+    def candidates(self) -> Tuple[Degrader, ...]:
+        """The candidate degraders, in order."""
+        return self._candidates
+
+    @property
+    def sources(self) -> Tuple[str, ...]:
+        """The label of each candidate (its trajectories' ``source``)."""
+        return self._sources
+
+    # -- the Degrader interface: the candidates' levels, as a composite lays them out --
+    def levels(self, demos: Sequence[Trajectory]) -> List[LevelSpec]:
+        """Every candidate's levels, params wrapped as ``{"candidate", "source", "spec"}``."""
+        return [
+            LevelSpec(eta=s.eta, params={"candidate": i, "source": self._sources[i], "spec": dict(s.params)})
+            for i, cand in enumerate(self._candidates)
+            for s in cand.levels(demos)
+        ]
+
+    def prepare(self, demos: Sequence[Trajectory], ctx: DegradationContext) -> Tuple[Any, ...]:
+        return tuple(c.prepare(demos, ctx) for c in self._candidates)
+
+    def _unwrap(self, spec: LevelSpec) -> Tuple[int, LevelSpec]:
+        i = int(spec.params["candidate"])
+        if not 0 <= i < len(self._candidates):
+            raise ConfigError(f"level {spec} names candidate {i}, but there are {len(self._candidates)}")
+        return i, LevelSpec(eta=spec.eta, params=dict(spec.params["spec"]))
+
+    def run_level(
+        self, spec: LevelSpec, demos: Sequence[Trajectory], ctx: DegradationContext, shared: Any
+    ) -> LevelResult:
+        i, own = self._unwrap(spec)
+        result = self._candidates[i].run_level(own, demos, ctx, shared[i])
+        return LevelResult(spec, result.trajectories, result.airl, {**dict(result.stats or {}), "source": self._sources[i]})
+
+    def reference_reward(self, results: Sequence[LevelResult], shared: Any) -> Tuple[Any, str]:
+        """The best candidate's reference reward, chosen from all candidates' levels."""
+        per = self._split(results, shared)
+        decision = self.select([(s, lv, ref, src) for s, (lv, ref, src) in per.items()])
+        ref, src = per[decision["chosen"]][1:]
+        return ref, f"auto -> {decision['chosen']}: {src}"
+
+    def _split(self, results: Sequence[LevelResult], shared: Any) -> Dict[str, Tuple[List[LevelResult], Any, str]]:
+        own: Dict[int, List[LevelResult]] = {i: [] for i in range(len(self._candidates))}
+        for r in results:
+            i, spec = self._unwrap(r.spec)
+            own[i].append(LevelResult(spec, r.trajectories, r.airl, r.stats))
+        out = {}
+        for i, cand in enumerate(self._candidates):
+            ref, src = cand.reference_reward(own[i], shared[i])
+            out[self._sources[i]] = (own[i], ref, src)
+        return out
+
+    def config(self) -> Dict[str, Any]:
+        return {
+            "candidates": [
+                {"name": c.name, "source": s, "config": c.config()} for c, s in zip(self._candidates, self._sources)
+            ],
+            "mode": self._mode, "weights": dict(self._weights), "pool_fraction": self._pool_fraction,
+            "curve": {f: getattr(self._curve, f) for f in ("method", "normalize", "min_r2", "max_spearman")},
+        }
+
+    # -- selection ----------------------------------------------------------------------
+    def select(self, candidates: Sequence[Tuple[str, Sequence[LevelResult], Any, str]]) -> Dict[str, Any]:
+        """Score ``(source, levels, reference_reward, reference_source)`` of each
+        candidate and decide; returns the plain record stored in ``shared_stats["auto"]``."""
+        scores = [
+            score_candidate(src, lv, ref, rsrc, weights=self._weights, curve=self._curve)
+            for src, lv, ref, rsrc in candidates
+        ]
+        best = max(range(len(scores)), key=lambda i: (scores[i].score, -i))  # ties: the earlier
+        chosen = scores[best]
+        if self._mode == "pool":
+            bar = self._pool_fraction * chosen.score
+            kept = [s.source for s in scores if s.score > 0.0 and s.score >= bar] or [chosen.source]
+        else:
+            kept = [chosen.source]
+        others = sorted((s for s in scores if s.source != chosen.source), key=lambda s: -s.score)
+        crit = ", ".join(f"{k} {chosen.criteria[k]:.2f}" for k in CRITERIA)
+        why = f"{chosen.source} scored {chosen.score:.3f} ({crit})"
+        if others:
+            why += "; next " + ", ".join(f"{s.source} {s.score:.3f}" for s in others)
+        if self._mode == "pool":
+            why += f"; pooled (score >= {self._pool_fraction:g} x best): {', '.join(kept)}"
+        return {
+            "mode": self._mode, "chosen": chosen.source, "kept": kept, "reason": why,
+            "weights": dict(self._weights), "candidates": [s.to_dict() for s in scores],
+        }
+
+    def degrade(
+        self,
+        demos: Sequence[Trajectory],
+        ctx: DegradationContext,
+        *,
+        executor: Any = None,
+        checkpoint_dir: Any = None,
+    ) -> DegradationOutput:
+        """Run each candidate through its own ``degrade`` (checkpoints in
+        ``checkpoint_dir/<source>``), score them and keep the chosen levels.
+
+        The output's levels carry the candidate's own :class:`LevelSpec` and
+        ``stats["source"]``; ``shared_stats`` holds the chosen candidate's shared stats
+        (e.g. noise's AIRL run) and ``"auto"``, the scores and the decision;
+        ``run_info["candidates"]`` each candidate's run info.
+        """
+        import os
+
+        outputs: Dict[str, DegradationOutput] = {}
+        for cand, source in zip(self._candidates, self._sources):
+            sub = None if checkpoint_dir is None else os.path.join(os.fspath(checkpoint_dir), source)
+            outputs[source] = cand.degrade(demos, ctx, executor=executor, checkpoint_dir=sub)
+        decision = self.select([
+            (s, out.levels, out.reference_reward, out.reference_source) for s, out in outputs.items()
+        ])
+        chosen = outputs[decision["chosen"]]
+        levels = tuple(
+            LevelResult(lv.spec, lv.trajectories, lv.airl, {**dict(lv.stats or {}), "source": s})
+            for s in decision["kept"]
+            for lv in outputs[s].levels
+        )
+        source = f"auto -> {decision['chosen']}: {chosen.reference_source}"
+        return DegradationOutput(
+            levels=levels, reference_reward=chosen.reference_reward, reference_source=source,
+            shared_stats={**dict(chosen.shared_stats), "auto": decision},
+            run_info={**dict(chosen.run_info), "candidates": {s: dict(o.run_info) for s, o in outputs.items()}},
+        )
+
+
+__all__ = [
+    "CRITERIA", "DEFAULT_CANDIDATES", "MODES", "AutoDegrader", "CandidateScore",
+    "between_level_share", "score_candidate", "weighted_concordance",
+]

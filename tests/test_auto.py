@@ -1,0 +1,233 @@
+"""``degrader="auto"``: choosing among candidate degraders without ground truth.
+
+The candidates are small real degraders built here: each level rolls out a fixed
+swing-up controller on Pendulum-v1 with ε-greedy action noise (true returns fall with
+ε), scored by a real state-only reward net g(s) = −(θ² + 0.1 θ̇²). The "shuffled"
+candidate runs the same levels with its η labels permuted, so its levels are distinct
+behaviours whose η says nothing about their quality.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, List, Sequence
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from demo_helpers import make_demos
+from imitation.rewards.reward_nets import RewardNet
+from scipy.stats import spearmanr
+
+from s3rr_gym import AIRLConfig, ConfigError, RegressionConfig, RolloutConfig, S3RRRewardLearner
+from s3rr_gym.airl import ReferenceReward
+from s3rr_gym.degraders import DegradationContext, Degrader, LevelResult, LevelSpec
+from s3rr_gym.degraders.auto import (
+    CRITERIA,
+    AutoDegrader,
+    between_level_share,
+    score_candidate,
+    weighted_concordance,
+)
+from s3rr_gym.rollouts import collect_episodes
+
+ENV = "Pendulum-v1"
+ETAS = (0.0, 0.25, 0.5, 0.75, 1.0)
+# ε of each η for the shuffled candidate: Spearman(η, ε) = −0.3, so η does not order quality
+SHUFFLED_EPS = (0.5, 1.0, 0.0, 0.75, 0.25)
+
+
+class UprightReward(RewardNet):
+    """g(s) = −(θ² + 0.1 θ̇²) from Pendulum's observation (cos θ, sin θ, θ̇)."""
+
+    def forward(self, state, action, next_state, done):
+        theta = th.atan2(state[:, 1], state[:, 0])
+        return -(theta ** 2 + 0.1 * state[:, 2] ** 2)
+
+
+def swing_up(obs: np.ndarray) -> np.ndarray:
+    """Energy pumping, then a PD catch near the top (true return about −230 from rest)."""
+    c, s, w = obs[:, 0], obs[:, 1], obs[:, 2]
+    energy = 0.5 * w ** 2 + 15.0 * (c - 1.0)
+    pump = np.where(energy < 0.0, 2.0 * np.sign(w + 1e-6), -np.sign(w))
+    u = np.where(c > 0.85, -(8.0 * np.arctan2(s, c) + 1.5 * w), pump)
+    return np.clip(u, -2.0, 2.0)[:, None].astype(np.float32)
+
+
+class ActionNoise(Degrader):
+    """Level η: the swing-up controller, a uniform random action with probability ε = η."""
+
+    name = "action_noise"
+    description = "test: a fixed controller with epsilon-greedy action noise"
+    epsilons = ETAS
+
+    def levels(self, demos: Sequence[Any]) -> List[LevelSpec]:
+        return [LevelSpec(eta=e, params={"epsilon": float(x), "index": i})
+                for i, (e, x) in enumerate(zip(ETAS, self.epsilons))]
+
+    def run_level(self, spec: LevelSpec, demos, ctx: DegradationContext, shared) -> LevelResult:
+        rng = np.random.default_rng(ctx.level_seed(int(spec.params["index"])))
+        eps = float(spec.params["epsilon"])
+        low, high = -2.0, 2.0
+
+        def act(obs):
+            a = swing_up(obs)
+            mask = rng.random(len(obs)) < eps
+            a[mask] = rng.uniform(low, high, size=(int(mask.sum()), 1))
+            return a
+
+        trajs = collect_episodes(act, ctx.env_fn(), ctx.rollout.rollouts_per_level, seed=1000)
+        return LevelResult(spec, tuple(trajs), None, {"epsilon": eps})
+
+    def reference_reward(self, results, shared):
+        env = gym.make(ENV)
+        net = UprightReward(env.observation_space, env.action_space)
+        env.close()
+        return ReferenceReward(net), "upright state cost"
+
+    def config(self) -> Dict[str, Any]:
+        return {"epsilons": list(self.epsilons)}
+
+
+class ShuffledActionNoise(ActionNoise):
+    name = "shuffled_noise"
+    epsilons = SHUFFLED_EPS
+
+
+def context(rollouts: int = 4, seed: int = 0) -> DegradationContext:
+    return DegradationContext(env_id=ENV, env_kwargs={}, airl=AIRLConfig(),
+                              rollout=RolloutConfig(rollouts_per_level=rollouts), seed=seed)
+
+
+@pytest.fixture(scope="module")
+def picked():
+    auto = AutoDegrader([ShuffledActionNoise(), ActionNoise()])  # the informative one second
+    return auto, auto.degrade([], context())
+
+
+def _by_source(decision):
+    return {c["source"]: c for c in decision["candidates"]}
+
+
+def test_auto_picks_the_informative_degrader(picked):
+    auto, out = picked
+    decision = out.shared_stats["auto"]
+    assert decision["chosen"] == "action_noise" and decision["kept"] == ["action_noise"]
+    scores = _by_source(decision)
+    good, bad = scores["action_noise"], scores["shuffled_noise"]
+    assert good["score"] > bad["score"] + 0.3
+    # the shuffled levels are distinct behaviours (separated) but not ordered by eta
+    assert good["level_spearman"] == pytest.approx(-1.0) and bad["level_spearman"] > -0.5
+    assert good["criteria"]["concordance"] > 0.5 > bad["criteria"]["concordance"]
+    assert bad["separation"] > 0.5
+    assert good["curve"]["method"] in ("sigmoid", "isotonic") and bad["curve"]["method"] != "sigmoid"
+    assert set(good["criteria"]) == set(CRITERIA)
+    assert "action_noise scored" in decision["reason"] and "shuffled_noise" in decision["reason"]
+    # the kept levels are the chosen candidate's own, scored by its own reference
+    assert [lv.spec.eta for lv in out.levels] == list(ETAS)
+    assert all(lv.spec.params["epsilon"] == lv.spec.eta for lv in out.levels)
+    assert all(lv.stats["source"] == "action_noise" for lv in out.levels)
+    assert out.reference_source == "auto -> action_noise: upright state cost"
+    assert set(out.run_info["candidates"]) == {"action_noise", "shuffled_noise"}
+
+
+def test_scores_are_those_of_the_ground_truth_ordering(picked):
+    # sanity of the synthetic case against the ground truth that auto never saw: true
+    # returns fall with eta for the informative candidate only
+    _, out = picked
+    true = [np.mean([t.rews.sum() for t in lv.trajectories]) for lv in out.levels]
+    assert spearmanr(ETAS, true).statistic == pytest.approx(-1.0)
+    shuffled = ShuffledActionNoise()
+    levels = [shuffled.run_level(s, [], context(), None) for s in shuffled.levels([])]
+    true_shuffled = [np.mean([t.rews.sum() for t in lv.trajectories]) for lv in levels]
+    assert spearmanr(ETAS, true_shuffled).statistic > 0.0
+    ref, _ = shuffled.reference_reward(levels, None)
+    again = score_candidate("shuffled_noise", levels, ref)
+    assert again.score == pytest.approx(_by_source(out.shared_stats["auto"])["shuffled_noise"]["score"])
+
+
+def test_auto_in_the_learner_records_its_choice():
+    learner = S3RRRewardLearner(
+        seed=0, progress=False, rollout=RolloutConfig(rollouts_per_level=3),
+        regression=RegressionConfig(hidden_sizes=(16,), ensemble_size=1, iterations=20, n_snippets=100,
+                                    snippet_min_length=10, snippet_max_length=60),
+    )
+    result = learner.fit(make_demos([50, 60]), ENV, degrader=AutoDegrader([ShuffledActionNoise(), ActionNoise()]))
+    diag = result.diagnostics
+    assert diag["degrader"] == "auto"
+    assert diag["shared_airl"]["auto"]["chosen"] == "action_noise"
+    assert {d.source for d in result.dataset} == {"action_noise"}
+    assert result.dataset.levels == ETAS
+    assert [c["source"] for c in diag["degrader_config"]["candidates"]] == ["shuffled_noise", "action_noise"]
+    # phase 2 on the chosen levels keeps their order
+    assert np.all(np.diff(result.curve(np.array(ETAS))) < 0)
+
+
+def test_pool_mode_keeps_the_informative_candidates_only():
+    auto = AutoDegrader([ActionNoise(), ShuffledActionNoise(), ActionNoise()], mode="pool")
+    out = auto.degrade([], context(rollouts=2, seed=1))
+    decision = out.shared_stats["auto"]
+    assert decision["kept"] == ["action_noise[0]", "action_noise[2]"]
+    assert decision["chosen"] in decision["kept"] and "pooled" in decision["reason"]
+    assert len(out.levels) == 2 * len(ETAS)
+    assert {lv.stats["source"] for lv in out.levels} == {"action_noise[0]", "action_noise[2]"}
+
+
+def test_the_degrader_interface_path_chooses_the_same(tmp_path):
+    # AutoDegrader is also a plain Degrader: run through the base class's degrade (one
+    # pooled set of units), its reference_reward hook makes the same choice
+    auto = AutoDegrader([ShuffledActionNoise(), ActionNoise()])
+    out = Degrader.degrade(auto, [], context(rollouts=2))
+    assert len(out.levels) == 2 * len(ETAS)
+    assert out.reference_source == "auto -> action_noise: upright state cost"
+    # checkpoints: one folder per candidate, reused by a second run
+    first = auto.degrade([], context(rollouts=2), checkpoint_dir=tmp_path)
+    assert {p.name for p in tmp_path.iterdir()} == {"action_noise", "shuffled_noise"}
+    second = auto.degrade([], context(rollouts=2), checkpoint_dir=tmp_path)
+    for source in ("action_noise", "shuffled_noise"):
+        assert second.run_info["candidates"][source]["ran"] == []
+        assert len(second.run_info["candidates"][source]["reused"]) == len(ETAS)
+    assert second.shared_stats["auto"] == first.shared_stats["auto"]
+
+
+def test_weighted_concordance_and_between_level_share():
+    etas = np.repeat([0.0, 0.5, 1.0], 2)
+    assert weighted_concordance(etas, -etas) == pytest.approx(1.0)
+    assert weighted_concordance(etas, etas) == pytest.approx(0.0)
+    assert weighted_concordance(etas, np.zeros(6)) == pytest.approx(0.5)
+    assert np.isnan(weighted_concordance(np.zeros(3), np.arange(3.0)))
+    # pairs (0, .5) wrong, (0, 1) wrong, (.5, 1) right; the wide pair weighs twice a
+    # narrow one: 0.5 / (0.5 + 1 + 0.5), not the unweighted 1/3
+    assert weighted_concordance([0.0, 0.5, 1.0], [1.0, 3.0, 2.0]) == pytest.approx(0.25)
+    assert between_level_share(etas, -etas) == pytest.approx(1.0)
+    assert between_level_share(etas, np.array([1.0, -1.0] * 3)) == pytest.approx(0.0)
+    assert np.isnan(between_level_share(etas, np.ones(6)))
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"candidates": "noise"}, "list of candidate"),
+        ({"candidates": []}, "at least one"),
+        ({"candidates": ["nope"]}, "unknown degrader"),
+        ({"candidates": [AutoDegrader(["noise"])]}, "cannot be a candidate"),
+        ({"mode": "vote"}, "'select', 'pool'"),
+        ({"weights": {"fit": 1.0, "luck": 1.0}}, "luck"),
+        ({"weights": {"fit": -1.0}}, "-1.0"),
+        ({"weights": {"fit": 0.0}}, "at least one weight"),
+        ({"pool_fraction": 0.0}, "pool_fraction"),
+        ({"curve": {"method": "isotonic"}}, "CurveConfig"),
+    ],
+)
+def test_bad_arguments_raise(kwargs, match):
+    with pytest.raises((ConfigError, ValueError), match=match) as info:
+        AutoDegrader(**kwargs)
+    assert isinstance(info.value, ValueError)
+
+
+def test_defaults_and_registry_name():
+    auto = AutoDegrader()
+    assert auto.sources == ("noise", "demo_reduction")
+    cfg = auto.config()
+    assert cfg["mode"] == "select" and cfg["weights"] == {k: 1.0 for k in CRITERIA}
+    assert [lv.params["source"] for lv in auto.levels(make_demos([20] * 10))][:1] == ["noise"]
