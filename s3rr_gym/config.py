@@ -185,6 +185,10 @@ class CurveConfig:
     """Smallest drop of the constrained sigmoid between neighbouring levels, as a share of
     the means' range, for it to count as keeping their order; a (near-)step fit that gives
     neighbouring levels the same target is replaced by the isotonic curve."""
+    min_range: float = 0.5
+    """Share of the means' range the isotonic fallback must keep; when its pooled blocks
+    span less (the means barely fall with eta) the targets fall linearly with eta over the
+    data's range instead, so they are never near-flat unless the data are."""
 
     def __post_init__(self) -> None:
         if self.method not in CURVE_FIT_METHODS:
@@ -195,7 +199,8 @@ class CurveConfig:
         _positive("max_steepness", self.max_steepness)
         if not math.isfinite(self.max_steepness):
             raise ConfigError(f"max_steepness must be finite, got {self.max_steepness!r}")
-        for name, lo in (("min_r2", -math.inf), ("max_spearman", -1.0), ("min_gap", 0.0)):
+        for name, lo in (("min_r2", -math.inf), ("max_spearman", -1.0), ("min_gap", 0.0),
+                         ("min_range", 0.0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= 1.0:
                 raise ConfigError(f"{name} must be a number in [{lo:g}, 1], got {value!r}")

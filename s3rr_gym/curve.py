@@ -18,8 +18,8 @@ the targets then carry less of the η ordering than the degrader guaranteed.
 3. otherwise an **isotonic** (non-increasing) curve: the pool-adjacent-violators fit
    of the means, linear between the centres of its pooled blocks (so no two levels get
    the same target); when the means hold no decreasing trend at all (a single pooled
-   block), a **linear** curve in η spanning the data's range (the degrader's ordering
-   alone);
+   block, or blocks spanning less than ``min_range`` of the means' range), a
+   **linear** curve in η spanning the data's range (the degrader's ordering alone);
 4. a **flat** curve only when every level has the same mean.
 
 ``curve.method`` says which curve is used and ``curve.reason`` why the sigmoid was not
@@ -306,12 +306,12 @@ def fit_curve(
     if config.method == "sigmoid_unconstrained":
         return _fit_unconstrained(x, y, config, common)
     if config.method == "isotonic":
-        return _monotone(x, y, (float(np.median(x)), float(np.median(y)), 1.0, -1.0), "", common)
+        return _monotone(x, y, (float(np.median(x)), float(np.median(y)), 1.0, -1.0), "", common, config)
 
     p0 = (float(np.median(x)), float(np.median(y)), 1.0, -1.0)
     if len(x) < 4:
         return _monotone(
-            x, y, p0, f"{len(x)} levels cannot determine 4 sigmoid parameters", common
+            x, y, p0, f"{len(x)} levels cannot determine 4 sigmoid parameters", common, config
         )
     params, _ = _constrained_sigmoid(x, y, config)
     x0, y0, c, k = (float(p) for p in params)
@@ -329,28 +329,32 @@ def fit_curve(
         i = int(np.argmin(gaps))
         reasons.append(
             f"the constrained sigmoid (k={k:.3g}) gives neighbouring levels eta={x[i]:g} and "
-            f"{x[i + 1]:g} the same target (drop {gaps[i]:.2g} of the range < min_gap={config.min_gap:g})"
+            f"{x[i + 1]:g} the same target (drop {max(gaps[i], 0.0):.2g} of the range < min_gap={config.min_gap:g})"
         )
     elif not r2 >= config.min_r2:
         reasons.append(f"constrained sigmoid fits poorly (r2={r2:.2f} < {config.min_r2:g})")
     if reasons:
-        return _monotone(x, y, (x0, y0, c, k), "; ".join(reasons), common)
+        return _monotone(x, y, (x0, y0, c, k), "; ".join(reasons), common, config)
     return SigmoidCurve(x0, y0, c, k, rmse=rmse, r2=r2, method="sigmoid", **common)
 
 
 def _monotone(
     x: np.ndarray, y: np.ndarray, params: Tuple[float, float, float, float], why: str,
-    common: Dict[str, Any],
+    common: Dict[str, Any], config: CurveConfig,
 ) -> SigmoidCurve:
-    """The isotonic curve, or the linear one when the means hold no decreasing trend."""
+    """The isotonic curve, or the linear one when the means hold (almost) no decreasing
+    trend: a single pooled block, or blocks spanning less than ``min_range`` of the range."""
     kx, ky = isotonic_knots(x, y)
     method = "isotonic"
-    if len(kx) < 2:
+    kept = float(ky.max() - ky.min()) / float(np.ptp(y)) if len(kx) > 1 else 0.0
+    if len(kx) < 2 or kept < config.min_range:
         method = "linear"
+        trend = ("the isotonic fit is one block" if len(kx) < 2 else
+                 f"the isotonic fit keeps {kept:.2f} of the range < min_range={config.min_range:g}")
         kx, ky = np.array([x[0], x[-1]]), np.array([float(y.max()), float(y.min())])
         why = "; ".join(filter(None, [
-            why, "the means hold no decreasing trend (the isotonic fit is one block): "
-            "targets fall linearly with eta over the data's range",
+            why, f"the means hold no decreasing trend ({trend}): targets fall linearly with eta "
+            "over the data's range",
         ]))
     elif why:
         why = f"{why}; using the isotonic (non-increasing) curve"

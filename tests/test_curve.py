@@ -265,7 +265,7 @@ def test_constrained_keeps_the_eta_ordering_on_noisy_monotone_data(levels, truth
     for seed in range(40):
         means = 500.0 * (truth(levels) + np.random.default_rng(seed).normal(0.0, sd, levels.shape)) - 900.0
         curve = fit_curve(levels, means, CON)
-        assert curve.method in ("sigmoid", "isotonic"), (seed, curve.reason)
+        assert curve.method in ("sigmoid", "isotonic", "linear"), (seed, curve.reason)
         assert _strictly_decreasing(curve, levels), (seed, curve.method, curve.reason)
         assert bool(curve.reason) == curve.degenerate == curve.fallback
         if curve.method == "sigmoid":
@@ -391,3 +391,18 @@ def test_curve_config_validation(kwargs, match):
     with pytest.raises(ConfigError, match=match) as info:
         CurveConfig(**kwargs)
     assert isinstance(info.value, ValueError) and repr(next(iter(kwargs.values()))) in str(info.value)
+
+
+def test_an_isotonic_fit_that_keeps_little_of_the_range_becomes_linear():
+    # the noise_noisy_airl cell of the quick profile: g's level means rise with eta
+    # (rho = +0.30) and the isotonic fit keeps 3 % of their range: near-flat targets,
+    # so the targets follow eta instead; a looser min_range keeps the isotonic curve
+    means = np.array([-5502.0, -5612.3, -5042.7, -5204.6, -5018.3, -5381.4, -4434.1, -5299.6, -5265.7,
+                      -5233.2, -4836.7, -5347.0, -5273.6, -4468.7, -4806.6, -5553.0, -4978.1, -5594.1,
+                      -4804.2, -4809.9])
+    levels = np.round(0.05 * np.arange(20), 2)
+    curve = fit_curve(levels, means, CON)
+    assert curve.method == "linear" and "keeps 0.03 of the range" in curve.reason
+    loose = fit_curve(levels, means, CurveConfig(min_range=0.01))
+    assert loose.method == "isotonic" and np.ptp(loose(levels)) < 0.1
+    assert _strictly_decreasing(curve, levels) and _strictly_decreasing(loose, levels)
