@@ -22,7 +22,7 @@ from typing import Any, Dict, Optional
 
 import numpy as np
 
-from s3rr_gym.report import jsonable  # noqa: E402,F401  (re-exported for the benchmark scripts)
+from s3rr_gym._util import jsonable  # noqa: E402,F401  (re-exported for the benchmark scripts)
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
@@ -80,8 +80,8 @@ def ppo_demos(
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from s3rr_gym.airl import make_env_fn
-    from s3rr_gym.rollouts import collect_episodes
+    from s3rr_gym.phase1.airl import make_env_fn
+    from s3rr_gym.phase1.rollouts import collect_episodes
 
     started = time.perf_counter()
     venv = VecNormalize(make_vec_env(env_id, n_envs=1, seed=seed), gamma=RLZOO_HALFCHEETAH_PPO["gamma"])

@@ -74,8 +74,8 @@ def random_demos(env_id: str, n: int, seed: int):
     """Uniform-random episodes (the timing does not depend on the demos' quality)."""
     import gymnasium as gym
 
-    from s3rr_gym.airl import make_env_fn
-    from s3rr_gym.rollouts import collect_episodes
+    from s3rr_gym.phase1.airl import make_env_fn
+    from s3rr_gym.phase1.rollouts import collect_episodes
 
     space = gym.make(env_id).action_space
     rng = np.random.default_rng(seed)

@@ -64,7 +64,7 @@ sys.path.insert(0, str(ROOT))
 from benchmarks.common import RLZOO_HALFCHEETAH_POLICY, RLZOO_HALFCHEETAH_PPO  # noqa: E402
 from benchmarks.common import machine_info as _common_machine_info  # noqa: E402
 from benchmarks.common import write_atomic as _write_atomic  # noqa: E402
-from s3rr_gym.report import jsonable  # noqa: E402
+from s3rr_gym._util import jsonable  # noqa: E402
 
 # --------------------------------------------------------------------------------------
 # The paper's numbers (S3RR, Tables 1 and 2; v3 envs, mean ± std over 5 trials).
@@ -342,7 +342,7 @@ def rollout_snapshot(model: Any, snap: Snapshot, env_fn, n: int, *, seed: int, m
                      deterministic: bool = False):
     import torch as th
 
-    from s3rr_gym.rollouts import collect_episodes
+    from s3rr_gym.phase1.rollouts import collect_episodes
 
     model.policy.load_state_dict(snap.params)
     th.manual_seed(seed)
@@ -363,7 +363,7 @@ def train_ppo_with_checkpoints(
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from s3rr_gym.airl import make_env_fn
+    from s3rr_gym.phase1.airl import make_env_fn
 
     true_fn = make_env_fn(env_id, env_kwargs_for(env_id, profile))
     venv = make_vec_env(
@@ -455,7 +455,7 @@ def stage_demos(task: Mapping[str, Any]) -> Dict[str, Any]:
 
 def stage_heldout(task: Mapping[str, Any]) -> Dict[str, Any]:
     """Checkpoints of a second true-reward PPO run, and a uniform-random policy."""
-    from s3rr_gym.rollouts import collect_episodes
+    from s3rr_gym.phase1.rollouts import collect_episodes
 
     profile = Profile(**task["profile"])
     env_id = task["env_id"]
@@ -548,7 +548,7 @@ def _spearman(x: Sequence[float], y: Sequence[float]) -> Optional[float]:
 def stage_cell(task: Mapping[str, Any]) -> Dict[str, Any]:
     from s3rr_gym.degraders.registry import get
     from s3rr_gym.evaluation import reward_correlation
-    from s3rr_gym.plots import plot_degradation_curve, plot_return_scatter
+    from s3rr_gym.evaluation.plots import plot_degradation_curve, plot_return_scatter
 
     profile = Profile(**task["profile"])
     env_id, cell, seed = task["env_id"], task["cell"], int(task["seed"])
@@ -614,8 +614,8 @@ def stage_policy(task: Mapping[str, Any]) -> Dict[str, Any]:
     from stable_baselines3.common.vec_env import VecNormalize
 
     from s3rr_gym import LearnedReward, LearnedRewardVecWrapper
-    from s3rr_gym.airl import make_env_fn
-    from s3rr_gym.rollouts import collect_episodes
+    from s3rr_gym.phase1.airl import make_env_fn
+    from s3rr_gym.phase1.rollouts import collect_episodes
 
     profile = Profile(**task["profile"])
     env_id, seed = task["env_id"], int(task["seed"])

@@ -5,8 +5,7 @@ Example:
     >>> from s3rr_gym import S3RRRewardLearner, LearnedRewardWrapper, LearnedReward
 """
 
-__version__ = "0.1.0"
-
+from s3rr_gym._util import package_version
 from s3rr_gym.config import AIRLConfig, CurveConfig, PPOConfig, RegressionConfig, RolloutConfig
 from s3rr_gym.data import DegradationDataset, DegradedTrajectory, as_trajectories
 from s3rr_gym.errors import (
@@ -29,6 +28,8 @@ from s3rr_gym.evaluation import Correlation, reward_correlation
 from s3rr_gym.learner import S3RRResult, S3RRRewardLearner
 from s3rr_gym.reward import LearnedReward
 from s3rr_gym.wrappers import LearnedRewardVecWrapper, LearnedRewardWrapper
+
+__version__ = package_version()
 
 __all__ = [
     "AIRLConfig", "ArtifactError", "ConfigError", "Correlation", "CurveConfig",

@@ -1,10 +1,127 @@
-"""Small file helpers shared by the artifact writers (reward, checkpoints)."""
+"""Small helpers shared across the package, each written once.
+
+* :func:`atomic_write` / :func:`fsync_dir`: files a reader sees whole or not at all;
+* :func:`jsonable`: settings, diagnostics and reports as plain JSON (one policy:
+  NaN / inf become ``None``, numpy values become Python ones, unknown objects their
+  ``repr``);
+* :data:`ProgressFn`: the progress callback every phase accepts;
+* :func:`preserved_global_rng`: restore Python's, numpy's and torch's global RNGs;
+* :func:`torch_threads`: run a block with a given number of torch threads;
+* :func:`package_version`: the installed version, without importing the package.
+
+This module imports nothing of the package, so every other module may use it.
+"""
 
 from __future__ import annotations
 
+import dataclasses
+import importlib.metadata
+import json
+import math
 import os
+import random
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any, Callable, Iterator, Mapping, Optional
+
+import numpy as np
+import torch as th
+
+DISTRIBUTION = "s3rr-gym"
+"""The name of the distribution that installs the package."""
+
+ProgressFn = Callable[[str, int, int], None]
+"""``progress(label, done, total)``: reports progress of the running piece of work."""
+
+
+def package_version() -> str:
+    """The installed ``s3rr-gym`` version (``"0+unknown"`` when it is not installed).
+
+    Example:
+        >>> package_version() == importlib.metadata.version("s3rr-gym")
+        True
+    """
+    try:
+        return importlib.metadata.version(DISTRIBUTION)
+    except importlib.metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+def jsonable(x: Any) -> Any:
+    """A plain JSON rendering of settings, diagnostics and reports.
+
+    Mappings get ``str`` keys (order kept), tuples become lists, dataclasses their
+    fields, numpy / torch values Python numbers and lists, paths strings; NaN and
+    inf become ``None`` (JSON has no NaN) and any other object its ``repr``.
+
+    Example:
+        >>> jsonable({"a": np.float32(0.5), 1: (np.int64(2), float("nan")), "p": Path("x")})
+        {'a': 0.5, '1': [2, None], 'p': 'x'}
+    """
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return jsonable(dataclasses.asdict(x))
+    if isinstance(x, Mapping):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, th.Tensor):
+        return jsonable(x.detach().cpu().numpy())
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, np.generic):
+        return jsonable(x.item())
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if x is None or isinstance(x, (bool, int, str)):
+        return x
+    if isinstance(x, os.PathLike):
+        return os.fspath(x)
+    return repr(x)
+
+
+@contextmanager
+def preserved_global_rng() -> Iterator[None]:
+    """Restore Python's, numpy's and torch's (CPU) global RNG states afterwards
+    (SB3 reseeds all three when it builds or loads a model).
+
+    Example:
+        >>> before = np.random.get_state()[1][0]
+        >>> with preserved_global_rng():
+        ...     np.random.seed(123)
+        >>> np.random.get_state()[1][0] == before
+        True
+    """
+    py_state, np_state = random.getstate(), np.random.get_state()
+    with th.random.fork_rng(devices=[]):
+        try:
+            yield
+        finally:
+            random.setstate(py_state)
+            np.random.set_state(np_state)
+
+
+@contextmanager
+def torch_threads(n: Optional[int]) -> Iterator[None]:
+    """Run the block with ``n`` torch threads, then restore the count (``None``: as is).
+
+    Example:
+        >>> before = th.get_num_threads()
+        >>> with torch_threads(1):
+        ...     th.get_num_threads()
+        1
+        >>> th.get_num_threads() == before
+        True
+    """
+    if n is None:
+        yield
+        return
+    before = th.get_num_threads()
+    th.set_num_threads(int(n))
+    try:
+        yield
+    finally:
+        th.set_num_threads(before)
 
 
 def fsync_dir(path: Path) -> None:
@@ -35,3 +152,13 @@ def atomic_write(path: Path, data: bytes) -> None:
             os.unlink(tmp)
         raise
     fsync_dir(path.parent)
+
+
+def canonical_json(tree: Any) -> str:
+    """The one JSON text of a tree (sorted keys, no spaces), for hashing.
+
+    Example:
+        >>> canonical_json({"b": 1, "a": [1, 2]})
+        '{"a":[1,2],"b":1}'
+    """
+    return json.dumps(tree, sort_keys=True, separators=(",", ":"))

@@ -158,7 +158,7 @@ def _info(msg: str) -> None:
 
 
 def _write_json(path: Path, data: Any) -> Path:
-    from s3rr_gym.report import jsonable
+    from s3rr_gym._util import jsonable
 
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(jsonable(data), indent=2))
@@ -167,7 +167,7 @@ def _write_json(path: Path, data: Any) -> Path:
 
 def _run_env(run: Path, env: Optional[str]) -> tuple:
     """(env_id, env_kwargs) of a run folder (``--env`` wins)."""
-    from s3rr_gym.report import read_report
+    from s3rr_gym.evaluation.report import read_report
     from s3rr_gym.reward import LearnedReward
 
     report = read_report(run)
@@ -268,8 +268,8 @@ def _fit_settings(args: argparse.Namespace) -> Dict[str, Any]:
 def cmd_fit(args: argparse.Namespace) -> int:
     from s3rr_gym.data import as_trajectories
     from s3rr_gym.degraders import get
+    from s3rr_gym.evaluation.report import write_report
     from s3rr_gym.learner import S3RRRewardLearner
-    from s3rr_gym.report import write_report
 
     out = Path(args.output)
     if (out / "reward").exists() and not args.overwrite:
@@ -435,7 +435,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     plot = None
     if not args.no_plots:
         try:
-            from s3rr_gym.plots import plot_return_scatter
+            from s3rr_gym.evaluation.plots import plot_return_scatter
 
             plot = plot_return_scatter(reward, out_dir / f"{name}_scatter.png", held_out=trajs,
                                        title=f"Learned vs true return: {name}")
@@ -444,7 +444,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     report["plot"] = str(plot) if plot else None
     path = _write_json(out_dir / f"{name}.json", report)
     report["report"] = str(path)
-    from s3rr_gym.report import jsonable
+    from s3rr_gym._util import jsonable
 
     print(json.dumps(jsonable({k: v for k, v in report.items() if k != "returns"}), indent=2))
     return 0

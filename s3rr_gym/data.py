@@ -9,15 +9,19 @@ from __future__ import annotations
 import dataclasses
 import os
 from dataclasses import dataclass
-from typing import Any, Iterator, List, Mapping, Sequence, Tuple, Union, overload
+from typing import Any, Iterator, List, Sequence, Tuple, overload
 
 import gymnasium as gym
 import numpy as np
 from imitation.data.types import Trajectory, TrajectoryWithRew
 
+from s3rr_gym.demo_io import DemoLike, load_demos, trajectories_from_items
 from s3rr_gym.errors import InvalidDemonstrationsError, SpaceMismatchError, UnsupportedSpaceError
 
-DemoLike = Union[Trajectory, Mapping[str, Any]]
+__all__ = [
+    "DemoLike", "DegradationDataset", "DegradedTrajectory", "as_trajectories", "check_box_space",
+    "validate_demos",
+]
 
 
 def check_box_space(space: gym.Space, what: str) -> gym.spaces.Box:
@@ -33,38 +37,6 @@ def check_box_space(space: gym.Space, what: str) -> gym.spaces.Box:
             "spaces only"
         )
     return space
-
-
-def _from_mapping(item: Mapping[str, Any], index: int) -> Trajectory:
-    missing = [k for k in ("obs", "acts") if k not in item]
-    if missing:
-        raise InvalidDemonstrationsError(
-            f"demo {index} is a mapping without key(s) {missing}; expected 'obs' "
-            "(T+1 observations), 'acts' (T actions) and optionally 'rews' (T rewards)"
-        )
-    obs = np.asarray(item["obs"], dtype=np.float32)
-    acts = np.asarray(item["acts"], dtype=np.float32)
-    terminal = bool(item.get("terminal", True))
-    if item.get("rews") is not None:
-        rews = np.asarray(item["rews"], dtype=np.float32)
-        _check_lengths(obs, acts, index, rews)
-        return TrajectoryWithRew(obs=obs, acts=acts, infos=None, terminal=terminal, rews=rews)
-    _check_lengths(obs, acts, index)
-    return Trajectory(obs=obs, acts=acts, infos=None, terminal=terminal)
-
-
-def _check_lengths(obs: np.ndarray, acts: np.ndarray, index: int, rews=None) -> None:
-    if obs.ndim < 1 or acts.ndim < 1 or len(obs) != len(acts) + 1:
-        raise InvalidDemonstrationsError(
-            f"demo {index}: needs len(obs) == len(acts) + 1, got obs shape {obs.shape} "
-            f"and acts shape {acts.shape}"
-        )
-    if len(acts) == 0:
-        raise InvalidDemonstrationsError(f"demo {index} has no transitions")
-    if rews is not None and rews.shape != (len(acts),):
-        raise InvalidDemonstrationsError(
-            f"demo {index}: rews shape {rews.shape} does not match {len(acts)} actions"
-        )
 
 
 def as_trajectories(demos: Any) -> List[Trajectory]:
@@ -86,33 +58,8 @@ def as_trajectories(demos: Any) -> List[Trajectory]:
     if demos is None:
         raise InvalidDemonstrationsError("demos is None; pass a non-empty sequence of trajectories")
     if isinstance(demos, (str, os.PathLike)) or type(demos).__module__.startswith("minari"):
-        from s3rr_gym.demo_io import load_demos  # files and Minari datasets (see demo_io)
-
-        return load_demos(demos)
-    if isinstance(demos, (Trajectory, Mapping)):
-        demos = [demos]
-    try:
-        items = list(demos)
-    except TypeError as exc:
-        raise InvalidDemonstrationsError(
-            f"demos must be a sequence of Trajectory objects or mappings, got "
-            f"{type(demos).__name__}"
-        ) from exc
-    if not items:
-        raise InvalidDemonstrationsError("demos is empty; pass at least one trajectory")
-    out: List[Trajectory] = []
-    for i, item in enumerate(items):
-        if isinstance(item, Trajectory):
-            _check_lengths(np.asarray(item.obs), np.asarray(item.acts), i)
-            out.append(item)
-        elif isinstance(item, Mapping):
-            out.append(_from_mapping(item, i))
-        else:
-            raise InvalidDemonstrationsError(
-                f"demo {i} is a {type(item).__name__}; expected an imitation Trajectory "
-                "or a mapping with 'obs' and 'acts'"
-            )
-    return out
+        return load_demos(demos)  # files and Minari datasets (see demo_io)
+    return trajectories_from_items(demos)
 
 
 def validate_demos(

@@ -1,5 +1,7 @@
-"""Demonstration files in and out: ``.npz``, imitation's saved trajectories, Minari.
+"""Demonstrations in (mappings, files, Minari) and out (``.npz``).
 
+:func:`trajectories_from_items` turns demos in memory (imitation trajectories or
+mappings with ``obs`` / ``acts`` / ``rews``) into trajectories, lengths checked.
 :func:`load_demos` reads a path (or a Minari dataset id / object) into imitation
 ``TrajectoryWithRew`` / ``Trajectory`` objects; :func:`s3rr_gym.as_trajectories` calls
 it for any ``str`` / ``os.PathLike`` it is given, so ``learner.fit("demos.npz", ...)``
@@ -48,14 +50,83 @@ from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
 
 import numpy as np
-from imitation.data.types import Trajectory
+from imitation.data.types import Trajectory, TrajectoryWithRew
 
 from s3rr_gym.errors import InvalidDemonstrationsError, MissingDependencyError
+
+DemoLike = Union[Trajectory, Mapping[str, Any]]
 
 PathLike = Union[str, os.PathLike]
 
 _EPISODE_KEY = re.compile(r"^(obs|acts|rews|terminal)_(\d+)$")
 MINARI_PREFIX = "minari:"
+
+
+# -- demos in memory ------------------------------------------------------------------
+def _from_mapping(item: Mapping[str, Any], index: int) -> Trajectory:
+    missing = [k for k in ("obs", "acts") if k not in item]
+    if missing:
+        raise InvalidDemonstrationsError(
+            f"demo {index} is a mapping without key(s) {missing}; expected 'obs' "
+            "(T+1 observations), 'acts' (T actions) and optionally 'rews' (T rewards)"
+        )
+    obs = np.asarray(item["obs"], dtype=np.float32)
+    acts = np.asarray(item["acts"], dtype=np.float32)
+    terminal = bool(item.get("terminal", True))
+    if item.get("rews") is not None:
+        rews = np.asarray(item["rews"], dtype=np.float32)
+        _check_lengths(obs, acts, index, rews)
+        return TrajectoryWithRew(obs=obs, acts=acts, infos=None, terminal=terminal, rews=rews)
+    _check_lengths(obs, acts, index)
+    return Trajectory(obs=obs, acts=acts, infos=None, terminal=terminal)
+
+
+def _check_lengths(obs: np.ndarray, acts: np.ndarray, index: int, rews=None) -> None:
+    if obs.ndim < 1 or acts.ndim < 1 or len(obs) != len(acts) + 1:
+        raise InvalidDemonstrationsError(
+            f"demo {index}: needs len(obs) == len(acts) + 1, got obs shape {obs.shape} "
+            f"and acts shape {acts.shape}"
+        )
+    if len(acts) == 0:
+        raise InvalidDemonstrationsError(f"demo {index} has no transitions")
+    if rews is not None and rews.shape != (len(acts),):
+        raise InvalidDemonstrationsError(
+            f"demo {index}: rews shape {rews.shape} does not match {len(acts)} actions"
+        )
+
+
+def trajectories_from_items(demos: Any) -> List[Trajectory]:
+    """Demos in memory (a trajectory, a mapping, or a sequence of them) as a list of
+    imitation ``Trajectory`` objects, lengths checked (:func:`s3rr_gym.as_trajectories`
+    also reads paths).
+
+    Raises:
+        InvalidDemonstrationsError: empty input, unknown item type, bad lengths.
+    """
+    if isinstance(demos, (Trajectory, Mapping)):
+        demos = [demos]
+    try:
+        items = list(demos)
+    except TypeError as exc:
+        raise InvalidDemonstrationsError(
+            f"demos must be a sequence of Trajectory objects or mappings, got "
+            f"{type(demos).__name__}"
+        ) from exc
+    if not items:
+        raise InvalidDemonstrationsError("demos is empty; pass at least one trajectory")
+    out: List[Trajectory] = []
+    for i, item in enumerate(items):
+        if isinstance(item, Trajectory):
+            _check_lengths(np.asarray(item.obs), np.asarray(item.acts), i)
+            out.append(item)
+        elif isinstance(item, Mapping):
+            out.append(_from_mapping(item, i))
+        else:
+            raise InvalidDemonstrationsError(
+                f"demo {i} is a {type(item).__name__}; expected an imitation Trajectory "
+                "or a mapping with 'obs' and 'acts'"
+            )
+    return out
 
 
 # -- writing ---------------------------------------------------------------------------
@@ -78,9 +149,7 @@ def save_npz(path: PathLike, trajectories: Sequence[Any], **extra: Any) -> Path:
         >>> [len(t) for t in load_npz(f)]
         [2]
     """
-    from s3rr_gym.data import as_trajectories
-
-    trajs = as_trajectories(list(trajectories))
+    trajs = trajectories_from_items(list(trajectories))
     arrays: Dict[str, np.ndarray] = {}
     for k, v in extra.items():
         if _EPISODE_KEY.match(k):
@@ -203,14 +272,12 @@ def load_npz(path: PathLike) -> List[Trajectory]:
 
 def _episode(obs: np.ndarray, acts: np.ndarray, rews: Optional[np.ndarray], terminal: bool,
              where: str) -> Trajectory:
-    from s3rr_gym.data import as_trajectories
-
     item: Dict[str, Any] = {"obs": obs, "acts": acts, "terminal": terminal}
     if rews is not None:
         rews = np.asarray(rews)
         item["rews"] = rews.reshape(-1) if rews.ndim == 2 and rews.shape[1] == 1 else rews
     try:
-        return as_trajectories([item])[0]
+        return trajectories_from_items([item])[0]
     except InvalidDemonstrationsError as exc:
         raise InvalidDemonstrationsError(f"{where}: {re.sub(r'^demo 0:? ?', '', str(exc))}") from exc
 

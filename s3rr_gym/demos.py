@@ -36,8 +36,8 @@ from stable_baselines3.common.vec_env import VecNormalize
 from s3rr_gym.demo_io import save_npz
 from s3rr_gym.errors import ArtifactError, ConfigError, SpaceMismatchError, UnknownEnvironmentError
 from s3rr_gym.logs import get_logger
+from s3rr_gym.phase1.rollouts import collect_episodes
 from s3rr_gym.progress import ProgressFn, SB3ProgressCallback, as_progress
-from s3rr_gym.rollouts import collect_episodes
 
 log = get_logger("demos")
 

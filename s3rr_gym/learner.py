@@ -4,27 +4,28 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, Mapping, Optional, Sequence, Union
+from typing import Any, Dict, Mapping, Optional, Sequence, Tuple, Union
 
 import gymnasium as gym
 import numpy as np
 import torch as th
 
+from s3rr_gym._util import jsonable, preserved_global_rng
 from s3rr_gym.config import AIRLConfig, CurveConfig, RegressionConfig, RolloutConfig, config_to_dict
 from s3rr_gym.curve import SigmoidCurve, fit_sigmoid
-from s3rr_gym.data import DegradationDataset, DegradedTrajectory, as_trajectories, validate_demos
+from s3rr_gym.data import DegradationDataset, as_trajectories, validate_demos
 from s3rr_gym.degraders.base import DegradationContext, Degrader
 from s3rr_gym.degraders.registry import resolve
 from s3rr_gym.errors import ConfigError, UnknownEnvironmentError
-from s3rr_gym.executors import make_executor
+from s3rr_gym.evaluation.report import fit_diagnostics, write_report
 from s3rr_gym.logs import get_logger, open_metrics
+from s3rr_gym.phase1.airl import ReferenceReward
+from s3rr_gym.phase1.executors import make_executor
 from s3rr_gym.progress import Progress as _Progress
 from s3rr_gym.regression import regress
-from s3rr_gym.report import jsonable
 from s3rr_gym.reward import LearnedReward
 
 
@@ -47,14 +48,14 @@ class S3RRResult:
     dataset: DegradationDataset
     curve: SigmoidCurve
     diagnostics: Mapping[str, Any] = field(default_factory=dict)
-    reference_reward: Optional[Any] = None
+    reference_reward: Optional[ReferenceReward] = None
     """The reference reward g(s) that scored the degradation data (AIRL's state-only
     term; for evaluation, e.g. as a baseline). Not saved by :meth:`save`."""
 
     def save(self, path: Union[str, os.PathLike], *, report: bool = True) -> Path:
         """Write the reward (``reward/``), the curve and the diagnostics (JSON), and the
         dataset (``dataset.npz``: per-trajectory arrays, η, returns) into ``path``;
-        with ``report``, also ``report.json`` and ``plots/`` (see :mod:`s3rr_gym.report`)."""
+        with ``report``, also ``report.json`` and ``plots/`` (see :mod:`s3rr_gym.evaluation.report`)."""
         folder = Path(path)
         folder.mkdir(parents=True, exist_ok=True)
         self.reward_net.save(folder / "reward")
@@ -72,8 +73,6 @@ class S3RRResult:
             arrays[f"rews_{i}"] = d.trajectory.rews
         np.savez_compressed(folder / "dataset.npz", **arrays)
         if report:
-            from s3rr_gym.report import write_report
-
             write_report(self, folder)
         return folder
 
@@ -98,7 +97,7 @@ class S3RRRewardLearner:
             same seed the result is identical to ``n_jobs=1``. Workers are started
             with ``spawn``: call ``fit`` under ``if __name__ == "__main__":`` in a
             script, and keep custom degraders and envs in importable modules (see
-            :mod:`s3rr_gym.executors`).
+            :mod:`s3rr_gym.phase1.executors`).
         executor: ``"serial"``, ``"process"`` or ``"ray"`` (each level a Ray task;
             ``pip install 's3rr-gym[ray]'``); ``None`` picks ``"process"`` when
             ``n_jobs != 1``, else ``"serial"``.
@@ -189,8 +188,7 @@ class S3RRRewardLearner:
         metrics = open_metrics(self.tensorboard_log)
         timings: Dict[str, float] = {}
         # SB3 seeds the global RNGs; keep the caller's state as it was.
-        py_state, np_state = random.getstate(), np.random.get_state()
-        with th.random.fork_rng(devices=[]):
+        with preserved_global_rng():
             try:
                 th.manual_seed(self.seed)
                 t = time.perf_counter()
@@ -199,15 +197,7 @@ class S3RRRewardLearner:
                     seed=self.seed, progress=progress,
                 )
                 out = deg.degrade(trajs, ctx, executor=self.executor, checkpoint_dir=checkpoint_dir)
-                items = []
-                for level in out.levels:
-                    for traj in level.trajectories:
-                        items.append(DegradedTrajectory(
-                            eta=level.spec.eta, trajectory=traj,
-                            reference_return=out.reference_reward.trajectory_return(traj),
-                            source=level.stats.get("source", deg.name) if level.stats else deg.name,
-                        ))
-                dataset = DegradationDataset(items)
+                dataset = out.dataset(deg.name)
                 timings["degradation_s"] = time.perf_counter() - t
                 log.info("phase 1 done: %d trajectories at %d levels (%.1f s)",
                          len(dataset), len(dataset.levels), timings["degradation_s"])
@@ -232,46 +222,20 @@ class S3RRRewardLearner:
                 log.info("phase 3 done: %d reward net(s) regressed (%.1f s)",
                          reward.ensemble_size, timings["regression_s"])
             finally:
-                random.setstate(py_state)
-                np.random.set_state(np_state)
                 progress.close()
                 if metrics is not None:
                     metrics.close()
         timings["total_s"] = time.perf_counter() - started
-        diagnostics = {
-            "env_id": env_id,
-            "degrader": deg.name,
-            "degrader_config": deg.config(),
-            "reference_reward": out.reference_source,
-            "seed": self.seed,
-            "timings": timings,
-            "shared_airl": dict(out.shared_stats),
-            "execution": dict(out.run_info),
-            "levels": [
-                {
-                    "eta": lv.spec.eta, "params": dict(lv.spec.params),
-                    "source": lv.stats.get("source", deg.name),
-                    "reference_return_mean": float(np.mean([out.reference_reward.trajectory_return(t) for t in lv.trajectories])),
-                    "true_return_mean": float(np.mean([np.sum(t.rews) for t in lv.trajectories])),
-                    "airl": dict(lv.airl.stats) if lv.airl is not None else None,
-                    "stats": dict(lv.stats),
-                }
-                for lv in sorted(out.levels, key=lambda r: r.spec.eta)
-            ],
-            "curve": {"degenerate": curve.degenerate, "reason": curve.reason, "rmse": curve.rmse, "r2": curve.r2},
-            "regression": {
-                "members": list(reg.members), "wall_s": reg.wall_s, "gflops_per_s": reg.gflops_per_s,
-            },
-            "config": {
-                "airl": config_to_dict(self.airl), "rollout": config_to_dict(self.rollout),
-                "curve": config_to_dict(self.curve), "regression": config_to_dict(self.regression),
-            },
-        }
+        diagnostics = fit_diagnostics(
+            env_id=env_id, degrader=deg, output=out, curve=curve, regression=reg, seed=self.seed,
+            timings=timings,
+            configs={"airl": self.airl, "rollout": self.rollout, "curve": self.curve, "regression": self.regression},
+        )
         return S3RRResult(reward_net=reg.reward, dataset=dataset, curve=curve, diagnostics=diagnostics,
                           reference_reward=out.reference_reward)
 
 
-def _probe_spaces(env_id: str, env_kwargs: Mapping[str, Any]):
+def _probe_spaces(env_id: str, env_kwargs: Mapping[str, Any]) -> Tuple[gym.Space, gym.Space]:
     if not isinstance(env_id, str):
         raise UnknownEnvironmentError(f"env_id must be a string, got {type(env_id).__name__}")
     try:

@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import IO, Any, Callable, Dict, Optional
+from typing import IO, Any, Dict, Optional
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-ProgressFn = Callable[[str, int, int], None]
-"""``progress(label, done, total)``: ``done`` out of ``total`` units of ``label``."""
+from s3rr_gym._util import ProgressFn
+
+__all__ = ["Progress", "ProgressFn", "SB3ProgressCallback", "as_progress"]
 
 
 def _fmt_seconds(s: float) -> str:

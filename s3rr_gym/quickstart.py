@@ -31,7 +31,7 @@ from s3rr_gym.config import AIRLConfig, PPOConfig, RegressionConfig
 from s3rr_gym.demos import ObsNormalizer, agent_action_fn, ppo_hyperparams, sb3_kwargs
 from s3rr_gym.evaluation import reward_correlation
 from s3rr_gym.learner import S3RRRewardLearner
-from s3rr_gym.rollouts import collect_episodes
+from s3rr_gym.phase1.rollouts import collect_episodes
 from s3rr_gym.wrappers import LearnedRewardVecWrapper
 
 

@@ -18,10 +18,13 @@ from conftest import TINY_ENV, random_demos, tiny_learner
 from counting_degrader import CountingDegrader, read_counts
 
 import s3rr_gym
-from s3rr_gym.airl import AIRLRun
-from s3rr_gym.checkpoint import Checkpoint, fit_arguments, pack, unpack
+import s3rr_gym.phase1.fingerprint as fingerprint_module
 from s3rr_gym.degraders.base import DegradationContext, LevelResult, LevelSpec
 from s3rr_gym.errors import ArtifactError, CheckpointMismatchError, S3RRError, SerializationError
+from s3rr_gym.phase1.airl import AIRLRun
+from s3rr_gym.phase1.fingerprint import fit_arguments
+from s3rr_gym.phase1.packing import pack, unpack
+from s3rr_gym.phase1.store import Checkpoint
 
 TESTS_DIR = Path(__file__).resolve().parent
 
@@ -136,7 +139,8 @@ def test_mismatched_arguments_are_refused_naming_what_differs(demos, tmp_path, m
         assert isinstance(info.value, (S3RRError, ValueError))
 
     stored_version = s3rr_gym.__version__
-    monkeypatch.setattr(s3rr_gym, "__version__", "99.0.0")
+    # the version is read from the installed metadata (not by importing the package)
+    monkeypatch.setattr(fingerprint_module, "package_version", lambda: "99.0.0")
     with pytest.raises(CheckpointMismatchError, match=rf"package_version: '{stored_version}' -> '99.0.0'"):
         Checkpoint(tmp_path, fit_arguments(deg, demos, _ctx(0), specs))
 

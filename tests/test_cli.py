@@ -22,7 +22,7 @@ import pytest
 
 from s3rr_gym import LearnedReward, cli, reward_correlation
 from s3rr_gym.demo_io import load_npz, save_npz
-from s3rr_gym.rollouts import collect_episodes
+from s3rr_gym.phase1.rollouts import collect_episodes
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 LEVELS = [0.0, 0.33, 0.66, 1.0]

@@ -16,9 +16,9 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from s3rr_gym import AIRLConfig, ConfigError, PPOConfig, RegressionConfig, RolloutConfig, S3RRRewardLearner
-from s3rr_gym.airl import build_reward_net
 from s3rr_gym.degraders import NoiseDegrader
-from s3rr_gym.noisy_airl import (
+from s3rr_gym.phase1.airl import build_reward_net
+from s3rr_gym.phase1.noisy_airl import (
     EPSILON_KEY,
     REPLACED_KEY,
     SSRR_NOISY_EPSILONS,

@@ -18,7 +18,7 @@ from counting_degrader import CountingDegrader
 from s3rr_gym.degraders.base import DegradationContext
 from s3rr_gym.degraders.noise import NoiseDegrader
 from s3rr_gym.errors import ConfigError, MissingDependencyError, S3RRError
-from s3rr_gym.executors import ProcessExecutor, SerialExecutor, make_executor
+from s3rr_gym.phase1.executors import ProcessExecutor, SerialExecutor, make_executor
 
 TESTS_DIR = Path(__file__).resolve().parent
 

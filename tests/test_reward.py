@@ -15,7 +15,7 @@ import torch as th
 from safetensors.numpy import save as st_save
 
 from s3rr_gym import ArtifactError, LearnedReward, S3RRError, UnsupportedSpaceError
-from s3rr_gym.reward import MANIFEST_FILE, WEIGHTS_FILE, _manifest_digest
+from s3rr_gym.reward.ensemble import MANIFEST_FILE, WEIGHTS_FILE, _manifest_digest
 
 OBS = gym.spaces.Box(-np.inf, np.inf, (5,), np.float32)
 ACT = gym.spaces.Box(np.array([-1.0, 0.0]), np.array([1.0, 3.0]), dtype=np.float32)

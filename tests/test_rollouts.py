@@ -8,7 +8,7 @@ import pytest
 from scipy import stats
 from stable_baselines3 import PPO
 
-from s3rr_gym.rollouts import collect_episodes, policy_action_fn
+from s3rr_gym.phase1.rollouts import collect_episodes, policy_action_fn
 
 PENDULUM = "Pendulum-v1"
 COUNTDOWN = "S3RRTestCountdown-v0"  # terminates after 3 + seed % 4 steps (see conftest)

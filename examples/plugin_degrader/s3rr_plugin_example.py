@@ -12,7 +12,7 @@ from typing import Any, Dict, List, Sequence
 import numpy as np
 
 from s3rr_gym.degraders import Degrader, LevelResult, LevelSpec
-from s3rr_gym.rollouts import collect_episodes, policy_action_fn
+from s3rr_gym.phase1.rollouts import collect_episodes, policy_action_fn
 
 
 class ActionScaleDegrader(Degrader):

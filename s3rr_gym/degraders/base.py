@@ -3,105 +3,88 @@
 A degrader turns (demos, env, AIRL settings) into degraded policies, one per level
 η ∈ [0, 1], and one reference reward that scores every rollout. Each level is a unit
 of work described by a plain, JSON-able :class:`LevelSpec`, so levels can be run on
-their own (in parallel, resumed from a checkpoint).
+their own (in parallel, resumed from a checkpoint); the plain data types live in
+:mod:`s3rr_gym.phase1.levels` and are re-exported here.
 
-A new degrader is a short subclass::
+A new degrader is one file with one subclass. This one (level η shrinks the shared
+AIRL policy's actions towards zero) runs as written:
 
-    class MyDegrader(Degrader):
-        name = "mine"
-        description = "one line for `s3rr-gym degraders`"
+    >>> import numpy as np
+    >>> from s3rr_gym.degraders import Degrader, LevelResult, LevelSpec
+    >>> class ShrinkDegrader(Degrader):
+    ...     name = "shrink"
+    ...     description = "one line for `s3rr-gym degraders`"
+    ...
+    ...     def levels(self, demos):
+    ...         return [LevelSpec(eta=e, params={"index": i}) for i, e in enumerate((0.0, 0.5, 1.0))]
+    ...
+    ...     def prepare(self, demos, ctx):  # work shared by every level: one AIRL run
+    ...         return self.train_airl(demos, ctx, "shrink: AIRL", seed=ctx.level_seed(0, salt=1))
+    ...
+    ...     def run_level(self, spec, demos, ctx, shared):
+    ...         scale = 1.0 - spec.eta
+    ...         trajs = self.rollouts(shared, ctx, ctx.level_seed(spec.params["index"]),
+    ...                               action_transform=lambda acts, rng: scale * acts)
+    ...         return LevelResult(spec, trajs, None, {"scale": scale})
 
-        def levels(self, demos):
-            return [LevelSpec(eta=1.0, params={...}), LevelSpec(eta=0.0, params={...})]
+Run it on two random Pendulum demos with a tiny AIRL budget (a real fit passes the
+class, an instance or its registered name to ``S3RRRewardLearner.fit``):
 
-        def run_level(self, spec, demos, ctx, shared):
-            run = self.train_airl(demos, ctx, spec, ...)   # or reuse `shared`
-            return LevelResult(spec, self.rollouts(run.policy, ctx, spec), run, {...})
+    >>> from s3rr_gym import AIRLConfig, PPOConfig, RolloutConfig, as_trajectories
+    >>> from s3rr_gym.degraders import DegradationContext
+    >>> rng = np.random.default_rng(0)
+    >>> demos = as_trajectories([{"obs": rng.normal(size=(21, 3)), "acts": rng.uniform(-2, 2, (20, 1))}
+    ...                          for _ in range(2)])
+    >>> airl = AIRLConfig(total_timesteps=128, n_envs=2, demo_batch_size=32, n_disc_updates_per_round=1,
+    ...                   ppo=PPOConfig(n_steps=64, batch_size=64, n_epochs=1, net_arch=(8,)),
+    ...                   reward_hid_sizes=(8,), potential_hid_sizes=(8,))
+    >>> ctx = DegradationContext(env_id="Pendulum-v1", env_kwargs={}, airl=airl, seed=0,
+    ...                          rollout=RolloutConfig(rollouts_per_level=2, max_episode_steps=20))
+    >>> out = ShrinkDegrader().degrade(demos, ctx)
+    >>> [lv.spec.eta for lv in out.levels], out.reference_source
+    ([0.0, 0.5, 1.0], 'shared AIRL run')
+    >>> bool(np.all(out.levels[2].trajectories[0].acts == 0.0))
+    True
+
+To make it available by name, declare it as an entry point of your package (group
+``s3rr_gym.degraders``, see ``examples/plugin_degrader``); a plugin cannot replace a
+built-in name (see :mod:`s3rr_gym.degraders.registry`).
 """
 
 from __future__ import annotations
 
 import abc
-import json
-from dataclasses import dataclass, field
-from typing import Any, Callable, ClassVar, Dict, List, Mapping, Optional, Sequence, Tuple
+import os
+from typing import Any, Callable, ClassVar, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import torch as th
 from imitation.data.types import Trajectory, TrajectoryWithRew
 
-from s3rr_gym.airl import AIRLRun, ReferenceReward, make_env_fn, train_airl
-from s3rr_gym.config import AIRLConfig, RolloutConfig
+from s3rr_gym._util import ProgressFn
 from s3rr_gym.errors import ConfigError
-from s3rr_gym.rollouts import collect_episodes, policy_action_fn
+from s3rr_gym.phase1.airl import AIRLRun, ReferenceReward, train_airl
+from s3rr_gym.phase1.driver import run_degradation
+from s3rr_gym.phase1.executors import Executor
+from s3rr_gym.phase1.levels import DegradationContext, DegradationOutput, LevelResult, LevelSpec
+from s3rr_gym.phase1.rollouts import collect_episodes, policy_action_fn
 
-ProgressFn = Callable[[str, int, int], None]
-"""``progress(label, done, total)``: reports progress of the running unit of work."""
+__all__ = [
+    "ActionTransform", "DegradationContext", "DegradationOutput", "Degrader", "LevelResult", "LevelSpec",
+    "ProgressFn",
+]
 
-
-@dataclass(frozen=True)
-class LevelSpec:
-    """One degradation level: η and the plain parameters that define it."""
-
-    eta: float
-    params: Mapping[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.eta, (int, float)) and 0.0 <= float(self.eta) <= 1.0):
-            raise ConfigError(f"eta must be in [0, 1], got {self.eta!r}")
-        object.__setattr__(self, "eta", float(self.eta))
-        try:
-            json.dumps(dict(self.params))
-        except TypeError as exc:
-            raise ConfigError(f"LevelSpec params must be JSON-able, got {self.params!r}") from exc
-
-
-@dataclass(frozen=True)
-class LevelResult:
-    """What one level produced: rollouts (true rewards), its AIRL run if any, stats."""
-
-    spec: LevelSpec
-    trajectories: Tuple[TrajectoryWithRew, ...]
-    airl: Optional[AIRLRun] = None
-    stats: Mapping[str, Any] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class DegradationContext:
-    """Everything a degrader needs besides the demos."""
-
-    env_id: str
-    env_kwargs: Mapping[str, Any]
-    airl: AIRLConfig
-    rollout: RolloutConfig
-    seed: int
-    progress: Optional[ProgressFn] = None
-
-    def env_fn(self):
-        return make_env_fn(self.env_id, self.env_kwargs)
-
-    def level_seed(self, index: int, salt: int = 0) -> int:
-        """A seed for level ``index`` that does not depend on run order."""
-        return int(np.random.SeedSequence([self.seed, salt, index]).generate_state(1)[0])
-
-
-@dataclass(frozen=True)
-class DegradationOutput:
-    """The levels (in ``levels()`` order) and the reference reward that scores all of them.
-
-    ``run_info`` says how phase 1 ran: the executor, which units of work ran and which
-    were reused from a checkpoint, and each unit's wall time.
-    """
-
-    levels: Tuple[LevelResult, ...]
-    reference_reward: ReferenceReward
-    reference_source: str
-    shared_stats: Mapping[str, Any] = field(default_factory=dict)
-    run_info: Mapping[str, Any] = field(default_factory=dict)
+ActionTransform = Callable[[np.ndarray, np.random.Generator], np.ndarray]
+"""``transform(actions, rng) -> actions``: how a level changes a batch of the policy's
+actions ``(n, *act_shape)`` before they are played (``rng`` is the level's own)."""
 
 
 class Degrader(abc.ABC):
-    """Base class of all degraders (see the module docstring for a template).
+    """Base class of all degraders (see the module docstring for a runnable template).
+
+    Subclasses implement :meth:`levels` and :meth:`run_level`, and optionally
+    :meth:`prepare` (work shared by the levels), :meth:`reference_reward` and
+    :meth:`config`; :meth:`train_airl` and :meth:`rollouts` are helpers for them.
 
     Example:
         >>> from s3rr_gym.degraders import get
@@ -120,6 +103,12 @@ class Degrader(abc.ABC):
     def prepare(self, demos: Sequence[Trajectory], ctx: DegradationContext) -> Any:
         """Work shared by all levels (e.g. the single AIRL run of ``noise``)."""
         return None
+
+    @property
+    def has_shared_step(self) -> bool:
+        """Whether this degrader overrides :meth:`prepare` (then it runs as a unit of
+        work of its own, before the levels, and is checkpointed like them)."""
+        return type(self).prepare is not Degrader.prepare
 
     @abc.abstractmethod
     def run_level(
@@ -147,7 +136,9 @@ class Degrader(abc.ABC):
     def train_airl(
         self, demos: Sequence[Trajectory], ctx: DegradationContext, label: str, seed: int, **kwargs: Any
     ) -> AIRLRun:
-        """``airl.train_airl`` with the context's env and config, reporting progress."""
+        """:func:`s3rr_gym.phase1.airl.train_airl` with the context's env and config,
+        reporting progress as ``label``; ``kwargs`` go to ``train_airl`` (e.g.
+        ``trainer_cls``, ``reward_hid_sizes``)."""
         cb = None
         if ctx.progress is not None:
             cb = lambda done, total: ctx.progress(label, done, total)  # noqa: E731
@@ -157,9 +148,25 @@ class Degrader(abc.ABC):
         )
 
     def rollouts(
-        self, run: AIRLRun, ctx: DegradationContext, seed: int, *, epsilon: float = 0.0
+        self,
+        run: AIRLRun,
+        ctx: DegradationContext,
+        seed: int,
+        *,
+        epsilon: float = 0.0,
+        action_transform: Optional[ActionTransform] = None,
     ) -> Tuple[TrajectoryWithRew, ...]:
-        """``ctx.rollout.rollouts_per_level`` stochastic episodes, ε-greedy."""
+        """``ctx.rollout.rollouts_per_level`` stochastic episodes of ``run``'s policy.
+
+        Args:
+            run: the AIRL run whose policy acts.
+            ctx: the degradation context (env, rollout settings).
+            seed: the level's seed (episodes, the ε coin, ``action_transform``'s rng).
+            epsilon: with this probability an action is uniform random (ε-greedy).
+            action_transform: ``fn(actions, rng) -> actions`` applied to each batch of
+                (ε-greedy) actions before they are played, e.g. a level that scales or
+                perturbs actions; a plugin needs no rollout loop of its own.
+        """
         env_fn = ctx.env_fn()
         probe = env_fn()
         space = probe.action_space
@@ -167,6 +174,12 @@ class Degrader(abc.ABC):
         rng = np.random.default_rng(seed)
         th.manual_seed(seed)
         act = policy_action_fn(run.policy, epsilon=epsilon, action_space=space, rng=rng)
+        if action_transform is not None:
+            policy_act = act
+
+            def act(obs: np.ndarray) -> np.ndarray:
+                return np.asarray(action_transform(policy_act(obs), rng), dtype=np.float32)
+
         return tuple(
             collect_episodes(
                 act, env_fn, ctx.rollout.rollouts_per_level, seed=seed,
@@ -179,21 +192,20 @@ class Degrader(abc.ABC):
         demos: Sequence[Trajectory],
         ctx: DegradationContext,
         *,
-        executor: Any = None,
-        checkpoint_dir: Any = None,
+        executor: Optional[Executor] = None,
+        checkpoint_dir: Union[str, os.PathLike, None] = None,
     ) -> DegradationOutput:
         """Run :meth:`prepare` (if overridden) and every level as units of work, then
         pick the reference reward.
 
         Each unit gets plain inputs and returns plain outputs (see
-        :mod:`s3rr_gym.checkpoint`), so the same code runs in this process
+        :mod:`s3rr_gym.phase1.packing`), so the same code runs in this process
         (``executor=None``), in worker processes or on Ray
-        (:mod:`s3rr_gym.executors`), and finished units can be checkpointed to
-        ``checkpoint_dir`` and reused by a restarted fit. Levels come back in
+        (:mod:`s3rr_gym.phase1.executors`), and finished units can be checkpointed to
+        ``checkpoint_dir`` (:mod:`s3rr_gym.phase1.store`) and reused by a restarted
+        fit (:func:`s3rr_gym.phase1.driver.run_degradation` does the work). Levels come back in
         ``levels()`` order whatever order they finished in. Subclasses implement
         ``levels`` / ``prepare`` / ``run_level`` / ``reference_reward`` / ``config``,
         not this method.
         """
-        from s3rr_gym.executors import run_degradation
-
         return run_degradation(self, demos, ctx, executor=executor, checkpoint_dir=checkpoint_dir)

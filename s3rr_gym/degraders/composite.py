@@ -12,14 +12,15 @@ from typing import Any, Dict, List, Sequence, Tuple, Union
 
 from imitation.data.types import Trajectory
 
-from s3rr_gym.airl import ReferenceReward
 from s3rr_gym.degraders.base import DegradationContext, Degrader, LevelResult, LevelSpec
 from s3rr_gym.degraders.multi_run import ReferenceFn, pick_reference
+from s3rr_gym.degraders.registry import resolve
 from s3rr_gym.errors import ConfigError, UnknownDegraderError
+from s3rr_gym.phase1.airl import ReferenceReward
 
 CompositeReference = Union[int, ReferenceReward, ReferenceFn]
 """The index of the child whose reference reward scores everything, a fixed
-:class:`~s3rr_gym.airl.ReferenceReward`, or ``fn(level_results) -> ReferenceReward``."""
+:class:`~s3rr_gym.phase1.airl.ReferenceReward`, or ``fn(level_results) -> ReferenceReward``."""
 
 
 class CompositeDegrader(Degrader):
@@ -35,7 +36,7 @@ class CompositeDegrader(Degrader):
         degraders: the children: :class:`Degrader` instances or registered names.
         reference: which reward scores every trajectory: by default the first child's
             own reference reward (e.g. its η = 0 AIRL run's g(s)); an int picks another
-            child; a :class:`~s3rr_gym.airl.ReferenceReward` or a callable
+            child; a :class:`~s3rr_gym.phase1.airl.ReferenceReward` or a callable
             ``fn(level_results)`` (all children's results) overrides it.
 
     Example:
@@ -50,8 +51,6 @@ class CompositeDegrader(Degrader):
     def __init__(self, degraders: Sequence[Union[str, Degrader]], *, reference: CompositeReference = 0):
         if isinstance(degraders, (str, Degrader)):
             raise ConfigError("CompositeDegrader takes a list of degraders, got a single one")
-        from s3rr_gym.degraders.registry import resolve  # the registry imports this module lazily
-
         children: List[Degrader] = []
         for d in degraders:
             if isinstance(d, (list, tuple)):

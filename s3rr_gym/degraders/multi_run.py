@@ -13,13 +13,13 @@ from typing import Any, Callable, Dict, List, Mapping, Sequence, Tuple, Union
 import numpy as np
 from imitation.data.types import Trajectory
 
-from s3rr_gym.airl import AIRLRun, ReferenceReward
 from s3rr_gym.degraders.base import DegradationContext, Degrader, LevelResult, LevelSpec
 from s3rr_gym.errors import ConfigError
+from s3rr_gym.phase1.airl import AIRLRun, ReferenceReward
 
 ReferenceFn = Callable[[Sequence[LevelResult]], Union[ReferenceReward, Tuple[ReferenceReward, str]]]
 ReferenceOption = Union[str, ReferenceReward, ReferenceFn]
-"""``"lowest_eta"``, a fixed :class:`~s3rr_gym.airl.ReferenceReward`, or a callable
+"""``"lowest_eta"``, a fixed :class:`~s3rr_gym.phase1.airl.ReferenceReward`, or a callable
 ``fn(level_results) -> ReferenceReward | (ReferenceReward, description)``."""
 
 #: Salt of the AIRL seed (the noise degrader's single AIRL run uses the same salt).
@@ -81,7 +81,7 @@ class MultiRunDegrader(Degrader):
 
     Args:
         reference: ``"lowest_eta"`` (default), a fixed
-            :class:`~s3rr_gym.airl.ReferenceReward`, or a callable
+            :class:`~s3rr_gym.phase1.airl.ReferenceReward`, or a callable
             ``fn(level_results) -> ReferenceReward`` (or ``(reward, description)``).
 
     Example:

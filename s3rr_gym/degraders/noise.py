@@ -8,10 +8,10 @@ from typing import Any, Dict, List, Sequence
 import numpy as np
 from imitation.data.types import Trajectory
 
-from s3rr_gym.airl import AIRLRun
 from s3rr_gym.degraders.base import DegradationContext, Degrader, LevelResult, LevelSpec
 from s3rr_gym.errors import ConfigError
-from s3rr_gym.noisy_airl import SSRR_NOISY_EPSILONS, NoisyAIRL, check_epsilons
+from s3rr_gym.phase1.airl import AIRLRun
+from s3rr_gym.phase1.noisy_airl import SSRR_NOISY_EPSILONS, NoisyAIRL, check_epsilons
 
 #: [SSRR] levels 0, 0.05, ..., 0.95 (the S3RR paper says 21 levels in [0, 1]).
 DEFAULT_NOISE_LEVELS = tuple(round(0.05 * i, 2) for i in range(20))
@@ -24,7 +24,7 @@ class NoiseDegrader(Degrader):
     Args:
         levels: the ε values, each in [0, 1] (default: 0, 0.05, ..., 0.95).
         noisy_airl: train the AIRL run as SSRR's Noisy-AIRL
-            (:class:`s3rr_gym.noisy_airl.NoisyAIRL`): generator env i acts ε-greedy
+            (:class:`s3rr_gym.phase1.noisy_airl.NoisyAIRL`): generator env i acts ε-greedy
             with ``noisy_epsilons[i]`` and the discriminator's policy term is
             importance-weighted. The run then uses ``len(noisy_epsilons)`` generator
             envs, whatever ``AIRLConfig.n_envs`` says (recorded in the AIRL stats).

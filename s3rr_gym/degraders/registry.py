@@ -1,38 +1,85 @@
-"""The degrader registry: entry-point group ``s3rr_gym.degraders``.
+"""The degrader registry: the built-ins listed here, plus entry-point plugins.
 
-Built-ins are declared in our own ``pyproject.toml`` under the same group, so they
-load through the same path as third-party plugins. Entry points are read lazily on
-first use and cached; a plugin that fails to load warns and is skipped; a duplicate
-name warns and the first one wins.
+* Built-ins are listed in code (:data:`BUILTINS`, ``name -> "module:Class"``), so a
+  source checkout finds them without (re)installing the package. They are also
+  declared in our own ``pyproject.toml`` (group ``s3rr_gym.degraders``) with the same
+  values; that declaration is recognised as the built-in itself, not a clash.
+* Plugins are the entry points of group ``s3rr_gym.degraders`` of other packages.
+* Nothing is imported until first use (then cached): built-ins and plugins load
+  through the same ``EntryPoint.load``. A plugin that fails to load, or is not a
+  :class:`~s3rr_gym.degraders.base.Degrader` subclass, warns and is skipped.
+* Name clashes: **a built-in name always means the built-in.** A plugin registered
+  under a built-in's name is skipped (not even imported) with a ``RuntimeWarning``
+  naming the plugin's entry point; pick another name for it. Between two plugins of
+  the same name, the first one read wins and a warning names both.
 """
 
 from __future__ import annotations
 
 import importlib.metadata
 import warnings
-from typing import Any, Dict, Iterable, Optional, Tuple, Type
+from typing import Any, Dict, Iterable, Mapping, Optional, Tuple, Type
 
 from s3rr_gym.degraders.base import Degrader
 from s3rr_gym.errors import UnknownDegraderError
 
 GROUP = "s3rr_gym.degraders"
 
+BUILTINS: Mapping[str, str] = {
+    "noise": "s3rr_gym.degraders.noise:NoiseDegrader",
+    "demo_reduction": "s3rr_gym.degraders.demo_reduction:DemoReductionDegrader",
+    "model_capacity": "s3rr_gym.degraders.model_capacity:ModelCapacityDegrader",
+    "weight_sparsity": "s3rr_gym.degraders.weight_sparsity:WeightSparsityDegrader",
+}
+"""The built-in degraders: registered name -> ``"module:Class"`` (loaded on first use)."""
+
+COMPOSITE = "s3rr_gym.degraders.composite:CompositeDegrader"
+"""What a list of degraders becomes in :func:`resolve` (loaded on first use)."""
+
+
+def _entry_point(name: str, value: str) -> importlib.metadata.EntryPoint:
+    return importlib.metadata.EntryPoint(name=name, value=value, group=GROUP)
+
+
+def load_reference(value: str) -> Any:
+    """The object a ``"module:attr"`` reference names (as an entry point loads it)."""
+    return _entry_point("reference", value).load()
+
 
 class DegraderRegistry:
-    """Degrader classes by name, loaded from entry points on first use.
+    """Degrader classes by name: built-ins and entry-point plugins, loaded on first use.
 
     Args:
-        entry_points: the entry points to read; ``None`` reads the installed ones
-            of group ``s3rr_gym.degraders``.
+        entry_points: the plugin entry points to read; ``None`` reads the installed
+            ones of group ``s3rr_gym.degraders``.
+        builtins: the built-ins, ``name -> "module:Class"``; ``None``: :data:`BUILTINS`
+            when reading the installed entry points, none when ``entry_points`` is
+            given (a registry of exactly those entry points).
 
     Example:
         >>> reg = DegraderRegistry()
         >>> "noise" in reg.available()
         True
+        >>> import warnings
+        >>> clash = DegraderRegistry([_entry_point("noise", "my_pkg:MyNoise")],
+        ...                          builtins={"noise": BUILTINS["noise"]})
+        >>> with warnings.catch_warnings(record=True) as caught:
+        ...     warnings.simplefilter("always")
+        ...     cls = clash.get_class("noise")
+        >>> cls.__name__, "my_pkg:MyNoise" in str(caught[0].message)
+        ('NoiseDegrader', True)
     """
 
-    def __init__(self, entry_points: Optional[Iterable[importlib.metadata.EntryPoint]] = None):
+    def __init__(
+        self,
+        entry_points: Optional[Iterable[importlib.metadata.EntryPoint]] = None,
+        *,
+        builtins: Optional[Mapping[str, str]] = None,
+    ):
         self._entry_points = None if entry_points is None else tuple(entry_points)
+        if builtins is None:
+            builtins = BUILTINS if entry_points is None else {}
+        self._builtins = dict(builtins)
         self._classes: Optional[Dict[str, Type[Degrader]]] = None
 
     def _load(self) -> Dict[str, Type[Degrader]]:
@@ -41,9 +88,21 @@ class DegraderRegistry:
         eps = self._entry_points
         if eps is None:
             eps = tuple(importlib.metadata.entry_points(group=GROUP))
+        builtin_eps = tuple(_entry_point(n, v) for n, v in self._builtins.items())
+        plugins = []
+        for ep in eps:
+            if ep.name not in self._builtins:
+                plugins.append(ep)
+            elif ep.value != self._builtins[ep.name]:  # the same value: our own declaration
+                warnings.warn(
+                    f"s3rr_gym: degrader plugin {ep.name!r} ({ep.value}) has the name of a "
+                    f"built-in degrader ({self._builtins[ep.name]}); the built-in is kept and "
+                    "the plugin is skipped: register it under another name",
+                    RuntimeWarning, stacklevel=3,
+                )
         classes: Dict[str, Type[Degrader]] = {}
         origin: Dict[str, str] = {}
-        for ep in eps:
+        for ep in builtin_eps + tuple(plugins):
             try:
                 cls = ep.load()
             except Exception as exc:  # a broken plugin must not break the package
@@ -123,9 +182,8 @@ def resolve(degrader: Any) -> Degrader:
     if isinstance(degrader, str):
         return get(degrader)
     if isinstance(degrader, (list, tuple)):
-        from s3rr_gym.degraders.composite import CompositeDegrader  # loaded on first use only
-
-        return CompositeDegrader(list(degrader))
+        # by reference, like the built-ins: importing the registry imports no degrader
+        return load_reference(COMPOSITE)(list(degrader))
     raise UnknownDegraderError(
         f"degrader must be a registered name, a Degrader instance or a list of them, got "
         f"{type(degrader).__name__}; available: {', '.join(available())}"

@@ -33,10 +33,10 @@ import torch as th
 from imitation.data.types import Trajectory
 from torch import nn
 
-from s3rr_gym.airl import AIRLRun
 from s3rr_gym.degraders.base import DegradationContext, LevelSpec
 from s3rr_gym.degraders.multi_run import MultiRunDegrader, ReferenceOption, rank_etas
 from s3rr_gym.errors import ConfigError
+from s3rr_gym.phase1.airl import AIRLRun
 
 #: λ schedules by name, most degraded (η = 1) first.
 SCHEDULES: Dict[str, Tuple[float, ...]] = {

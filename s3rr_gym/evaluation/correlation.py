@@ -16,7 +16,7 @@ Policy for degenerate inputs:
   correlation is undefined there; no error, and no made-up number). ``n`` and the
   returns are still reported.
 
-Plots of these returns are in :mod:`s3rr_gym.plots` (needs matplotlib).
+Plots of these returns are in :mod:`s3rr_gym.evaluation.plots` (needs matplotlib).
 """
 
 from __future__ import annotations

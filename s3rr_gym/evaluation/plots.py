@@ -5,7 +5,7 @@ Needs matplotlib (``pip install 's3rr-gym[plots]'``). Figures are drawn on
 plotting neither needs a display nor touches pyplot's global state or backend.
 
 Example:
-    >>> # from s3rr_gym.plots import plot_return_scatter, plot_degradation_curve
+    >>> # from s3rr_gym.evaluation.plots import plot_return_scatter, plot_degradation_curve
     >>> # plot_return_scatter(result.reward_net, "scatter.png", demos=demos,
     >>> #                     dataset=result.dataset, held_out=held_out)
     >>> # plot_degradation_curve(result.dataset, result.curve, "curve.png")
@@ -20,7 +20,7 @@ from typing import Any, List, Optional, Sequence, Tuple, Union
 import numpy as np
 
 from s3rr_gym.errors import EvaluationError
-from s3rr_gym.evaluation import RewardLike, affine_to_range, reward_correlation
+from s3rr_gym.evaluation.correlation import RewardLike, affine_to_range, reward_correlation
 
 PathLike = Union[str, os.PathLike]
 
@@ -45,7 +45,7 @@ def _figure(size: Tuple[float, float]):
         from matplotlib.figure import Figure
     except ImportError as exc:  # pragma: no cover - depends on the environment
         raise ImportError(
-            "s3rr_gym.plots needs matplotlib: pip install 's3rr-gym[plots]'"
+            "s3rr_gym.evaluation.plots needs matplotlib: pip install 's3rr-gym[plots]'"
         ) from exc
     fig = Figure(figsize=size, dpi=DPI)
     FigureCanvasAgg(fig)

@@ -19,13 +19,23 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
-import math
 from pathlib import Path
-from typing import Any, Dict, Mapping, Optional, Sequence, Union
+from typing import Any, Dict, Mapping, Optional, Protocol, Sequence, Union
 
 import numpy as np
 
+from s3rr_gym._util import jsonable, package_version
+from s3rr_gym.config import config_to_dict
+from s3rr_gym.curve import SigmoidCurve
+from s3rr_gym.data import DegradationDataset
+from s3rr_gym.degraders.base import Degrader
+from s3rr_gym.errors import S3RRError
+from s3rr_gym.evaluation.correlation import reward_correlation
+from s3rr_gym.evaluation.plots import plot_degradation_curve, plot_return_scatter
 from s3rr_gym.logs import get_logger
+from s3rr_gym.phase1.levels import DegradationOutput
+from s3rr_gym.regression import RegressionResult
+from s3rr_gym.reward import LearnedReward
 
 log = get_logger("report")
 
@@ -35,30 +45,49 @@ CURVE_PLOT = "degradation_curve.png"
 SCATTER_PLOT = "return_scatter.png"
 
 
-def jsonable(x: Any) -> Any:
-    """Plain JSON types; NaN and inf become ``None`` (JSON has no NaN)."""
-    if isinstance(x, Mapping):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return jsonable(x.tolist())
-    if isinstance(x, (np.bool_,)):
-        return bool(x)
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        v = float(x)
-        return v if math.isfinite(v) else None
-    if isinstance(x, (str, int, bool)) or x is None:
-        return x
-    return str(x)
+class FitResult(Protocol):
+    """What a report reads from a fit (an :class:`~s3rr_gym.S3RRResult`)."""
+
+    reward_net: LearnedReward
+    dataset: DegradationDataset
+    curve: SigmoidCurve
+    diagnostics: Mapping[str, Any]
+
+
+def fit_diagnostics(
+    *,
+    env_id: str,
+    degrader: Degrader,
+    output: DegradationOutput,
+    curve: SigmoidCurve,
+    regression: RegressionResult,
+    seed: int,
+    timings: Mapping[str, float],
+    configs: Mapping[str, Any],
+) -> Dict[str, Any]:
+    """The ``diagnostics`` of a fit: what ran, how long each phase took, per-level
+    returns, the curve's fit quality, the regression's statistics and the settings
+    (``configs``: phase name -> its config dataclass)."""
+    return {
+        "env_id": env_id,
+        "degrader": degrader.name,
+        "degrader_config": degrader.config(),
+        "reference_reward": output.reference_source,
+        "seed": seed,
+        "timings": dict(timings),
+        "shared_airl": dict(output.shared_stats),
+        "execution": dict(output.run_info),
+        "levels": output.level_diagnostics(degrader.name),
+        "curve": {"degenerate": curve.degenerate, "reason": curve.reason, "rmse": curve.rmse, "r2": curve.r2},
+        "regression": {
+            "members": list(regression.members), "wall_s": regression.wall_s,
+            "gflops_per_s": regression.gflops_per_s,
+        },
+        "config": {name: config_to_dict(cfg) for name, cfg in configs.items()},
+    }
 
 
 def _corr(reward: Any, trajs: Sequence[Any], note: str) -> Optional[Dict[str, Any]]:
-    from s3rr_gym.errors import S3RRError
-    from s3rr_gym.evaluation import reward_correlation
-
     try:
         c = reward_correlation(reward, trajs)
     except S3RRError as exc:  # too few trajectories, no rewards: report why
@@ -66,11 +95,9 @@ def _corr(reward: Any, trajs: Sequence[Any], note: str) -> Optional[Dict[str, An
     return {"pearson": c.pearson, "spearman": c.spearman, "n": c.n, "note": note}
 
 
-def build_report(result: Any, *, demos: Optional[Sequence[Any]] = None,
+def build_report(result: FitResult, *, demos: Optional[Sequence[Any]] = None,
                  extra: Optional[Mapping[str, Any]] = None) -> Dict[str, Any]:
     """The content of ``report.json`` for an :class:`~s3rr_gym.S3RRResult`."""
-    from s3rr_gym import __version__
-
     diag = dict(result.diagnostics or {})
     reward, dataset = result.reward_net, result.dataset
     trajs = [d.trajectory for d in dataset]
@@ -90,7 +117,7 @@ def build_report(result: Any, *, demos: Optional[Sequence[Any]] = None,
         ref_vs_true = float(np.corrcoef(ref, true)[0, 1])
     curve = result.curve
     report: Dict[str, Any] = {
-        "package_version": __version__,
+        "package_version": package_version(),
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "env_id": diag.get("env_id", reward.env_id),
         "degrader": diag.get("degrader"),
@@ -135,7 +162,7 @@ def build_report(result: Any, *, demos: Optional[Sequence[Any]] = None,
 
 
 def write_plots(
-    result: Any, folder: Union[str, Path], *, demos: Optional[Sequence[Any]] = None
+    result: FitResult, folder: Union[str, Path], *, demos: Optional[Sequence[Any]] = None
 ) -> Dict[str, str]:
     """Write the degradation curve and the return scatter into ``folder/plots``.
 
@@ -143,11 +170,6 @@ def write_plots(
     the log) when matplotlib is missing or a plot cannot be drawn.
     """
     folder = Path(folder)
-    try:
-        from s3rr_gym.plots import plot_degradation_curve, plot_return_scatter
-    except ImportError as exc:
-        log.warning("no plots: %s", exc)
-        return {}
     out: Dict[str, str] = {}
     diag = result.diagnostics or {}
     name = f"{diag.get('env_id', '')} · {diag.get('degrader', '')}".strip(" ·")
@@ -174,7 +196,7 @@ def write_plots(
     return out
 
 
-def write_report(result: Any, folder: Union[str, Path], *, demos: Optional[Sequence[Any]] = None,
+def write_report(result: FitResult, folder: Union[str, Path], *, demos: Optional[Sequence[Any]] = None,
                  extra: Optional[Mapping[str, Any]] = None, plots: bool = True) -> Path:
     """Write ``report.json`` (and the plots) into a saved run folder; returns its path."""
     folder = Path(folder)

@@ -1,6 +1,7 @@
 """Running a degrader's units of work: in-process, in worker processes, or on Ray.
 
-Phase 1 of a fit is split into units of work (see :mod:`s3rr_gym.checkpoint`): the
+Phase 1 of a fit is split into units of work (see :mod:`s3rr_gym.phase1.packing`; the
+driver :func:`s3rr_gym.phase1.driver.run_degradation` hands them to an executor): the
 degrader's shared step ``prepare()`` when it has one (``noise``: its single AIRL run),
 then one unit per level. Every unit gets plain inputs (the degrader, the demos, the
 env id and kwargs, the configs, the seed, the level's spec and the packed output of
@@ -45,18 +46,17 @@ import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Callable, Dict, Iterator, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Dict, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import torch as th
 from imitation.data.types import Trajectory
 
-from s3rr_gym.checkpoint import Checkpoint, Packed, fit_arguments, pack, preserved_global_rng, unpack
+from s3rr_gym._util import ProgressFn, preserved_global_rng, torch_threads
 from s3rr_gym.errors import ConfigError, MissingDependencyError, ParallelExecutionError
-
-ProgressFn = Callable[[str, int, int], None]
+from s3rr_gym.phase1.levels import DegradationContext, LevelResult, LevelSpec, LevelWork
+from s3rr_gym.phase1.packing import Packed, pack, unpack
 
 #: Salts of the global-RNG seed of each kind of unit (distinct from the degraders' own salts).
 _GLOBAL_SEED_SALT = {"prepare": 7_919, "level": 7_907}
@@ -80,7 +80,7 @@ class UnitTask:
     kind: str
     index: int
     label: str
-    spec: Any = None
+    spec: Optional[LevelSpec] = None
 
 
 @dataclass(frozen=True)
@@ -90,24 +90,11 @@ class Job:
     ``ctx`` carries no progress callable; ``shared`` is the packed ``prepare()`` output.
     """
 
-    degrader: Any
+    degrader: LevelWork
     demos: Tuple[Trajectory, ...]
-    ctx: Any
+    ctx: DegradationContext
     shared: Optional[Packed]
     torch_threads: Optional[int]
-
-
-@contextmanager
-def _torch_threads(n: Optional[int]) -> Iterator[None]:
-    if n is None:
-        yield
-        return
-    before = th.get_num_threads()
-    th.set_num_threads(int(n))
-    try:
-        yield
-    finally:
-        th.set_num_threads(before)
 
 
 def _seed_globals(seed: int) -> None:
@@ -118,10 +105,8 @@ def _seed_globals(seed: int) -> None:
 
 def run_unit(job: Job, task: UnitTask, progress: Optional[ProgressFn] = None) -> Packed:
     """Run one unit and return its packed output (the same code in every executor)."""
-    from s3rr_gym.degraders.base import LevelResult
-
     started = time.perf_counter()
-    with _torch_threads(job.torch_threads), preserved_global_rng():
+    with torch_threads(job.torch_threads), preserved_global_rng():
         shared = unpack(job.shared) if job.shared is not None else None
         _seed_globals(job.ctx.level_seed(task.index, salt=_GLOBAL_SEED_SALT[task.kind]))
         ctx = dataclasses.replace(job.ctx, progress=progress)
@@ -516,128 +501,3 @@ def make_executor(
     if executor == "process":
         return ProcessExecutor(n, torch_threads=torch_threads)
     return RayExecutor(ray_address, torch_threads=torch_threads)
-
-
-# --------------------------------------------------------------------------------------
-# The orchestration of phase 1.
-
-
-def _has_prepare(degrader: Any) -> bool:
-    """Whether the degrader overrides ``prepare`` (else there is no shared step)."""
-    from s3rr_gym.degraders.base import Degrader
-
-    return type(degrader).prepare is not Degrader.prepare
-
-
-def run_degradation(
-    degrader: Any,
-    demos: Sequence[Trajectory],
-    ctx: Any,
-    *,
-    executor: Optional[Executor] = None,
-    checkpoint_dir: Union[str, os.PathLike, None] = None,
-) -> Any:
-    """Phase 1 as units of work: ``prepare()`` (if the degrader has one), then every
-    level, on ``executor``, reusing and writing ``checkpoint_dir`` when given.
-
-    Returns:
-        A :class:`~s3rr_gym.degraders.base.DegradationOutput` whose levels are in
-        ``levels()`` order; its ``run_info`` says which units ran and which were reused.
-
-    Raises:
-        CheckpointMismatchError: ``checkpoint_dir`` belongs to other arguments.
-        SerializationError: a unit returned something that cannot be made plain.
-        ParallelExecutionError: a worker process died or was misused.
-    """
-    from s3rr_gym.degraders.base import DegradationOutput
-
-    executor = executor or SerialExecutor()
-    demos = tuple(demos)
-    specs = list(degrader.levels(list(demos)))
-    n = len(specs)
-    name = degrader.name or type(degrader).__name__
-    progress: Optional[ProgressFn] = ctx.progress
-    checkpoint = Checkpoint(checkpoint_dir, fit_arguments(degrader, demos, ctx, specs)) if checkpoint_dir else None
-    plain_ctx = dataclasses.replace(ctx, progress=None)
-    ran: List[str] = []
-    reused: List[str] = []
-    wall: Dict[str, float] = {}
-
-    def report(task: UnitTask, label: str, done: int, total: int) -> None:
-        if progress is not None:
-            prefix = "shared step" if task.kind == "prepare" else f"level {task.index + 1}/{n}"
-            progress(f"{prefix}: {label}", done, total)
-
-    def stored(key: str) -> Optional[Packed]:
-        packed = checkpoint.load(key) if checkpoint is not None else None
-        if packed is not None:
-            reused.append(key)
-            wall[key] = float(packed.tree.get("wall_s", float("nan")))
-        return packed
-
-    def finished(task: UnitTask, packed: Packed) -> None:
-        if checkpoint is not None:
-            checkpoint.save(task.key, packed, {"label": task.label, "wall_s": packed.tree.get("wall_s")})
-        ran.append(task.key)
-        wall[task.key] = float(packed.tree.get("wall_s", float("nan")))
-
-    threads = getattr(executor, "torch_threads", 1)
-    shared_packed: Optional[Packed] = None
-    levels_packed: Dict[int, Packed] = {}
-    with executor:
-        if _has_prepare(degrader):
-            prep = UnitTask("prepare", "prepare", 0, f"{name} shared step (prepare)")
-            shared_packed = stored(prep.key)
-            if shared_packed is None:
-                box: List[Packed] = []
-
-                def got_shared(task: UnitTask, packed: Packed) -> None:
-                    finished(task, packed)
-                    box.append(packed)
-
-                executor.map(Job(degrader, demos, plain_ctx, None, threads), [prep], got_shared, report)
-                shared_packed = box[0]
-            if progress is not None:
-                progress(f"{name}: shared step", 1, 1)
-        shared_input = None if shared_packed is None else _inner(shared_packed)
-        tasks = []
-        for i, spec in enumerate(specs):
-            task = UnitTask(f"level-{i:03d}", "level", i, f"{name} level {i + 1}/{n} (eta={spec.eta:g})", spec)
-            packed = stored(task.key)
-            if packed is None:
-                tasks.append(task)
-            else:
-                levels_packed[i] = packed
-        if progress is not None:
-            progress(f"{name}: levels", len(levels_packed), n)
-
-        def got_level(task: UnitTask, packed: Packed) -> None:
-            finished(task, packed)
-            levels_packed[task.index] = packed
-            if progress is not None:
-                progress(f"{name}: levels", len(levels_packed), n)
-
-        job = Job(degrader, demos, plain_ctx, shared_input, threads)
-        executor.map(job, tasks, got_level, report)
-
-    with preserved_global_rng():
-        shared = unpack(shared_input) if shared_input is not None else None
-        results = [unpack(_inner(levels_packed[i])) for i in range(n)]
-    ref, source = degrader.reference_reward(results, shared)
-    from s3rr_gym.airl import AIRLRun
-
-    shared_stats = dict(shared.stats) if isinstance(shared, AIRLRun) else {}
-    run_info = {
-        **executor.describe(),
-        "units": (["prepare"] if shared_input is not None else []) + [f"level-{i:03d}" for i in range(n)],
-        "ran": sorted(ran),
-        "reused": sorted(reused),
-        "unit_wall_s": dict(sorted(wall.items())),
-        "checkpoint_dir": None if checkpoint is None else str(checkpoint.path),
-    }
-    return DegradationOutput(tuple(results), ref, source, shared_stats, run_info=run_info)
-
-
-def _inner(packed: Packed) -> Packed:
-    """A unit's output without the wrapper ``run_unit`` adds (output + wall time)."""
-    return dataclasses.replace(packed, tree=packed.tree["output"])

@@ -176,7 +176,7 @@ class NoisyAIRL(AIRL):
         **kwargs: as for ``imitation``'s ``AIRL``.
 
     Example:
-        >>> # s3rr_gym.airl.train_airl(demos, env_id, config, seed=0, trainer_cls=NoisyAIRL,
+        >>> # s3rr_gym.phase1.airl.train_airl(demos, env_id, config, seed=0, trainer_cls=NoisyAIRL,
         >>> #     trainer_kwargs={"noise_epsilons": SSRR_NOISY_EPSILONS, "noise_seed": 0})
     """
 

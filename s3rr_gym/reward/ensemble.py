@@ -22,19 +22,15 @@ from safetensors.numpy import load as st_load_bytes
 from safetensors.numpy import save as st_save_bytes
 from torch import nn
 
-from s3rr_gym._io import atomic_write as _atomic_write
+from s3rr_gym._util import atomic_write as _atomic_write
+from s3rr_gym._util import package_version
 from s3rr_gym.data import check_box_space
 from s3rr_gym.errors import ArtifactError, SpaceMismatchError
+from s3rr_gym.reward.predictor import NumpyRewardPredictor
 
 FORMAT_VERSION = 1
 WEIGHTS_FILE = "reward.safetensors"
 MANIFEST_FILE = "reward.json"
-
-
-def _package_version() -> str:
-    from s3rr_gym import __version__
-
-    return __version__
 
 
 def _mlp(in_size: int, hidden: Sequence[int]) -> nn.Sequential:
@@ -136,7 +132,7 @@ class LearnedReward(nn.Module):
         with th.no_grad():
             return float(self.forward(th.as_tensor(self.trajectory_inputs(traj))).sum())
 
-    def numpy_predictor(self) -> "NumpyRewardPredictor":
+    def numpy_predictor(self) -> NumpyRewardPredictor:
         """A fast numpy snapshot of the current weights (used by the wrappers)."""
         return NumpyRewardPredictor(self)
 
@@ -145,7 +141,7 @@ class LearnedReward(nn.Module):
         return {
             "format": "s3rr_gym.LearnedReward",
             "format_version": FORMAT_VERSION,
-            "package_version": _package_version(),
+            "package_version": package_version(),
             "env_id": self.env_id,
             "observation_space": {"shape": list(self.observation_space.shape), "dtype": str(self.observation_space.dtype)},
             "action_space": {"shape": list(self.action_space.shape), "dtype": str(self.action_space.dtype)},
@@ -265,194 +261,6 @@ class LearnedReward(nn.Module):
                 f"the reward expects actions of shape {self.action_space.shape} but the "
                 f"env's action space has shape {act.shape}"
             )
-
-
-class _SingleThreadedBlas:
-    """Run numpy's OpenBLAS on one thread for the duration of a small product.
-
-    A wrapper's batch (a few envs × 256 units) is far too small to split across
-    threads, and when the other cores are busy (the RL update, other envs) OpenBLAS's
-    threads wait on each other: measured here with one core busy, 8 × 2×256 rewards
-    took 242 µs with 2 BLAS threads and 83 µs with 1. The previous thread count is
-    restored on exit, so nothing outlasts the call. A BLAS other than OpenBLAS (or
-    none found) is left alone.
-    """
-
-    def __init__(self) -> None:
-        self._ready = False
-        self._get = self._set = None
-
-    def _find(self) -> None:
-        self._ready = True
-        try:
-            import ctypes
-
-            from threadpoolctl import threadpool_info
-        except ImportError:
-            return
-        for lib in threadpool_info():
-            if lib.get("internal_api") != "openblas" or "numpy" not in str(lib.get("filepath", "")):
-                continue
-            try:
-                dll = ctypes.CDLL(lib["filepath"])
-            except OSError:
-                return
-            for prefix in ("openblas", "scipy_openblas"):
-                for suffix in ("", "64_"):
-                    get = getattr(dll, f"{prefix}_get_num_threads{suffix}", None)
-                    set_ = getattr(dll, f"{prefix}_set_num_threads{suffix}", None)
-                    if get is not None and set_ is not None:
-                        self._get, self._set = get, set_
-                        return
-
-    def __enter__(self) -> None:
-        if not self._ready:
-            self._find()
-        if self._set is not None:
-            self._old = self._get()
-            if self._old != 1:
-                self._set(1)
-
-    def __exit__(self, *exc: Any) -> None:
-        if self._set is not None and self._old != 1:
-            self._set(self._old)
-
-
-_single_threaded_blas = _SingleThreadedBlas()
-
-
-class NumpyRewardPredictor:
-    """A numpy copy of a :class:`LearnedReward`'s weights for per-step use.
-
-    torch's per-call overhead (≈ 190 µs a step at batch 1) dominates a small MLP; the
-    same maths in numpy float32 costs a few µs. The input standardisation is folded
-    into the first layer, the members' first layers are fused into one matrix and
-    their last layers into one vector (the ensemble mean is linear); only the middle
-    layers run per member. Batch 1 (one env step) takes a path with preallocated
-    buffers.
-    """
-
-    def __init__(self, reward: LearnedReward):
-        self.use_actions = reward.use_actions
-        self.inputs = reward.inputs
-        mean = reward.input_mean.detach().cpu().numpy().astype(np.float64)
-        std = reward.input_std.detach().cpu().numpy().astype(np.float64)
-        layers = [[m for m in member if isinstance(m, nn.Linear)] for member in reward.members]
-        m_count = len(layers)
-        self.n_members = m_count
-
-        def w(layer):
-            return layer.weight.detach().cpu().numpy().astype(np.float64).T
-
-        def b(layer):
-            return layer.bias.detach().cpu().numpy().astype(np.float64)
-
-        # (x - m)/s @ W + b  =  x @ (W/s) + (b - (m/s) @ W)
-        w0 = np.concatenate([w(ls[0]) for ls in layers], axis=1)
-        b0 = np.concatenate([b(ls[0]) for ls in layers])
-        self.w0 = np.ascontiguousarray(w0 / std[:, None], dtype=np.float32)
-        self.b0 = (b0 - (mean / std) @ w0).astype(np.float32)
-        self.widths = [ls[0].out_features for ls in layers[:1]] + [
-            layers[0][i].out_features for i in range(1, len(layers[0]) - 1)
-        ]
-        # middle layers: per member, kept as (W, b) pairs
-        self.middle = [
-            [(np.ascontiguousarray(w(ls[i]), dtype=np.float32), b(ls[i]).astype(np.float32)) for ls in layers]
-            for i in range(1, len(layers[0]) - 1)
-        ]
-        # last layer: mean_m (h_m . v_m + c_m) = h_flat . (v_flat / M) + mean(c)
-        self.w_last = (np.concatenate([w(ls[-1])[:, 0] for ls in layers]) / m_count).astype(np.float32)
-        self.b_last = float(np.mean([b(ls[-1])[0] for ls in layers]))
-        self._build_single(m_count)
-
-    def _build_single(self, m_count: int) -> None:
-        """Batch-1 form: every bias folded into its matrix through a constant unit.
-
-        The input gets a trailing 1 and each member's hidden block a unit that is
-        always 1 (zero weights, bias 1, unchanged by ReLU), so a layer is one ``dot``
-        and one in-place ReLU: per-call overhead, not arithmetic, dominates here.
-        """
-        d = self.w0.shape[0]
-        self._x1 = np.ones(d + 1, dtype=np.float32)
-        blocks = []
-        for layer_i, width in enumerate(self.widths):
-            if layer_i == 0:
-                w = np.zeros((d + 1, m_count * (width + 1)), dtype=np.float32)
-                for m in range(m_count):
-                    cols = slice(m * (width + 1), m * (width + 1) + width)
-                    w[:d, cols] = self.w0[:, m * width:(m + 1) * width]
-                    w[d, cols] = self.b0[m * width:(m + 1) * width]
-                    w[d, m * (width + 1) + width] = 1.0
-                blocks.append([w])
-            else:
-                width_in = self.widths[layer_i - 1]
-                per_member = []
-                for wm, bm in self.middle[layer_i - 1]:
-                    w = np.zeros((width_in + 1, width + 1), dtype=np.float32)
-                    w[:width_in, :width] = wm
-                    w[width_in, :width] = bm
-                    w[width_in, width] = 1.0
-                    per_member.append(w)
-                blocks.append(per_member)
-        last_width = self.widths[-1]
-        w_last = np.zeros(m_count * (last_width + 1), dtype=np.float32)
-        for m in range(m_count):
-            w_last[m * (last_width + 1):m * (last_width + 1) + last_width] = (
-                self.w_last[m * last_width:(m + 1) * last_width]
-            )
-        # the constant units carry the mean of the last biases
-        w_last[last_width::last_width + 1] = self.b_last / m_count
-        self._blocks = blocks
-        self._w_last1 = w_last
-        self._h1 = [np.empty(m_count * (w + 1), dtype=np.float32) for w in self.widths]
-        self._zero = np.float32(0.0)
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        """Ensemble-mean reward ``(n,)`` (float64) of raw input rows ``x``."""
-        x = np.asarray(x, dtype=np.float32)
-        if len(x) == 1:
-            return np.array([self._one(x[0])])
-        if len(x) > 256:  # large batches (offline scoring) may use every BLAS thread
-            return self._batch(x)
-        with _single_threaded_blas:
-            return self._batch(x)
-
-    def _batch(self, x: np.ndarray) -> np.ndarray:
-        h = x @ self.w0
-        h += self.b0
-        np.maximum(h, 0.0, out=h)
-        for li, layer in enumerate(self.middle):
-            width_in, width_out = self.widths[li], self.widths[li + 1]
-            nxt = np.empty((len(x), self.n_members * width_out), dtype=np.float32)
-            for m, (wm, bm) in enumerate(layer):
-                out = h[:, m * width_in:(m + 1) * width_in] @ wm
-                out += bm
-                nxt[:, m * width_out:(m + 1) * width_out] = out
-            np.maximum(nxt, 0.0, out=nxt)
-            h = nxt
-        return (h @ self.w_last).astype(np.float64) + self.b_last
-
-    def single(self, x: np.ndarray) -> float:
-        """The reward of one raw input row (1-d, any float dtype), as a float."""
-        return self._one(x)
-
-    def _one(self, x: np.ndarray) -> float:
-        xa = self._x1
-        xa[:-1] = x
-        h = self._h1[0]
-        np.dot(xa, self._blocks[0][0], out=h)
-        np.maximum(h, self._zero, out=h)
-        for li in range(1, len(self._blocks)):
-            nxt = self._h1[li]
-            wi, wo = self.widths[li - 1] + 1, self.widths[li] + 1
-            for m, wm in enumerate(self._blocks[li]):
-                np.dot(h[m * wi:(m + 1) * wi], wm, out=nxt[m * wo:(m + 1) * wo])
-            np.maximum(nxt, self._zero, out=nxt)
-            h = nxt
-        return float(np.dot(h, self._w_last1))
-
-    def predict(self, obs: Any, acts: Any, next_obs: Any) -> np.ndarray:
-        return self(self.inputs(obs, acts, next_obs))
 
 
 def _manifest_digest(manifest: Mapping[str, Any]) -> str:

@@ -1,0 +1,140 @@
+"""The phase-1 driver: a degrader's units of work, run on an executor, checkpointed.
+
+:func:`run_degradation` is what :meth:`s3rr_gym.degraders.Degrader.degrade` runs:
+
+1. the degrader's levels (:meth:`~s3rr_gym.phase1.levels.LevelWork.levels`);
+2. when it has one, its shared step (``prepare()``, e.g. the single AIRL run of
+   ``noise``) as a unit of its own, reused from the checkpoint when stored there;
+3. every level not in the checkpoint, as units on the executor
+   (:mod:`s3rr_gym.phase1.executors`); each finished unit is written to the
+   checkpoint (:mod:`s3rr_gym.phase1.store`) as soon as it arrives;
+4. the outputs unpacked **in level order** (:mod:`s3rr_gym.phase1.packing`) and the
+   degrader's reference reward picked, into a
+   :class:`~s3rr_gym.phase1.levels.DegradationOutput`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from typing import Dict, List, Optional, Sequence, Union
+
+from imitation.data.types import Trajectory
+
+from s3rr_gym._util import ProgressFn, preserved_global_rng
+from s3rr_gym.phase1.airl import AIRLRun
+from s3rr_gym.phase1.executors import Executor, Job, SerialExecutor, UnitTask
+from s3rr_gym.phase1.fingerprint import fit_arguments
+from s3rr_gym.phase1.levels import DegradationContext, DegradationOutput, LevelWork
+from s3rr_gym.phase1.packing import Packed, unpack
+from s3rr_gym.phase1.store import Checkpoint
+
+
+def run_degradation(
+    degrader: LevelWork,
+    demos: Sequence[Trajectory],
+    ctx: DegradationContext,
+    *,
+    executor: Optional[Executor] = None,
+    checkpoint_dir: Union[str, os.PathLike, None] = None,
+) -> DegradationOutput:
+    """Phase 1 as units of work: ``prepare()`` (if the degrader has one), then every
+    level, on ``executor``, reusing and writing ``checkpoint_dir`` when given.
+
+    Returns:
+        A :class:`~s3rr_gym.phase1.levels.DegradationOutput` whose levels are in
+        ``levels()`` order; its ``run_info`` says which units ran and which were reused.
+
+    Raises:
+        CheckpointMismatchError: ``checkpoint_dir`` belongs to other arguments.
+        SerializationError: a unit returned something that cannot be made plain.
+        ParallelExecutionError: a worker process died or was misused.
+    """
+    executor = executor or SerialExecutor()
+    demos = tuple(demos)
+    specs = list(degrader.levels(list(demos)))
+    n = len(specs)
+    name = degrader.name or type(degrader).__name__
+    progress: Optional[ProgressFn] = ctx.progress
+    checkpoint = Checkpoint(checkpoint_dir, fit_arguments(degrader, demos, ctx, specs)) if checkpoint_dir else None
+    plain_ctx = dataclasses.replace(ctx, progress=None)
+    ran: List[str] = []
+    reused: List[str] = []
+    wall: Dict[str, float] = {}
+
+    def report(task: UnitTask, label: str, done: int, total: int) -> None:
+        if progress is not None:
+            prefix = "shared step" if task.kind == "prepare" else f"level {task.index + 1}/{n}"
+            progress(f"{prefix}: {label}", done, total)
+
+    def stored(key: str) -> Optional[Packed]:
+        packed = checkpoint.load(key) if checkpoint is not None else None
+        if packed is not None:
+            reused.append(key)
+            wall[key] = float(packed.tree.get("wall_s", float("nan")))
+        return packed
+
+    def finished(task: UnitTask, packed: Packed) -> None:
+        if checkpoint is not None:
+            checkpoint.save(task.key, packed, {"label": task.label, "wall_s": packed.tree.get("wall_s")})
+        ran.append(task.key)
+        wall[task.key] = float(packed.tree.get("wall_s", float("nan")))
+
+    threads = getattr(executor, "torch_threads", 1)
+    shared_packed: Optional[Packed] = None
+    levels_packed: Dict[int, Packed] = {}
+    with executor:
+        if degrader.has_shared_step:
+            prep = UnitTask("prepare", "prepare", 0, f"{name} shared step (prepare)")
+            shared_packed = stored(prep.key)
+            if shared_packed is None:
+                box: List[Packed] = []
+
+                def got_shared(task: UnitTask, packed: Packed) -> None:
+                    finished(task, packed)
+                    box.append(packed)
+
+                executor.map(Job(degrader, demos, plain_ctx, None, threads), [prep], got_shared, report)
+                shared_packed = box[0]
+            if progress is not None:
+                progress(f"{name}: shared step", 1, 1)
+        shared_input = None if shared_packed is None else _inner(shared_packed)
+        tasks = []
+        for i, spec in enumerate(specs):
+            task = UnitTask(f"level-{i:03d}", "level", i, f"{name} level {i + 1}/{n} (eta={spec.eta:g})", spec)
+            packed = stored(task.key)
+            if packed is None:
+                tasks.append(task)
+            else:
+                levels_packed[i] = packed
+        if progress is not None:
+            progress(f"{name}: levels", len(levels_packed), n)
+
+        def got_level(task: UnitTask, packed: Packed) -> None:
+            finished(task, packed)
+            levels_packed[task.index] = packed
+            if progress is not None:
+                progress(f"{name}: levels", len(levels_packed), n)
+
+        job = Job(degrader, demos, plain_ctx, shared_input, threads)
+        executor.map(job, tasks, got_level, report)
+
+    with preserved_global_rng():
+        shared = unpack(shared_input) if shared_input is not None else None
+        results = [unpack(_inner(levels_packed[i])) for i in range(n)]
+    ref, source = degrader.reference_reward(results, shared)
+    shared_stats = dict(shared.stats) if isinstance(shared, AIRLRun) else {}
+    run_info = {
+        **executor.describe(),
+        "units": (["prepare"] if shared_input is not None else []) + [f"level-{i:03d}" for i in range(n)],
+        "ran": sorted(ran),
+        "reused": sorted(reused),
+        "unit_wall_s": dict(sorted(wall.items())),
+        "checkpoint_dir": None if checkpoint is None else str(checkpoint.path),
+    }
+    return DegradationOutput(tuple(results), ref, source, shared_stats, run_info=run_info)
+
+
+def _inner(packed: Packed) -> Packed:
+    """A unit's output without the wrapper ``run_unit`` adds (output + wall time)."""
+    return dataclasses.replace(packed, tree=packed.tree["output"])
