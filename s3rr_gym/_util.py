@@ -89,7 +89,7 @@ def preserved_global_rng() -> Iterator[None]:
         >>> before = np.random.get_state()[1][0]
         >>> with preserved_global_rng():
         ...     np.random.seed(123)
-        >>> np.random.get_state()[1][0] == before
+        >>> bool(np.random.get_state()[1][0] == before)
         True
     """
     py_state, np_state = random.getstate(), np.random.get_state()

@@ -40,8 +40,9 @@ class S3RRResult:
         diagnostics: per-phase wall times, AIRL stats, per-level returns, fit quality.
 
     Example:
-        >>> # result = S3RRRewardLearner(seed=0).fit(demos, "HalfCheetah-v4")
-        >>> # result.save("runs/cheetah"); LearnedReward.load("runs/cheetah")
+        >>> result = S3RRRewardLearner(seed=0).fit(demos, "HalfCheetah-v4")  # doctest: +SKIP
+        >>> result.save("runs/cheetah")  # doctest: +SKIP
+        >>> LearnedReward.load("runs/cheetah")  # doctest: +SKIP
     """
 
     reward_net: LearnedReward

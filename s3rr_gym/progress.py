@@ -208,7 +208,12 @@ class SB3ProgressCallback(BaseCallback):
         every: report at most once per this many env steps (default: 1 % of the budget).
 
     Example:
-        >>> # model.learn(10_000, callback=SB3ProgressCallback(Progress(), 10_000, "train: sac"))
+        >>> from stable_baselines3 import PPO
+        >>> lines = []
+        >>> model = PPO("MlpPolicy", "Pendulum-v1", n_steps=64, batch_size=64, n_epochs=1, seed=0)
+        >>> _ = model.learn(64, callback=SB3ProgressCallback(lambda *a: lines.append(a), 64, "train: ppo"))
+        >>> lines[-1]
+        ('train: ppo', 64, 64)
     """
 
     def __init__(self, progress: ProgressFn, total_timesteps: int, label: str = "train",

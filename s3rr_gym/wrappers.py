@@ -64,8 +64,14 @@ class LearnedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         update_stats: update the running statistics when ``normalize``.
 
     Example:
-        >>> # env = LearnedRewardWrapper(gym.make("HalfCheetah-v4"), result.reward_net)
-        >>> # SAC("MlpPolicy", env).learn(10_000)
+        >>> from s3rr_gym.reward import LearnedReward
+        >>> base = gym.make("Pendulum-v1")
+        >>> env = LearnedRewardWrapper(base, LearnedReward(base.observation_space, base.action_space))
+        >>> _ = env.reset(seed=0)
+        >>> obs, r, terminated, truncated, info = env.step(env.action_space.sample())
+        >>> isinstance(r, float)
+        True
+        >>> # training: SAC("MlpPolicy", env).learn(10_000)
     """
 
     def __init__(self, env: gym.Env, reward: LearnedReward, *, normalize: bool = False, update_stats: bool = True):
@@ -120,8 +126,15 @@ class LearnedRewardVecWrapper(VecEnvWrapper):
         normalize, update_stats: as in :class:`LearnedRewardWrapper`.
 
     Example:
-        >>> # venv = LearnedRewardVecWrapper(make_vec_env("HalfCheetah-v4", 8), reward)
-        >>> # PPO("MlpPolicy", venv).learn(100_000)
+        >>> from stable_baselines3.common.env_util import make_vec_env
+        >>> from s3rr_gym.reward import LearnedReward
+        >>> venv = make_vec_env("Pendulum-v1", n_envs=2, seed=0)
+        >>> venv = LearnedRewardVecWrapper(venv, LearnedReward(venv.observation_space, venv.action_space))
+        >>> _ = venv.reset()
+        >>> obs, rewards, dones, infos = venv.step(np.stack([venv.action_space.sample()] * 2))
+        >>> rewards.shape
+        (2,)
+        >>> # training: PPO("MlpPolicy", venv).learn(100_000)
     """
 
     def __init__(self, venv: VecEnv, reward: LearnedReward, *, normalize: bool = False, update_stats: bool = True):
@@ -183,6 +196,10 @@ def rl_zoo_wrapper(env: gym.Env, reward_path: str, normalize: bool = False) -> L
         normalize: divide the learned reward by its running std.
 
     Example:
-        >>> # env = rl_zoo_wrapper(gym.make("HalfCheetah-v4"), reward_path="runs/cheetah")
+        >>> from s3rr_gym.reward import LearnedReward
+        >>> base = gym.make("Pendulum-v1")
+        >>> path = LearnedReward(base.observation_space, base.action_space).save("reward")
+        >>> type(rl_zoo_wrapper(base, reward_path=path)).__name__
+        'LearnedRewardWrapper'
     """
     return LearnedRewardWrapper(env, LearnedReward.load(reward_path), normalize=normalize)

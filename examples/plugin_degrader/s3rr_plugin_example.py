@@ -12,7 +12,6 @@ from typing import Any, Dict, List, Sequence
 import numpy as np
 
 from s3rr_gym.degraders import Degrader, LevelResult, LevelSpec
-from s3rr_gym.phase1.rollouts import collect_episodes, policy_action_fn
 
 
 class ActionScaleDegrader(Degrader):
@@ -39,17 +38,13 @@ class ActionScaleDegrader(Degrader):
         return self.train_airl(demos, ctx, "action_scale: AIRL", seed=ctx.level_seed(0, salt=1))
 
     def run_level(self, spec, demos, ctx, shared) -> LevelResult:
-        env_fn = ctx.env_fn()
-        probe = env_fn()
-        low, high = probe.action_space.low, probe.action_space.high
+        probe = ctx.env_fn()()
+        centre = (probe.action_space.low + probe.action_space.high) / 2.0
         probe.close()
-        centre, scale = (low + high) / 2.0, float(spec.params["scale"])
-        policy = policy_action_fn(shared.policy)
-        act = lambda obs: centre + scale * (policy(obs) - centre)  # noqa: E731
-        seed = ctx.level_seed(int(spec.params["index"]))
-        trajs = collect_episodes(
-            act, env_fn, ctx.rollout.rollouts_per_level, seed=seed,
-            max_episode_steps=ctx.rollout.max_episode_steps,
+        scale = float(spec.params["scale"])
+        trajs = self.rollouts(
+            shared, ctx, ctx.level_seed(int(spec.params["index"])),
+            action_transform=lambda acts, rng: centre + scale * (acts - centre),
         )
         return LevelResult(spec, tuple(trajs), None, {"true_return_mean": float(np.mean([t.rews.sum() for t in trajs]))})
 

@@ -4,11 +4,11 @@ Needs matplotlib (``pip install 's3rr-gym[plots]'``). Figures are drawn on
 ``matplotlib.figure.Figure`` objects with the Agg canvas, never through ``pyplot``, so
 plotting neither needs a display nor touches pyplot's global state or backend.
 
-Example:
-    >>> # from s3rr_gym.evaluation.plots import plot_return_scatter, plot_degradation_curve
-    >>> # plot_return_scatter(result.reward_net, "scatter.png", demos=demos,
-    >>> #                     dataset=result.dataset, held_out=held_out)
-    >>> # plot_degradation_curve(result.dataset, result.curve, "curve.png")
+Example (``result`` of :meth:`s3rr_gym.S3RRRewardLearner.fit`; small runnable
+examples are on each function):
+    >>> plot_return_scatter(result.reward_net, "scatter.png", demos=demos,  # doctest: +SKIP
+    ...                     dataset=result.dataset, held_out=held_out)
+    >>> plot_degradation_curve(result.dataset, result.curve, "curve.png")  # doctest: +SKIP
 """
 
 from __future__ import annotations
@@ -99,7 +99,19 @@ def plot_return_scatter(
             without true rewards, a path that does not end in ``.png``.
 
     Example:
-        >>> # plot_return_scatter(reward, "fig2.png", demos=demos, held_out=held_out)
+        >>> import gymnasium as gym
+        >>> from imitation.data.types import TrajectoryWithRew
+        >>> from s3rr_gym.reward import LearnedReward
+        >>> rng = np.random.default_rng(0)
+        >>> box = gym.spaces.Box(-1.0, 1.0, (2,))
+        >>> def traj():
+        ...     return TrajectoryWithRew(obs=rng.normal(size=(6, 2)).astype(np.float32),
+        ...                              acts=rng.normal(size=(5, 2)).astype(np.float32), infos=None,
+        ...                              terminal=True, rews=rng.normal(size=5).astype(np.float32))
+        >>> reward = LearnedReward(box, box, hidden_sizes=(4,))
+        >>> plot_return_scatter(reward, "fig2.png", demos=[traj() for _ in range(4)],
+        ...                     held_out=[traj() for _ in range(3)]).name
+        'fig2.png'
     """
     groups: List[Tuple[str, str, Sequence[Any]]] = [
         (label, color, list(trajs))
@@ -162,7 +174,16 @@ def plot_degradation_curve(dataset: Sequence[Any], curve: Any, path: PathLike, *
         EvaluationError: an empty dataset, or a path that does not end in ``.png``.
 
     Example:
-        >>> # plot_degradation_curve(result.dataset, result.curve, "curve.png")
+        >>> from imitation.data.types import TrajectoryWithRew
+        >>> from s3rr_gym.curve import fit_sigmoid
+        >>> from s3rr_gym.data import DegradationDataset, DegradedTrajectory
+        >>> t = TrajectoryWithRew(obs=np.zeros((3, 1), np.float32), acts=np.zeros((2, 1), np.float32),
+        ...                       infos=None, terminal=True, rews=np.zeros(2, np.float32))
+        >>> data = DegradationDataset([DegradedTrajectory(eta=e, trajectory=t, reference_return=100 * (1 - e))
+        ...                            for e in (0.0, 0.25, 0.5, 0.75, 1.0)])
+        >>> curve = fit_sigmoid(*data.level_means("reference"))
+        >>> plot_degradation_curve(data, curve, "curve.png").name
+        'curve.png'
     """
     items = list(dataset)
     if not items:

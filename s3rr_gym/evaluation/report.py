@@ -11,8 +11,11 @@
   return; needs matplotlib, skipped with a warning without it).
 
 Example:
-    >>> # result.save("runs/x")   # report.json and plots/ included
-    >>> # json.load(open("runs/x/report.json"))["correlation"]["degradation_data"]["pearson"]
+    >>> result = S3RRRewardLearner(seed=0).fit(demos, "HalfCheetah-v4")  # doctest: +SKIP
+    >>> result.save("runs/x")  # report.json and plots/ included  # doctest: +SKIP
+    >>> read_report("runs/x")["correlation"]["degradation_data"]["pearson"]  # doctest: +SKIP
+    >>> read_report("no/such/run")  # a folder without a report
+    {}
 """
 
 from __future__ import annotations

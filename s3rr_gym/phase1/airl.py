@@ -41,7 +41,8 @@ class ReferenceReward:
     updates its input normalisation.
 
     Example:
-        >>> # ref = run.reference_reward; ref.trajectory_return(traj)
+        >>> run = train_airl(demos, "HalfCheetah-v4", AIRLConfig(), seed=0)  # doctest: +SKIP
+        >>> run.reference_reward.trajectory_return(traj)  # doctest: +SKIP
     """
 
     def __init__(self, net: reward_nets.RewardNet):

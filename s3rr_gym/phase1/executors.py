@@ -385,7 +385,7 @@ class RayExecutor(Executor):
         MissingDependencyError: Ray is not installed (``pip install 's3rr-gym[ray]'``).
 
     Example:
-        >>> # S3RRRewardLearner(executor="ray", ray_address="auto").fit(...)
+        >>> S3RRRewardLearner(executor="ray", ray_address="auto").fit(demos, "HalfCheetah-v4")  # doctest: +SKIP
     """
 
     name = "ray"

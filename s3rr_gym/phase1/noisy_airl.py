@@ -176,8 +176,9 @@ class NoisyAIRL(AIRL):
         **kwargs: as for ``imitation``'s ``AIRL``.
 
     Example:
-        >>> # s3rr_gym.phase1.airl.train_airl(demos, env_id, config, seed=0, trainer_cls=NoisyAIRL,
-        >>> #     trainer_kwargs={"noise_epsilons": SSRR_NOISY_EPSILONS, "noise_seed": 0})
+        >>> from s3rr_gym.phase1.airl import train_airl
+        >>> train_airl(demos, env_id, config, seed=0, trainer_cls=NoisyAIRL,  # doctest: +SKIP
+        ...            trainer_kwargs={"noise_epsilons": SSRR_NOISY_EPSILONS, "noise_seed": 0})
     """
 
     def __init__(self, *, noise_epsilons: Sequence[float], noise_seed: int = 0, venv: VecEnv, **kwargs: Any):

@@ -1,0 +1,42 @@
+"""The package's docstring examples run as tests (``doctest``), so they stay correct.
+
+Examples that need a long fit are marked ``# doctest: +SKIP`` in the source; every
+other one runs here, on small inputs.
+"""
+
+from __future__ import annotations
+
+import doctest
+import importlib
+import warnings
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent / "s3rr_gym"
+MODULES = sorted(
+    ".".join(p.relative_to(ROOT.parent).with_suffix("").parts).removesuffix(".__init__")
+    for p in ROOT.rglob("*.py")
+    if p.name != "__main__.py"
+)
+
+
+def test_there_are_examples_to_run():
+    finder = doctest.DocTestFinder()
+    n = sum(len(t.examples) for m in MODULES for t in finder.find(importlib.import_module(m)))
+    assert n >= 60
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_docstring_examples(name, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # examples that write files write them here
+    module = importlib.import_module(name)
+    finder = doctest.DocTestFinder(exclude_empty=True)
+    runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for test in finder.find(module, name, globs=vars(module).copy()):
+            test.globs = {**vars(module)}
+            runner.run(test)
+    failed, attempted = runner.summarize(verbose=False)
+    assert failed == 0, f"{failed} of {attempted} examples of {name} failed (see the output above)"
