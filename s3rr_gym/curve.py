@@ -270,9 +270,9 @@ def fit_curve(
 
     Example:
         >>> eta = np.linspace(0, 1, 6)
-        >>> bumpy = fit_curve(eta, [5.0, 9.0, 1.0, 4.0, 0.0, 3.0])  # g's means, not monotone
-        >>> bumpy.method, bumpy.monotone, bool(np.all(np.diff(bumpy(eta)) < 0))
-        ('isotonic', False, True)
+        >>> bumpy = fit_curve(eta, [5.0, 9.0, 1.0, 4.0, 0.0, 3.0])  # noisy g-scored means
+        >>> bumpy.method, round(bumpy.spearman, 2), bool(np.all(np.diff(bumpy(eta)) < 0))
+        ('isotonic', -0.66, True)
     """
     config = config or CurveConfig()
     x = np.asarray(levels, dtype=np.float64)
@@ -329,7 +329,7 @@ def fit_curve(
         i = int(np.argmin(gaps))
         reasons.append(
             f"the constrained sigmoid (k={k:.3g}) gives neighbouring levels eta={x[i]:g} and "
-            f"{x[i + 1]:g} the same target (drop {max(gaps[i], 0.0):.2g} of the range < min_gap={config.min_gap:g})"
+            f"{x[i + 1]:g} the same target (drop {max(float(gaps[i]), 0.0) + 0.0:.2g} of the range < min_gap={config.min_gap:g})"
         )
     elif not r2 >= config.min_r2:
         reasons.append(f"constrained sigmoid fits poorly (r2={r2:.2f} < {config.min_r2:g})")

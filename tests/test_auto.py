@@ -20,7 +20,7 @@ from imitation.rewards.reward_nets import RewardNet
 from scipy.stats import spearmanr
 
 from s3rr_gym import AIRLConfig, ConfigError, RegressionConfig, RolloutConfig, S3RRRewardLearner
-from s3rr_gym.airl import ReferenceReward
+from s3rr_gym.phase1.airl import ReferenceReward
 from s3rr_gym.degraders import DegradationContext, Degrader, LevelResult, LevelSpec
 from s3rr_gym.degraders.auto import (
     CRITERIA,
@@ -29,7 +29,7 @@ from s3rr_gym.degraders.auto import (
     score_candidate,
     weighted_concordance,
 )
-from s3rr_gym.rollouts import collect_episodes
+from s3rr_gym.phase1.rollouts import collect_episodes
 
 ENV = "Pendulum-v1"
 ETAS = (0.0, 0.25, 0.5, 0.75, 1.0)

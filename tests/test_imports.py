@@ -28,11 +28,14 @@ LAYERS: Tuple[Tuple[str, ...], ...] = (
     ("s3rr_gym.errors", "s3rr_gym._util", "s3rr_gym._io"),
     ("s3rr_gym.config", "s3rr_gym.logs", "s3rr_gym.progress"),
     ("s3rr_gym.demo_io", "s3rr_gym.data"),
+    # phase 2 is numbers in, numbers out (config + errors only): below the degraders,
+    # so degrader="auto" can judge candidates with the curve phase 2 would fit
+    ("s3rr_gym.curve",),
     # phase 1: AIRL, rollouts, units of work, executors, the driver (the old flat names too)
     ("s3rr_gym.phase1", "s3rr_gym.airl", "s3rr_gym.noisy_airl", "s3rr_gym.rollouts",
      "s3rr_gym.checkpoint", "s3rr_gym.executors"),
     ("s3rr_gym.degraders",),
-    ("s3rr_gym.curve", "s3rr_gym.reward"),
+    ("s3rr_gym.reward",),
     ("s3rr_gym.regression", "s3rr_gym.wrappers", "s3rr_gym.evaluation", "s3rr_gym.plots",
      "s3rr_gym.report"),
     ("s3rr_gym.learner",),

@@ -20,7 +20,7 @@ from s3rr_gym.degraders.registry import (
 )
 
 __all__ = [
-    "ActionTransform", "CompositeDegrader", "DegradationContext", "DegradationOutput", "Degrader",
+    "ActionTransform", "AutoDegrader", "CompositeDegrader", "DegradationContext", "DegradationOutput", "Degrader",
     "DegraderRegistry", "DemoReductionDegrader", "LevelResult", "LevelSpec", "ModelCapacityDegrader",
     "NoiseDegrader", "WeightSparsityDegrader", "available", "describe", "get", "resolve",
 ]

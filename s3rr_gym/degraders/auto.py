@@ -41,6 +41,7 @@ the best two cells there by held-out Pearson (0.383, 0.382). Add ``"weight_spars
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
@@ -56,6 +57,7 @@ from s3rr_gym.degraders.base import (
     LevelResult,
     LevelSpec,
 )
+from s3rr_gym.degraders.registry import resolve
 from s3rr_gym.errors import ConfigError
 
 #: The criteria of a candidate's score, in the order they are reported.
@@ -240,8 +242,6 @@ class AutoDegrader(Degrader):
         curve: Optional[CurveConfig] = None,
         pool_fraction: float = 0.8,
     ):
-        from s3rr_gym.degraders.registry import resolve  # the registry may import this module
-
         if isinstance(candidates, (str, Degrader)):
             raise ConfigError("AutoDegrader takes a list of candidate degraders, got a single one")
         resolved: List[Degrader] = []
@@ -371,8 +371,6 @@ class AutoDegrader(Degrader):
         (e.g. noise's AIRL run) and ``"auto"``, the scores and the decision;
         ``run_info["candidates"]`` each candidate's run info.
         """
-        import os
-
         outputs: Dict[str, DegradationOutput] = {}
         for cand, source in zip(self._candidates, self._sources):
             sub = None if checkpoint_dir is None else os.path.join(os.fspath(checkpoint_dir), source)

@@ -30,6 +30,7 @@ BUILTINS: Mapping[str, str] = {
     "demo_reduction": "s3rr_gym.degraders.demo_reduction:DemoReductionDegrader",
     "model_capacity": "s3rr_gym.degraders.model_capacity:ModelCapacityDegrader",
     "weight_sparsity": "s3rr_gym.degraders.weight_sparsity:WeightSparsityDegrader",
+    "auto": "s3rr_gym.degraders.auto:AutoDegrader",
 }
 """The built-in degraders: registered name -> ``"module:Class"`` (loaded on first use)."""
 
