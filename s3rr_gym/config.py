@@ -7,33 +7,180 @@ paper) and, for AIRL, ``imitation``'s tuned seals-HalfCheetah settings.
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Optional, Tuple
+
+import numpy as np
+import torch as th
 
 from s3rr_gym.errors import ConfigError
 
 
+def _kind(value: Any) -> str:
+    """``'inf' (a float)`` style description of a bad value for error messages."""
+    return f"{value!r} (a {type(value).__name__})"
+
+
+#: Upper bounds that keep a config from exhausting memory before any work is done.
+#: They sit one to two orders of magnitude above the defaults and the published setups.
+MAX_LAYER_WIDTH = 16_384
+"""Widest hidden layer (one 16,384 x 16,384 float32 layer is 1 GiB per member)."""
+MAX_DEPTH = 64
+"""Most hidden layers of one MLP."""
+MAX_ROUND_TIMESTEPS = 2**21
+"""Largest AIRL round ``ppo.n_steps * n_envs`` (2,097,152 steps): SB3's rollout buffer
+and imitation's replay buffer hold a round each, about 2 x 2M x (obs + act + 6) float32,
+i.e. 0.5 GB on HalfCheetah-v4 and 6 GB on Humanoid-v4 (``n_steps=10**8`` would need
+hundreds of GB and die in SB3 with a MemoryError)."""
+MAX_N_ENVS = 1024
+"""Most generator envs of one AIRL run (each is a live simulator)."""
+MAX_BATCH_ROWS = 2**20
+"""Largest regression minibatch in input rows (``batch_size * snippet length``)."""
+MAX_SNIPPETS = 10**7
+"""Most snippets drawn per ensemble member (their indices live in memory)."""
+MAX_ENSEMBLE_SIZE = 64
+"""Most reward nets in an ensemble."""
+MAX_ROLLOUTS_PER_LEVEL = 10_000
+"""Most rollouts per degradation level (each is kept in memory, 1000 steps on MuJoCo)."""
+MAX_EPISODE_STEPS = 10**6
+"""Longest episode cap of a rollout."""
+
+
+def _number(
+    name: str,
+    value: Any,
+    *,
+    low: Optional[float] = None,
+    high: Optional[float] = None,
+    low_open: bool = True,
+    high_open: bool = False,
+) -> None:
+    """A finite real number (not a bool) within [low, high] (ends open as asked)."""
+    lo = "" if low is None else (f"> {low:g}" if low_open else f">= {low:g}")
+    hi = "" if high is None else (f"< {high:g}" if high_open else f"<= {high:g}")
+    accepted = "a finite number" + (f" {lo}" if lo else "") + (" and" if lo and hi else "") + (f" {hi}" if hi else "")
+    if not isinstance(value, numbers.Real) or isinstance(value, (bool, np.bool_)):
+        raise ConfigError(f"{name} must be {accepted}, got {_kind(value)}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(f"{name} must be {accepted}, got {value!r} (inf and nan are refused)")
+    if low is not None and (v <= low if low_open else v < low):
+        raise ConfigError(f"{name} must be {accepted}, got {value!r}")
+    if high is not None and (v >= high if high_open else v > high):
+        raise ConfigError(f"{name} must be {accepted}, got {value!r}")
+
+
 def _positive(name: str, value: Any, *, allow_zero: bool = False) -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-    ok = ok and (value >= 0 if allow_zero else value > 0)
-    if not ok:
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ConfigError(f"{name} must be a number {bound}, got {value!r}")
+    """A finite number > 0 (>= 0 with ``allow_zero``)."""
+    _number(name, value, low=0.0, low_open=not allow_zero)
 
 
-def _int_positive(name: str, value: Any) -> None:
+def _int_positive(name: str, value: Any, *, maximum: Optional[int] = None) -> None:
+    """A positive Python int (not a bool or a float), at most ``maximum`` (a memory cap,
+    see the ``MAX_*`` constants)."""
+    upto = "" if maximum is None else f" <= {maximum:,}"
     if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
-        raise ConfigError(f"{name} must be a positive int, got {value!r}")
+        raise ConfigError(f"{name} must be a positive int{upto}, got {_kind(value)}")
+    if maximum is not None and value > maximum:
+        raise ConfigError(
+            f"{name} must be a positive int{upto}, got {value:,}: larger values would exhaust "
+            "memory before the fit gets anywhere (caps: s3rr_gym.config.MAX_*)"
+        )
 
 
-def _sizes(name: str, value: Any) -> Tuple[int, ...]:
+def _bool(name: str, value: Any) -> None:
+    """``True`` or ``False`` (a string such as ``"no"`` would be silently truthy)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ConfigError(f"{name} must be True or False, got {_kind(value)}")
+
+
+def _choice(name: str, value: Any, choices: Tuple[str, ...]) -> None:
+    """One of the strings in ``choices``."""
+    if not isinstance(value, str) or value not in choices:
+        raise ConfigError(f"{name} must be one of {', '.join(map(repr, choices))}; got {value!r}")
+
+
+def _device(name: str, value: Any) -> None:
+    """A torch device string such as ``"cpu"``, ``"cuda"``, ``"cuda:1"`` or ``"auto"``
+    (syntax only: whether it is available is checked where a fit starts, see
+    :func:`check_device_available`, so a config can be written on another machine)."""
+    accepted = "a torch device string such as 'cpu', 'cuda', 'cuda:0', 'mps' or 'auto'"
+    if isinstance(value, th.device):
+        return
+    if not isinstance(value, str):
+        raise ConfigError(f"{name} must be {accepted}, got {_kind(value)}")
+    if value == "auto":
+        return
     try:
-        sizes = tuple(int(v) for v in value)
-    except TypeError as exc:
-        raise ConfigError(f"{name} must be a sequence of ints, got {value!r}") from exc
-    if any(s <= 0 for s in sizes):
-        raise ConfigError(f"{name} must hold positive layer widths, got {value!r}")
-    return sizes
+        th.device(value)
+    except (RuntimeError, ValueError, TypeError) as exc:
+        raise ConfigError(f"{name} must be {accepted}, got {value!r}") from exc
+
+
+def check_device_available(device: Any, name: str = "device") -> None:
+    """Raise :class:`ConfigError` unless torch can use ``device`` on this machine.
+
+    Args:
+        device: a torch device (string or ``torch.device``); ``"auto"`` always passes.
+        name: the setting's name for the message.
+
+    Example:
+        >>> check_device_available("cpu")
+    """
+    _device(name, device)
+    if isinstance(device, str) and device == "auto":
+        return
+    dev = th.device(device)
+    if dev.type == "cuda":
+        if not th.cuda.is_available():
+            raise ConfigError(
+                f"{name}={str(device)!r} but CUDA is not available on this machine "
+                "(torch.cuda.is_available() is False); use device='cpu' or 'auto'"
+            )
+        if dev.index is not None and dev.index >= th.cuda.device_count():
+            raise ConfigError(
+                f"{name}={str(device)!r} but this machine has {th.cuda.device_count()} CUDA "
+                f"device(s) (cuda:0..cuda:{th.cuda.device_count() - 1}); use one of those or 'cpu'"
+            )
+    elif dev.type == "mps":
+        if not (hasattr(th.backends, "mps") and th.backends.mps.is_available()):
+            raise ConfigError(f"{name}={str(device)!r} but MPS is not available here; use 'cpu' or 'auto'")
+    elif dev.type != "cpu":
+        raise ConfigError(f"{name}={str(device)!r}: s3rr_gym runs on 'cpu', 'cuda' or 'mps' devices")
+
+
+def _sizes(name: str, value: Any, *, allow_empty: bool = True) -> Tuple[int, ...]:
+    """Hidden layer widths: a sequence of positive ints (integral floats such as 64.0
+    from a JSON file are accepted; strings and fractional widths are refused).
+
+    An empty sequence is a net without hidden layers (a linear model), which every
+    consumer supports: SB3 and imitation build a single linear layer and the reward's
+    numpy predictor has a linear path.
+    """
+    accepted = "a list/tuple of positive int layer widths, e.g. (256, 256)" + (
+        " or () for no hidden layer" if allow_empty else ""
+    )
+    if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple, range, np.ndarray)):
+        raise ConfigError(f"{name} must be {accepted}; got {_kind(value)}")
+    sizes = []
+    for v in value:
+        integral = isinstance(v, numbers.Integral) or (
+            isinstance(v, numbers.Real) and math.isfinite(float(v)) and float(v).is_integer()
+        )
+        if isinstance(v, (bool, np.bool_)) or not integral:
+            raise ConfigError(f"{name} must be {accepted}; got {value!r} (element {v!r} is not an int)")
+        if not 1 <= int(v) <= MAX_LAYER_WIDTH:
+            raise ConfigError(
+                f"{name} must be {accepted}, each between 1 and {MAX_LAYER_WIDTH:,}; got {value!r}"
+            )
+        sizes.append(int(v))
+    if not sizes and not allow_empty:
+        raise ConfigError(f"{name} must be {accepted}; got an empty sequence")
+    if len(sizes) > MAX_DEPTH:
+        raise ConfigError(f"{name} must hold at most {MAX_DEPTH} hidden layers, got {len(sizes)}")
+    return tuple(sizes)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -68,12 +215,11 @@ class PPOConfig:
             _positive(name, getattr(self, name))
         for name in ("ent_coef", "vf_coef"):
             _positive(name, getattr(self, name), allow_zero=True)
-        for name in ("n_steps", "batch_size", "n_epochs"):
+        _int_positive("n_steps", self.n_steps, maximum=MAX_ROUND_TIMESTEPS)
+        for name in ("batch_size", "n_epochs"):
             _int_positive(name, getattr(self, name))
         for name in ("gamma", "gae_lambda"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
-                raise ConfigError(f"{name} must be in (0, 1], got {v!r}")
+            _number(name, getattr(self, name), low=0.0, high=1.0)
         object.__setattr__(self, "net_arch", _sizes("net_arch", self.net_arch))
 
 
@@ -107,12 +253,16 @@ class AIRLConfig:
     """Torch device of the generator and the discriminator."""
 
     def __post_init__(self) -> None:
-        for name in ("total_timesteps", "n_envs", "demo_batch_size", "n_disc_updates_per_round"):
+        for name in ("total_timesteps", "n_disc_updates_per_round"):
             _int_positive(name, getattr(self, name))
+        _int_positive("n_envs", self.n_envs, maximum=MAX_N_ENVS)
+        _int_positive("demo_batch_size", self.demo_batch_size, maximum=MAX_ROUND_TIMESTEPS)
         _positive("disc_learning_rate", self.disc_learning_rate)
+        _bool("normalize_reward", self.normalize_reward)
+        _device("device", self.device)
         cap = self.gen_replay_buffer_capacity
         if cap is not None:
-            _int_positive("gen_replay_buffer_capacity", cap)
+            _int_positive("gen_replay_buffer_capacity", cap, maximum=MAX_ROUND_TIMESTEPS)
             if cap < self.demo_batch_size:
                 raise ConfigError(
                     f"gen_replay_buffer_capacity={cap} is below demo_batch_size="
@@ -125,6 +275,13 @@ class AIRLConfig:
         object.__setattr__(
             self, "potential_hid_sizes", _sizes("potential_hid_sizes", self.potential_hid_sizes)
         )
+        if self.round_timesteps > MAX_ROUND_TIMESTEPS:
+            raise ConfigError(
+                f"one AIRL round (ppo.n_steps * n_envs = {self.ppo.n_steps:,} * {self.n_envs} = "
+                f"{self.round_timesteps:,} steps) exceeds the cap of {MAX_ROUND_TIMESTEPS:,}: SB3's "
+                "rollout buffer and imitation's replay buffer each hold a round in memory; "
+                "lower ppo.n_steps or n_envs"
+            )
         if self.total_timesteps < self.round_timesteps:
             raise ConfigError(
                 f"total_timesteps={self.total_timesteps} is less than one AIRL round "
@@ -151,9 +308,9 @@ class RolloutConfig:
     """Episode cap; ``None`` uses the env's own time limit (1000 for MuJoCo)."""
 
     def __post_init__(self) -> None:
-        _int_positive("rollouts_per_level", self.rollouts_per_level)
+        _int_positive("rollouts_per_level", self.rollouts_per_level, maximum=MAX_ROLLOUTS_PER_LEVEL)
         if self.max_episode_steps is not None:
-            _int_positive("max_episode_steps", self.max_episode_steps)
+            _int_positive("max_episode_steps", self.max_episode_steps, maximum=MAX_EPISODE_STEPS)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -166,6 +323,7 @@ class CurveConfig:
     """Function-evaluation budget of ``scipy.optimize.curve_fit``."""
 
     def __post_init__(self) -> None:
+        _bool("normalize", self.normalize)
         _int_positive("max_evaluations", self.max_evaluations)
 
 
@@ -217,22 +375,29 @@ class RegressionConfig:
         for name in ("init_std", "learning_rate", "target_scale"):
             _positive(name, getattr(self, name))
         _positive("l2", self.l2, allow_zero=True)
+        _bool("use_actions", self.use_actions)
+        _bool("normalize_inputs", self.normalize_inputs)
         for name in (
             "snippet_min_length", "snippet_max_length", "batch_size", "iterations",
-            "n_snippets", "ensemble_size", "ranking_snippet_length",
+            "ranking_snippet_length",
         ):
             _int_positive(name, getattr(self, name))
+        _int_positive("n_snippets", self.n_snippets, maximum=MAX_SNIPPETS)
+        _int_positive("ensemble_size", self.ensemble_size, maximum=MAX_ENSEMBLE_SIZE)
+        rows = self.batch_size * max(self.snippet_max_length, 2 * self.ranking_snippet_length)
+        if rows > MAX_BATCH_ROWS:
+            raise ConfigError(
+                f"a regression minibatch of batch_size * longest snippet = {rows:,} input rows "
+                f"exceeds the cap of {MAX_BATCH_ROWS:,}; lower batch_size or snippet_max_length"
+            )
         if self.snippet_max_length <= self.snippet_min_length:
             raise ConfigError(
                 f"snippet_max_length ({self.snippet_max_length}) must exceed "
                 f"snippet_min_length ({self.snippet_min_length})"
             )
-        if self.loss not in ("regression", "ranking"):
-            raise ConfigError(f"loss must be 'regression' or 'ranking', got {self.loss!r}")
-        if not 0.0 <= self.validation_fraction < 1.0:
-            raise ConfigError(
-                f"validation_fraction must be in [0, 1), got {self.validation_fraction!r}"
-            )
+        _choice("loss", self.loss, ("regression", "ranking"))
+        _number("validation_fraction", self.validation_fraction, low=0.0, low_open=False, high=1.0, high_open=True)
+        _positive("ranking_min_eta_gap", self.ranking_min_eta_gap, allow_zero=True)
         if self.horizon is not None:
             _int_positive("horizon", self.horizon)
         if self.torch_threads is not None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import warnings
 from dataclasses import dataclass
 from typing import Any, Iterator, List, Mapping, Sequence, Tuple, Union, overload
 
@@ -15,7 +16,13 @@ import gymnasium as gym
 import numpy as np
 from imitation.data.types import Trajectory, TrajectoryWithRew
 
-from s3rr_gym.errors import InvalidDemonstrationsError, SpaceMismatchError, UnsupportedSpaceError
+from s3rr_gym.errors import (
+    ConfigError,
+    DemoBoundsWarning,
+    InvalidDemonstrationsError,
+    SpaceMismatchError,
+    UnsupportedSpaceError,
+)
 
 DemoLike = Union[Trajectory, Mapping[str, Any]]
 
@@ -35,6 +42,55 @@ def check_box_space(space: gym.Space, what: str) -> gym.spaces.Box:
     return space
 
 
+def _numeric_array(value: Any, index: int, key: str, dtype: Any = None) -> np.ndarray:
+    """``value`` as a numeric array, or a clear error for strings, ragged rows, objects.
+
+    ``np.asarray`` alone turns strings into a ``<U`` array (or fails with "could not
+    convert string to float") and ragged rows into an object array (or fails with
+    "setting an array element with a sequence"); neither says which demo is wrong.
+    """
+    expected = {
+        "obs": "a (T+1, *obs_shape) array of numbers",
+        "acts": "a (T, *act_shape) array of numbers",
+        "rews": "a (T,) array of numbers",
+    }[key]
+    if isinstance(value, (str, bytes)):
+        raise InvalidDemonstrationsError(
+            f"demo {index}: {key} is a {type(value).__name__}, expected {expected}"
+        )
+    if isinstance(value, Mapping) or type(value).__name__ == "DictObs":
+        raise InvalidDemonstrationsError(
+            f"demo {index}: {key} is a dict of arrays; s3rr_gym supports Box spaces only, "
+            f"expected {expected} (flatten the env with gymnasium.wrappers.FlattenObservation)"
+        )
+    try:
+        arr = np.asarray(value)
+    except ValueError as exc:  # numpy >= 1.24 refuses ragged nested lists outright
+        raise InvalidDemonstrationsError(
+            f"demo {index}: {key} is ragged (rows of different lengths), expected {expected}"
+        ) from exc
+    if arr.dtype == object:
+        raise InvalidDemonstrationsError(
+            f"demo {index}: {key} is an object array (ragged rows or mixed types), expected "
+            f"{expected}"
+        )
+    if not (np.issubdtype(arr.dtype, np.number) or arr.dtype == np.bool_):
+        raise InvalidDemonstrationsError(
+            f"demo {index}: {key} has dtype {arr.dtype} ({'strings' if arr.dtype.kind in 'US' else 'not numbers'}), "
+            f"expected {expected}"
+        )
+    if np.issubdtype(arr.dtype, np.complexfloating):
+        raise InvalidDemonstrationsError(f"demo {index}: {key} holds complex numbers, expected {expected}")
+    return arr if dtype is None else arr.astype(dtype, copy=False)
+
+
+def _terminal(value: Any, index: int) -> bool:
+    # bool("False") is True: refuse anything that is not a bool or 0/1
+    if isinstance(value, (bool, np.bool_)) or (isinstance(value, (int, np.integer)) and value in (0, 1)):
+        return bool(value)
+    raise InvalidDemonstrationsError(f"demo {index}: terminal must be True or False, got {value!r}")
+
+
 def _from_mapping(item: Mapping[str, Any], index: int) -> Trajectory:
     missing = [k for k in ("obs", "acts") if k not in item]
     if missing:
@@ -42,11 +98,11 @@ def _from_mapping(item: Mapping[str, Any], index: int) -> Trajectory:
             f"demo {index} is a mapping without key(s) {missing}; expected 'obs' "
             "(T+1 observations), 'acts' (T actions) and optionally 'rews' (T rewards)"
         )
-    obs = np.asarray(item["obs"], dtype=np.float32)
-    acts = np.asarray(item["acts"], dtype=np.float32)
-    terminal = bool(item.get("terminal", True))
+    obs = _numeric_array(item["obs"], index, "obs", np.float32)
+    acts = _numeric_array(item["acts"], index, "acts", np.float32)
+    terminal = _terminal(item.get("terminal", True), index)
     if item.get("rews") is not None:
-        rews = np.asarray(item["rews"], dtype=np.float32)
+        rews = _numeric_array(item["rews"], index, "rews", np.float32)
         _check_lengths(obs, acts, index, rews)
         return TrajectoryWithRew(obs=obs, acts=acts, infos=None, terminal=terminal, rews=rews)
     _check_lengths(obs, acts, index)
@@ -103,32 +159,111 @@ def as_trajectories(demos: Any) -> List[Trajectory]:
     out: List[Trajectory] = []
     for i, item in enumerate(items):
         if isinstance(item, Trajectory):
-            _check_lengths(np.asarray(item.obs), np.asarray(item.acts), i)
+            obs, acts = _numeric_array(item.obs, i, "obs"), _numeric_array(item.acts, i, "acts")
+            rews = getattr(item, "rews", None)
+            _check_lengths(obs, acts, i, None if rews is None else _numeric_array(rews, i, "rews"))
             out.append(item)
         elif isinstance(item, Mapping):
             out.append(_from_mapping(item, i))
         else:
+            hint = (
+                " (demos is a list of trajectories, not one array: pass "
+                "[{'obs': obs, 'acts': acts}] for a single episode)"
+                if isinstance(item, (np.ndarray, np.generic, list, tuple, float, int, str)) else ""
+            )
             raise InvalidDemonstrationsError(
                 f"demo {i} is a {type(item).__name__}; expected an imitation Trajectory "
-                "or a mapping with 'obs' and 'acts'"
+                f"or a mapping with 'obs' and 'acts'{hint}"
             )
     return out
+
+
+BOUNDS_CHOICES = ("warn", "error", "ignore")
+
+
+def _outside(arr: np.ndarray, space: gym.spaces.Box) -> Tuple[int, float]:
+    """(values outside the space's bounds, largest distance outside)."""
+    low = np.broadcast_to(np.asarray(space.low, dtype=np.float64), arr.shape[1:])
+    high = np.broadcast_to(np.asarray(space.high, dtype=np.float64), arr.shape[1:])
+    a = arr.astype(np.float64, copy=False)
+    excess = np.maximum(low - a, 0.0) + np.maximum(a - high, 0.0)
+    return int(np.count_nonzero(excess)), float(excess.max(initial=0.0))
+
+
+def check_demo_bounds(
+    demos: Sequence[Trajectory],
+    observation_space: gym.spaces.Box,
+    action_space: gym.spaces.Box,
+    *,
+    bounds: str = "warn",
+    env_id: str = "the env",
+) -> None:
+    """Compare the demos' observations and actions with the env's ``Box`` bounds.
+
+    Demos outside the bounds are **warned about**, not refused, by default: bounds of
+    real envs are loose promises (MuJoCo observation spaces are unbounded; demos from
+    Gaussian policies or other pipelines often keep unclipped actions slightly outside
+    [-1, 1], which the env clips), so refusing them would reject good data. Values far
+    outside usually mean another env or other units, so the warning gives, per array,
+    the fraction of values outside and the largest distance outside. Pass
+    ``bounds="error"`` to refuse such demos, ``"ignore"`` to skip the check.
+
+    Raises:
+        InvalidDemonstrationsError: with ``bounds="error"``, any value outside.
+        ConfigError: ``bounds`` is not one of ``"warn"``, ``"error"``, ``"ignore"``.
+
+    Example:
+        >>> import numpy as np, gymnasium as gym
+        >>> box = gym.spaces.Box(-1, 1, (2,))
+        >>> check_demo_bounds(as_trajectories([{"obs": np.zeros((3, 2)), "acts": np.zeros((2, 2))}]), box, box)
+    """
+    if bounds not in BOUNDS_CHOICES:
+        raise ConfigError(f"bounds must be one of {BOUNDS_CHOICES}, got {bounds!r}")
+    if bounds == "ignore" or not demos:
+        return
+    problems = []
+    for name, space, key in (("observations", observation_space, "obs"), ("actions", action_space, "acts")):
+        if not np.any(np.isfinite(space.low)) and not np.any(np.isfinite(space.high)):
+            continue  # unbounded (e.g. MuJoCo observations): nothing to compare
+        arr = np.concatenate([np.asarray(getattr(t, key)) for t in demos])
+        n_out, worst = _outside(arr, space)
+        if n_out:
+            problems.append(
+                f"{n_out / arr.size:.1%} of the demo {name} ({n_out:,} of {arr.size:,} values) "
+                f"lie outside {env_id}'s {name[:-1]} bounds [{np.min(space.low):g}, "
+                f"{np.max(space.high):g}], by up to {worst:.3g}"
+            )
+    if not problems:
+        return
+    msg = "; ".join(problems) + (
+        ". Check that the demos were recorded on this env (and its env_kwargs) in the same units"
+    )
+    if bounds == "error":
+        raise InvalidDemonstrationsError(msg)
+    warnings.warn(msg + " (bounds='ignore' silences this check)", DemoBoundsWarning, stacklevel=3)
 
 
 def validate_demos(
     demos: Sequence[Trajectory],
     observation_space: gym.Space,
     action_space: gym.Space,
+    *,
+    bounds: str = "warn",
+    env_id: str = "the env",
 ) -> None:
-    """Check that demos match the env's spaces and hold only finite numbers.
+    """Check that demos match the env's spaces and hold only finite numbers, and
+    compare them with the env's bounds (:func:`check_demo_bounds`; a warning by default).
 
     Raises:
         UnsupportedSpaceError: the env has a non-Box space.
         SpaceMismatchError: an observation or action has the wrong shape.
-        InvalidDemonstrationsError: NaN or inf in the demos.
+        InvalidDemonstrationsError: NaN or inf in the demos (or, with
+            ``bounds="error"``, values outside the env's bounds).
     """
     obs_space = check_box_space(observation_space, "observation")
     act_space = check_box_space(action_space, "action")
+    if bounds not in BOUNDS_CHOICES:
+        raise ConfigError(f"bounds must be one of {BOUNDS_CHOICES}, got {bounds!r}")
     for i, traj in enumerate(demos):
         obs, acts = np.asarray(traj.obs), np.asarray(traj.acts)
         if obs.shape[1:] != obs_space.shape:
@@ -150,6 +285,7 @@ def validate_demos(
         rews = getattr(traj, "rews", None)
         if rews is not None and not np.all(np.isfinite(rews)):
             raise InvalidDemonstrationsError(f"demo {i}: rews holds NaN/inf value(s)")
+    check_demo_bounds(demos, obs_space, act_space, bounds=bounds, env_id=env_id)
 
 
 @dataclass(frozen=True)

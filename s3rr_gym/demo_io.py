@@ -157,6 +157,20 @@ def load_npz(path: PathLike) -> List[Trajectory]:
     """
     path = Path(path)
     try:
+        with open(path, "rb") as fh:
+            magic = fh.read(6)
+    except FileNotFoundError as exc:
+        raise InvalidDemonstrationsError(f"demonstrations file {str(path)!r} does not exist") from exc
+    except OSError as exc:
+        raise InvalidDemonstrationsError(f"cannot read {path} ({type(exc).__name__}: {exc})") from exc
+    # np.load treats anything that is neither a zip nor a .npy as a pickle and says
+    # "contains pickled data", which misleads for a truncated or random file
+    if not (magic.startswith(b"PK\x03\x04") or magic.startswith(b"PK\x05\x06") or magic == b"\x93NUMPY"):
+        raise InvalidDemonstrationsError(
+            f"{path} is not a valid .npz file (it does not start with a zip header); "
+            "write demos with s3rr_gym.demo_io.save_npz or numpy.savez"
+        )
+    try:
         npz = np.load(path, allow_pickle=False)
     except FileNotFoundError as exc:
         raise InvalidDemonstrationsError(f"demonstrations file {str(path)!r} does not exist") from exc

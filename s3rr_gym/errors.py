@@ -65,3 +65,21 @@ class ParallelExecutionError(S3RRError, RuntimeError):
 
 class MissingDependencyError(S3RRError, ImportError):
     """An optional dependency is not installed (e.g. ``pip install 's3rr-gym[ray]'``)."""
+
+
+class EnvironmentMismatchError(SpaceMismatchError):
+    """A reward (or trajectories) made for one env used with another, e.g. a
+    HalfCheetah-v4 reward wrapped around Walker2d-v4 (same shapes, other physics)."""
+
+
+class NonFiniteWeightsError(S3RRError, ValueError):
+    """A reward net's weights or normalisation statistics hold NaN or inf (e.g. a
+    regression that diverged); such a reward would predict NaN everywhere."""
+
+
+class S3RRWarning(UserWarning):
+    """Base class of the package's warnings."""
+
+
+class DemoBoundsWarning(S3RRWarning):
+    """Demonstrations lie (partly) outside the env's observation or action bounds."""

@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from s3rr_gym.errors import S3RRError, UnsupportedRewardError
+from s3rr_gym.errors import ConfigError, EnvironmentMismatchError, S3RRError, UnsupportedRewardError
 from s3rr_gym.reward import LearnedReward
 
 
@@ -53,6 +53,79 @@ def _check_reward(reward: Any) -> LearnedReward:
     return reward
 
 
+def _env_id(env: Any) -> Optional[str]:
+    """The registered id of a Gymnasium env or of the first env of a VecEnv (``None``
+    for an env made without ``gymnasium.make``)."""
+    spec = None
+    if isinstance(env, VecEnv):
+        try:
+            spec = env.get_attr("spec", [0])[0]
+        except Exception:  # a VecEnv that cannot forward attributes: no id to compare
+            spec = None
+    else:
+        spec = getattr(env, "spec", None)
+    env_id = getattr(spec, "id", None)
+    return env_id if isinstance(env_id, str) else None
+
+
+def _bounds_text(space: gym.spaces.Box) -> str:
+    low, high = np.asarray(space.low), np.asarray(space.high)
+    if low.size and np.all(low == low.flat[0]) and np.all(high == high.flat[0]):
+        return f"[{low.flat[0]:g}, {high.flat[0]:g}]"
+    return f"low={np.array2string(low, precision=3, threshold=8)} high={np.array2string(high, precision=3, threshold=8)}"
+
+
+def check_reward_matches_env(
+    reward: LearnedReward,
+    env: Any,
+    *,
+    allow_env_mismatch: bool = False,
+) -> None:
+    """Check that ``reward`` was learned on ``env``: shapes always; the env id and the
+    observation/action bounds unless ``allow_env_mismatch``.
+
+    A reward learned on HalfCheetah-v4 has the same shapes as Walker2d-v4, so a shape
+    check alone would let it through; the id and the bounds tell such envs apart. A
+    reward without a recorded env id (built by hand) or an env made without
+    ``gymnasium.make`` skips the id comparison.
+
+    Args:
+        reward: the learned reward.
+        env: a Gymnasium env or an SB3 ``VecEnv``.
+        allow_env_mismatch: use the reward on another env deliberately (a transfer
+            experiment); shapes must still match.
+
+    Raises:
+        SpaceMismatchError: the shapes differ (always).
+        EnvironmentMismatchError: the env id or the bounds differ.
+        ConfigError: ``allow_env_mismatch`` is not a bool.
+    """
+    if not isinstance(allow_env_mismatch, (bool, np.bool_)):
+        raise ConfigError(f"allow_env_mismatch must be True or False, got {allow_env_mismatch!r}")
+    reward.check_spaces(env.observation_space, env.action_space)
+    if allow_env_mismatch:
+        return
+    fix = "pass allow_env_mismatch=True to use it on another env on purpose (a transfer)"
+    env_id = _env_id(env)
+    if reward.env_id is not None and env_id is not None and reward.env_id != env_id:
+        raise EnvironmentMismatchError(
+            f"the reward was learned on {reward.env_id!r} but the env is {env_id!r}; wrap a "
+            f"{reward.env_id} env, or {fix}"
+        )
+    where = f"{reward.env_id!r}" if reward.env_id else "its env"
+    for name, ours, theirs in (
+        ("observation", reward.observation_space, env.observation_space),
+        ("action", reward.action_space, env.action_space),
+    ):
+        if not (np.array_equal(np.asarray(ours.low, np.float64), np.asarray(theirs.low, np.float64))
+                and np.array_equal(np.asarray(ours.high, np.float64), np.asarray(theirs.high, np.float64))):
+            raise EnvironmentMismatchError(
+                f"the reward's {name} bounds {_bounds_text(ours)} (learned on {where}) differ from "
+                f"the env's {_bounds_text(theirs)}"
+                + (f" ({env_id})" if env_id else "") + f"; {fix}"
+            )
+
+
 class LearnedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Replace a Gymnasium env's reward by a learned reward.
 
@@ -62,18 +135,27 @@ class LearnedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         normalize: divide the learned reward by its running std (updated while
             stepping; set ``update_stats=False`` to freeze, e.g. for evaluation).
         update_stats: update the running statistics when ``normalize``.
+        allow_env_mismatch: use a reward learned on another env (same shapes) on
+            purpose; by default the env id and the bounds must match the reward's
+            (:func:`check_reward_matches_env`).
 
     Example:
         >>> # env = LearnedRewardWrapper(gym.make("HalfCheetah-v4"), result.reward_net)
         >>> # SAC("MlpPolicy", env).learn(10_000)
     """
 
-    def __init__(self, env: gym.Env, reward: LearnedReward, *, normalize: bool = False, update_stats: bool = True):
+    def __init__(
+        self, env: gym.Env, reward: LearnedReward, *, normalize: bool = False, update_stats: bool = True,
+        allow_env_mismatch: bool = False,
+    ):
         # recorded so that env.spec (and gymnasium's check_env) can re-create the wrapper
-        gym.utils.RecordConstructorArgs.__init__(self, reward=reward, normalize=normalize, update_stats=update_stats)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, reward=reward, normalize=normalize, update_stats=update_stats,
+            allow_env_mismatch=allow_env_mismatch,
+        )
         gym.Wrapper.__init__(self, env)
         self.reward = _check_reward(reward)
-        self.reward.check_spaces(env.observation_space, env.action_space)
+        check_reward_matches_env(self.reward, env, allow_env_mismatch=allow_env_mismatch)
         self.normalize, self.update_stats = normalize, update_stats
         self.stats = RunningRewardScale()
         self._predict = self.reward.numpy_predictor()
@@ -117,17 +199,20 @@ class LearnedRewardVecWrapper(VecEnvWrapper):
     Args:
         venv: the vectorised env.
         reward: a :class:`LearnedReward`.
-        normalize, update_stats: as in :class:`LearnedRewardWrapper`.
+        normalize, update_stats, allow_env_mismatch: as in :class:`LearnedRewardWrapper`.
 
     Example:
         >>> # venv = LearnedRewardVecWrapper(make_vec_env("HalfCheetah-v4", 8), reward)
         >>> # PPO("MlpPolicy", venv).learn(100_000)
     """
 
-    def __init__(self, venv: VecEnv, reward: LearnedReward, *, normalize: bool = False, update_stats: bool = True):
+    def __init__(
+        self, venv: VecEnv, reward: LearnedReward, *, normalize: bool = False, update_stats: bool = True,
+        allow_env_mismatch: bool = False,
+    ):
         super().__init__(venv)
         self.reward = _check_reward(reward)
-        self.reward.check_spaces(venv.observation_space, venv.action_space)
+        check_reward_matches_env(self.reward, venv, allow_env_mismatch=allow_env_mismatch)
         self.normalize, self.update_stats = normalize, update_stats
         self.stats = RunningRewardScale()
         self._predict = self.reward.numpy_predictor()
@@ -165,7 +250,9 @@ class LearnedRewardVecWrapper(VecEnvWrapper):
         return obs, r.astype(np.float32), dones, infos
 
 
-def rl_zoo_wrapper(env: gym.Env, reward_path: str, normalize: bool = False) -> LearnedRewardWrapper:
+def rl_zoo_wrapper(
+    env: gym.Env, reward_path: str, normalize: bool = False, allow_env_mismatch: bool = False
+) -> LearnedRewardWrapper:
     """A :class:`LearnedRewardWrapper` built from a saved reward, for rl-zoo's
     ``env_wrapper`` setting (rl-zoo calls ``wrapper(env, **kwargs)`` on each env)::
 
@@ -181,8 +268,11 @@ def rl_zoo_wrapper(env: gym.Env, reward_path: str, normalize: bool = False) -> L
         env: the env rl-zoo made.
         reward_path: a run folder or a saved reward folder (``LearnedReward.load``).
         normalize: divide the learned reward by its running std.
+        allow_env_mismatch: as in :class:`LearnedRewardWrapper`.
 
     Example:
         >>> # env = rl_zoo_wrapper(gym.make("HalfCheetah-v4"), reward_path="runs/cheetah")
     """
-    return LearnedRewardWrapper(env, LearnedReward.load(reward_path), normalize=normalize)
+    return LearnedRewardWrapper(
+        env, LearnedReward.load(reward_path), normalize=normalize, allow_env_mismatch=allow_env_mismatch
+    )

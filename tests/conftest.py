@@ -166,13 +166,14 @@ def make_reward(
     hidden_sizes: Sequence[int] = (16, 16),
     ensemble_size: int = 2,
     std: float = 0.5,
+    env_id: Optional[str] = "test",
 ) -> LearnedReward:
     """A LearnedReward with random, non-trivial weights and input standardisation, so
     its output changes visibly with every input (a zero-initialised net would make
     equality tests vacuous)."""
     reward = LearnedReward(
         observation_space, action_space, hidden_sizes=hidden_sizes, ensemble_size=ensemble_size,
-        use_actions=use_actions, env_id="test",
+        use_actions=use_actions, env_id=env_id,
     )
     gen = th.Generator().manual_seed(seed)
     with th.no_grad():

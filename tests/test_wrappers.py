@@ -38,7 +38,7 @@ def env():
 
 @pytest.fixture(params=[False, True], ids=["state_only", "use_actions"])
 def reward(request, env, reward_factory):
-    return reward_factory(env.observation_space, env.action_space, use_actions=request.param, seed=3)
+    return reward_factory(env.observation_space, env.action_space, env_id=ENV, use_actions=request.param, seed=3)
 
 
 def _expected(reward: LearnedReward, prev_obs, action, obs) -> np.ndarray:
@@ -91,7 +91,7 @@ def test_reward_equals_predict_and_info_keeps_true_reward(reward, reward_factory
 
 
 def test_use_actions_reward_depends_on_the_action(env, reward_factory):
-    reward = reward_factory(env.observation_space, env.action_space, use_actions=True, seed=1)
+    reward = reward_factory(env.observation_space, env.action_space, env_id=ENV, use_actions=True, seed=1)
     rs = []
     for a in (-1.5, 1.5):
         wrapped = LearnedRewardWrapper(gym.make(ENV), reward)
@@ -102,7 +102,7 @@ def test_use_actions_reward_depends_on_the_action(env, reward_factory):
 
 def test_step_before_reset_with_action_reward(reward_factory):
     base = gym.make("S3RRTestCountdown-v0").unwrapped  # an env that steps without a reset
-    reward = reward_factory(base.observation_space, base.action_space, use_actions=True)
+    reward = reward_factory(base.observation_space, base.action_space, env_id="S3RRTestCountdown-v0", use_actions=True)
     wrapped = LearnedRewardWrapper(base, reward)
     with pytest.raises(S3RRError, match="before reset"):
         wrapped.step(np.array([0.0, 3.0], np.float32))
@@ -120,7 +120,7 @@ def _running_scaled(raw_batches, eps=1e-8):
 
 
 def test_normalize_divides_by_running_std(env, reward_factory):
-    reward = reward_factory(env.observation_space, env.action_space, seed=2)
+    reward = reward_factory(env.observation_space, env.action_space, env_id=ENV, seed=2)
     plain = LearnedRewardWrapper(gym.make(ENV), reward)
     norm = LearnedRewardWrapper(gym.make(ENV), reward, normalize=True)
     rng = np.random.default_rng(1)
@@ -150,7 +150,7 @@ def test_normalize_divides_by_running_std(env, reward_factory):
 
 
 def test_refresh_takes_new_weights(env, reward_factory):
-    reward = reward_factory(env.observation_space, env.action_space, seed=4)
+    reward = reward_factory(env.observation_space, env.action_space, env_id=ENV, seed=4)
     wrapped = LearnedRewardWrapper(gym.make(ENV), reward)
     wrapped.reset(seed=0)
     with th.no_grad():
@@ -221,7 +221,7 @@ def test_vec_wrapper_matches_single_env_wrapper(reward):
 
 def test_vec_normalize(reward_factory):
     env = gym.make(ENV)
-    reward = reward_factory(env.observation_space, env.action_space, seed=6)
+    reward = reward_factory(env.observation_space, env.action_space, env_id=ENV, seed=6)
     plain = LearnedRewardVecWrapper(_venv(), reward)
     norm = LearnedRewardVecWrapper(_venv(), reward, normalize=True)
     plain.reset()
