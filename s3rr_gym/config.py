@@ -9,7 +9,9 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Mapping, Optional, Tuple
 
 import numpy as np
@@ -19,8 +21,9 @@ from s3rr_gym.errors import ConfigError
 
 
 def _kind(value: Any) -> str:
-    """``'inf' (a float)`` style description of a bad value for error messages."""
-    return f"{value!r} (a {type(value).__name__})"
+    """A bad value and its type for error messages: ``'256' (a str)``."""
+    kind = type(value).__name__
+    return f"{value!r} ({'an' if kind[:1].lower() in 'aeiou' else 'a'} {kind})"
 
 
 #: Upper bounds that keep a config from exhausting memory before any work is done.
@@ -149,6 +152,77 @@ def check_device_available(device: Any, name: str = "device") -> None:
             raise ConfigError(f"{name}={str(device)!r} but MPS is not available here; use 'cpu' or 'auto'")
     elif dev.type != "cpu":
         raise ConfigError(f"{name}={str(device)!r}: s3rr_gym runs on 'cpu', 'cuda' or 'mps' devices")
+
+
+MAX_SEED = 2**63 - 1
+"""Largest seed: torch's ``manual_seed`` and numpy's generators take 0 .. 2**63 - 1."""
+
+
+def check_seed(seed: Any, name: str = "seed") -> int:
+    """A seed as a Python int in 0 .. 2**63 - 1 (bools and floats refused).
+
+    Raises:
+        ConfigError: anything else, naming the accepted range.
+
+    Example:
+        >>> check_seed(3)
+        3
+    """
+    accepted = "an int between 0 and 2**63 - 1"
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise ConfigError(f"{name} must be {accepted}, got {_kind(seed)}")
+    if not 0 <= int(seed) <= MAX_SEED:
+        raise ConfigError(f"{name} must be {accepted}, got {int(seed)}")
+    return int(seed)
+
+
+def check_env_kwargs(env_kwargs: Any, name: str = "env_kwargs") -> dict:
+    """``env_kwargs`` as a plain dict with string keys (``None`` gives ``{}``).
+
+    Raises:
+        ConfigError: not a mapping, or a key that is not a string.
+    """
+    if env_kwargs is None:
+        return {}
+    if not isinstance(env_kwargs, Mapping):
+        raise ConfigError(
+            f"{name} must be a mapping of gymnasium.make keyword arguments, e.g. "
+            f"{{'max_episode_steps': 500}}, or None; got {_kind(env_kwargs)}"
+        )
+    bad = [k for k in env_kwargs if not isinstance(k, str)]
+    if bad:
+        raise ConfigError(f"{name} keys must be strings (keyword names), got {bad!r}")
+    return dict(env_kwargs)
+
+
+def check_folder_path(path: Any, name: str) -> Path:
+    """A folder path that is or can become a writable folder (nothing is created).
+
+    Raises:
+        ConfigError: not a ``str`` / ``os.PathLike``, an empty string, an existing
+            file, a path under a file, or an unwritable parent.
+    """
+    if isinstance(path, bytes) or not isinstance(path, (str, os.PathLike)):
+        raise ConfigError(f"{name} must be a folder path (str or os.PathLike) or None, got {_kind(path)}")
+    text = os.fspath(path)
+    if isinstance(text, bytes) or not text.strip():
+        raise ConfigError(f"{name} is an empty path; pass None for none, or a folder such as 'runs/ckpt'")
+    folder = Path(text).expanduser()
+    if folder.exists() and not folder.is_dir():
+        raise ConfigError(f"{name}={text!r} is an existing file, not a folder; choose a folder path")
+    parent = folder
+    while not parent.exists():
+        if parent.parent == parent:
+            break
+        parent = parent.parent
+    if parent.exists() and not parent.is_dir():
+        raise ConfigError(
+            f"{name}={text!r} lies under {str(parent)!r}, which is a file, so the folder cannot "
+            "be created; choose another path"
+        )
+    if parent.exists() and not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"{name}={text!r}: {str(parent)!r} is not writable; choose another folder")
+    return folder
 
 
 def _sizes(name: str, value: Any, *, allow_empty: bool = True) -> Tuple[int, ...]:

@@ -218,7 +218,10 @@ def check_demo_bounds(
         >>> check_demo_bounds(as_trajectories([{"obs": np.zeros((3, 2)), "acts": np.zeros((2, 2))}]), box, box)
     """
     if bounds not in BOUNDS_CHOICES:
-        raise ConfigError(f"bounds must be one of {BOUNDS_CHOICES}, got {bounds!r}")
+        raise ConfigError(
+            f"the demo bounds option (bounds= / fit's demo_bounds=) must be one of "
+            f"{', '.join(map(repr, BOUNDS_CHOICES))}, got {bounds!r}"
+        )
     if bounds == "ignore" or not demos:
         return
     problems = []
@@ -263,7 +266,10 @@ def validate_demos(
     obs_space = check_box_space(observation_space, "observation")
     act_space = check_box_space(action_space, "action")
     if bounds not in BOUNDS_CHOICES:
-        raise ConfigError(f"bounds must be one of {BOUNDS_CHOICES}, got {bounds!r}")
+        raise ConfigError(
+            f"the demo bounds option (bounds= / fit's demo_bounds=) must be one of "
+            f"{', '.join(map(repr, BOUNDS_CHOICES))}, got {bounds!r}"
+        )
     for i, traj in enumerate(demos):
         obs, acts = np.asarray(traj.obs), np.asarray(traj.acts)
         if obs.shape[1:] != obs_space.shape:

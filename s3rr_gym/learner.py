@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 import random
@@ -14,7 +15,17 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 
-from s3rr_gym.config import AIRLConfig, CurveConfig, RegressionConfig, RolloutConfig, config_to_dict
+from s3rr_gym.config import (
+    AIRLConfig,
+    CurveConfig,
+    RegressionConfig,
+    RolloutConfig,
+    check_device_available,
+    check_env_kwargs,
+    check_folder_path,
+    check_seed,
+    config_to_dict,
+)
 from s3rr_gym.curve import SigmoidCurve, fit_sigmoid
 from s3rr_gym.data import DegradationDataset, DegradedTrajectory, as_trajectories, validate_demos
 from s3rr_gym.degraders.base import DegradationContext, Degrader
@@ -132,9 +143,11 @@ class S3RRRewardLearner:
         ray_address: Optional[str] = None,
         torch_threads: Optional[int] = 1,
     ):
-        if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
-            raise ConfigError(f"seed must be an int, got {seed!r}")
-        self.seed = int(seed)
+        self.seed = check_seed(seed)
+        for name, value, cls in (("airl", airl, AIRLConfig), ("rollout", rollout, RolloutConfig),
+                                 ("curve", curve, CurveConfig), ("regression", regression, RegressionConfig)):
+            if value is not None and not isinstance(value, cls):
+                raise ConfigError(f"{name} must be an {cls.__name__} or None, got {type(value).__name__}")
         airl = airl or AIRLConfig()
         if airl_timesteps is not None:
             airl = airl.replace(total_timesteps=airl_timesteps)
@@ -145,6 +158,7 @@ class S3RRRewardLearner:
         if regression_iterations is not None:
             regression = RegressionConfig(**{**config_to_dict(regression), "iterations": regression_iterations})
         self.airl, self.rollout, self.curve, self.regression = airl, rollout, curve or CurveConfig(), regression
+        check_device_available(self.airl.device, "airl.device")
         self.progress = bool(progress)
         self.tensorboard_log = None if tensorboard_log is None else str(tensorboard_log)
         self.executor = make_executor(executor, n_jobs=n_jobs, torch_threads=torch_threads, ray_address=ray_address)
@@ -157,6 +171,7 @@ class S3RRRewardLearner:
         *,
         env_kwargs: Optional[Mapping[str, Any]] = None,
         checkpoint_dir: Optional[Union[str, os.PathLike]] = None,
+        demo_bounds: str = "warn",
     ) -> S3RRResult:
         """Run phases 1–3 and return the learned reward.
 
@@ -172,16 +187,22 @@ class S3RRRewardLearner:
                 settings, seed or package version is refused
                 (:class:`~s3rr_gym.errors.CheckpointMismatchError`). Curve and
                 regression settings may change between runs.
+            demo_bounds: demos outside the env's observation / action bounds:
+                ``"warn"`` (a :class:`~s3rr_gym.errors.DemoBoundsWarning` with the
+                fraction outside), ``"error"`` or ``"ignore"``
+                (see :func:`s3rr_gym.data.check_demo_bounds`).
 
         Raises:
             InvalidDemonstrationsError, SpaceMismatchError, UnsupportedSpaceError,
             UnknownEnvironmentError, UnknownDegraderError: on bad input, before any work.
         """
         started = time.perf_counter()
+        env_kwargs = check_env_kwargs(env_kwargs)
+        if checkpoint_dir is not None:
+            check_folder_path(checkpoint_dir, "checkpoint_dir")
         trajs = as_trajectories(demos)
-        env_kwargs = dict(env_kwargs or {})
         obs_space, act_space = _probe_spaces(env_id, env_kwargs)
-        validate_demos(trajs, obs_space, act_space)
+        validate_demos(trajs, obs_space, act_space, bounds=demo_bounds, env_id=env_id)
         deg = resolve(degrader)
         deg.levels(trajs)  # schedule errors (e.g. too few demos) surface before any work
         progress = _Progress(self.progress)
@@ -271,6 +292,19 @@ class S3RRRewardLearner:
                           reference_reward=out.reference_reward)
 
 
+def _env_kwarg_names(env_id: str) -> Sequence[str]:
+    """The keyword arguments ``gymnasium.make(env_id, ...)`` takes (best effort)."""
+    names = ["max_episode_steps", "autoreset", "disable_env_checker", "render_mode"]
+    try:
+        entry = gym.spec(env_id).entry_point
+        cls = gym.envs.registration.load_env_creator(entry) if isinstance(entry, str) else entry
+        params = inspect.signature(cls).parameters.values()
+        names += [p.name for p in params if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    except Exception:  # an entry point without a signature: list make's own only
+        pass
+    return sorted(set(names))
+
+
 def _probe_spaces(env_id: str, env_kwargs: Mapping[str, Any]):
     if not isinstance(env_id, str):
         raise UnknownEnvironmentError(f"env_id must be a string, got {type(env_id).__name__}")
@@ -278,6 +312,14 @@ def _probe_spaces(env_id: str, env_kwargs: Mapping[str, Any]):
         env = gym.make(env_id, **env_kwargs)
     except gym.error.Error as exc:
         raise UnknownEnvironmentError(f"cannot make env {env_id!r}: {exc}") from exc
+    except TypeError as exc:  # an unknown or ill-typed keyword reaches the env's __init__
+        raise ConfigError(
+            f"env_kwargs {dict(env_kwargs)!r} are not accepted by {env_id} "
+            f"({str(exc).split(' was raised from')[0]}); valid "
+            f"keywords: {', '.join(_env_kwarg_names(env_id))}"
+        ) from exc
+    except (ValueError, OSError, AttributeError, KeyError) as exc:
+        raise ConfigError(f"cannot make env {env_id!r} with env_kwargs {dict(env_kwargs)!r}: {exc}") from exc
     try:
         return env.observation_space, env.action_space
     finally:

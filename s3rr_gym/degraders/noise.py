@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Dict, List, Sequence
+import numbers
+from typing import Any, Dict, Iterable, List, Mapping, Sequence
 
 import numpy as np
 from imitation.data.types import Trajectory
@@ -49,11 +50,17 @@ class NoiseDegrader(Degrader):
             raise ConfigError(f"noisy_airl must be a bool, got {noisy_airl!r}")
         self._noisy_airl = noisy_airl
         self._noisy_epsilons = check_epsilons(noisy_epsilons)
+        accepted = "a list of at least 2 distinct numbers in [0, 1], e.g. [0.0, 0.25, 0.5, 0.75, 1.0]"
+        if isinstance(levels, (str, bytes, Mapping)) or not isinstance(levels, Iterable):
+            raise ConfigError(f"noise levels must be {accepted}; got {levels!r}")
+        levels = tuple(levels)
+        if any(isinstance(e, (bool, np.bool_)) or not isinstance(e, numbers.Real) for e in levels):
+            raise ConfigError(f"noise levels must be {accepted}; got {levels!r}")
         levels = tuple(float(e) for e in levels)
         if len(levels) < 2 or len(set(levels)) != len(levels):
             raise ConfigError(f"noise levels must be at least 2 distinct values, got {levels!r}")
         if any(not 0.0 <= e <= 1.0 for e in levels):
-            raise ConfigError(f"noise levels must lie in [0, 1], got {levels!r}")
+            raise ConfigError(f"noise levels must lie in [0, 1] (nan refused), got {levels!r}")
         self._levels = tuple(sorted(levels))
 
     def levels(self, demos: Sequence[Trajectory]) -> List[LevelSpec]:

@@ -9,11 +9,12 @@ name warns and the first one wins.
 from __future__ import annotations
 
 import importlib.metadata
+import inspect
 import warnings
-from typing import Any, Dict, Iterable, Optional, Tuple, Type
+from typing import Any, Dict, Iterable, Mapping, Optional, Tuple, Type
 
 from s3rr_gym.degraders.base import Degrader
-from s3rr_gym.errors import UnknownDegraderError
+from s3rr_gym.errors import ConfigError, UnknownDegraderError
 
 GROUP = "s3rr_gym.degraders"
 
@@ -89,12 +90,39 @@ class DegraderRegistry:
         return classes[name]
 
     def get(self, name: str, **kwargs: Any) -> Degrader:
-        """An instance of the degrader registered as ``name``."""
-        return self.get_class(name)(**kwargs)
+        """An instance of the degrader registered as ``name``.
+
+        Raises:
+            UnknownDegraderError: no degrader of that name (the message lists them).
+            ConfigError: a setting the degrader does not take (the message lists the
+                ones it does), or a bad value of one (raised by the degrader).
+        """
+        cls = self.get_class(name)
+        _check_settings(name, cls, kwargs)
+        return cls(**kwargs)
 
     def clear_cache(self) -> None:
         """Forget loaded classes (re-read entry points on next use)."""
         self._classes = None
+
+
+def _check_settings(name: str, cls: Type[Degrader], kwargs: Mapping[str, Any]) -> None:
+    """Refuse settings ``cls.__init__`` does not take, with the ones it does (calling
+    it would raise a bare ``TypeError: unexpected keyword argument``)."""
+    try:
+        params = inspect.signature(cls.__init__).parameters
+    except (TypeError, ValueError):  # no introspectable signature: let the class decide
+        return
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return
+    valid = [n for n, p in params.items() if n != "self" and p.kind in (
+        inspect.Parameter.KEYWORD_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)]
+    unknown = sorted(set(kwargs) - set(valid))
+    if unknown:
+        raise ConfigError(
+            f"degrader {name!r} has no setting(s) {', '.join(map(repr, unknown))}; valid: "
+            f"{', '.join(valid) or 'none'}"
+        )
 
 
 _default = DegraderRegistry()

@@ -193,15 +193,17 @@ class WeightSparsityDegrader(MultiRunDegrader):
                 values = tuple(lambdas)
             except TypeError as exc:
                 raise ConfigError(f"lambdas must be a schedule name or numbers, got {lambdas!r}") from exc
-        if any(not isinstance(v, (int, float, np.number)) or isinstance(v, bool) or not v >= 0 for v in values):
-            raise ConfigError(f"lambdas must be numbers >= 0, got {lambdas!r}")
+        if any(not isinstance(v, (int, float, np.number)) or isinstance(v, bool) or not 0 <= v < float("inf")
+               for v in values):
+            raise ConfigError(f"lambdas must be finite numbers >= 0, got {lambdas!r}")
         values = tuple(float(v) for v in values)
         if len(values) < 2 or len(set(values)) != len(values):
             raise ConfigError(f"lambdas must hold at least 2 distinct values, got {lambdas!r}")
         if penalty not in PENALTIES:
             raise ConfigError(f"penalty must be one of {PENALTIES}, got {penalty!r}")
-        if not isinstance(sparsity_threshold, (int, float)) or not sparsity_threshold > 0:
-            raise ConfigError(f"sparsity_threshold must be a number > 0, got {sparsity_threshold!r}")
+        if (not isinstance(sparsity_threshold, (int, float)) or isinstance(sparsity_threshold, bool)
+                or not 0 < sparsity_threshold < float("inf")):
+            raise ConfigError(f"sparsity_threshold must be a finite number > 0, got {sparsity_threshold!r}")
         self._lambdas = tuple(sorted(values, reverse=True))
         self._penalty = penalty
         self._threshold = float(sparsity_threshold)
