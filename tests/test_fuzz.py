@@ -1,0 +1,295 @@
+"""Bad input, as a careful user would try it: every case must raise the exact package
+error class, before any work, with a message that names what is accepted (the fix).
+
+The cases come from issue 10 ("raw tracebacks" and "wrong results, silently") plus
+neighbours of each. A fit case runs a learner whose degrader writes a line to a file
+when a level starts, so a check that fires late (after phase 1 began) fails the test.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any, Callable, List, NamedTuple, Optional, Type
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from imitation.data.types import Trajectory
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from conftest import tiny_learner
+from counting_degrader import CountingDegrader
+from demo_helpers import make_demos
+from s3rr_gym import (
+    AIRLConfig,
+    CurveConfig,
+    LearnedReward,
+    LearnedRewardVecWrapper,
+    LearnedRewardWrapper,
+    PPOConfig,
+    RegressionConfig,
+    RolloutConfig,
+    S3RRRewardLearner,
+)
+from s3rr_gym.config import check_device_available
+from s3rr_gym.data import as_trajectories, validate_demos
+from s3rr_gym.degraders.registry import get as get_degrader
+from s3rr_gym.demo_io import load_demos
+from s3rr_gym.errors import (
+    ConfigError,
+    DemoBoundsWarning,
+    EnvironmentMismatchError,
+    InvalidDemonstrationsError,
+    S3RRError,
+    SpaceMismatchError,
+    UnknownDegraderError,
+    UnknownEnvironmentError,
+)
+
+INF, NAN = math.inf, math.nan
+
+
+class Ctx(NamedTuple):
+    tmp: Path
+    demos: List[Any]
+    counter: str
+
+    def fit(self, demos: Any = None, env_id: str = "Pendulum-v1", **kwargs: Any) -> Any:
+        kwargs.setdefault("degrader", CountingDegrader((0.0, 1.0), counter=self.counter))
+        return tiny_learner(0).fit(self.demos if demos is None else demos, env_id, **kwargs)
+
+    def a_file(self) -> str:
+        path = self.tmp / "a_file.txt"
+        path.write_text("not a folder")
+        return str(path)
+
+
+class Case(NamedTuple):
+    id: str
+    run: Callable[[Ctx], Any]
+    error: Type[Exception]
+    match: str  # a regex that must find what is accepted / how to fix it
+
+
+def _raw(env_id: str, n: int = 2) -> List[dict]:
+    """Demos as plain mappings of lists (what a user's own pipeline hands in)."""
+    return [{"obs": t.obs.tolist(), "acts": t.acts.tolist()} for t in make_demos([12 + i for i in range(n)])]
+
+
+def _cheetah_reward(**kwargs: Any) -> LearnedReward:
+    env = gym.make("HalfCheetah-v4")
+    try:
+        return LearnedReward(env.observation_space, env.action_space, hidden_sizes=(4,), ensemble_size=1,
+                             env_id="HalfCheetah-v4", **kwargs)
+    finally:
+        env.close()
+
+
+def _pendulum_reward(low: float = -1.0) -> LearnedReward:
+    # Pendulum's real observation box is [-1, -1, -8] .. [1, 1, 8]
+    return LearnedReward(gym.spaces.Box(low, 1.0, (3,)), gym.spaces.Box(-2.0, 2.0, (1,)),
+                         hidden_sizes=(4,), ensemble_size=1, env_id="Pendulum-v1")
+
+
+def _random_bytes_file(ctx: Ctx, name: str, size: int = 4096) -> str:
+    path = ctx.tmp / name
+    path.write_bytes(np.random.default_rng(0).bytes(size))
+    return str(path)
+
+
+CONFIG_CASES = [
+    # non-finite numbers (issue: a NaN reward / a late raw torch error)
+    Case("regression-lr-inf", lambda c: RegressionConfig(learning_rate=INF), ConfigError, r"learning_rate must be a finite number > 0.*inf"),
+    Case("regression-lr-nan", lambda c: RegressionConfig(learning_rate=NAN), ConfigError, r"learning_rate must be a finite number > 0"),
+    Case("ppo-lr-inf", lambda c: PPOConfig(learning_rate=INF), ConfigError, r"learning_rate must be a finite number > 0"),
+    Case("ppo-clip-nan", lambda c: PPOConfig(clip_range=NAN), ConfigError, r"clip_range must be a finite number > 0"),
+    Case("ppo-ent-coef-inf", lambda c: PPOConfig(ent_coef=INF), ConfigError, r"ent_coef must be a finite number >= 0"),
+    Case("ppo-gamma-above-1", lambda c: PPOConfig(gamma=1.5), ConfigError, r"gamma must be a finite number > 0 and <= 1"),
+    Case("ppo-gamma-string", lambda c: PPOConfig(gamma="0.9"), ConfigError, r"gamma must be a finite number.*\(a str\)"),
+    Case("ppo-max-grad-norm-bool", lambda c: PPOConfig(max_grad_norm=True), ConfigError, r"max_grad_norm must be a finite number > 0"),
+    Case("airl-disc-lr-inf", lambda c: AIRLConfig(disc_learning_rate=INF), ConfigError, r"disc_learning_rate must be a finite number"),
+    Case("regression-init-std-inf", lambda c: RegressionConfig(init_std=INF), ConfigError, r"init_std must be a finite number > 0"),
+    Case("regression-target-scale-nan", lambda c: RegressionConfig(target_scale=NAN), ConfigError, r"target_scale must be a finite number > 0"),
+    Case("regression-l2-negative", lambda c: RegressionConfig(l2=-0.1), ConfigError, r"l2 must be a finite number >= 0"),
+    Case("regression-val-fraction-string", lambda c: RegressionConfig(validation_fraction="0.2"), ConfigError, r"validation_fraction must be a finite number >= 0 and < 1"),
+    Case("regression-val-fraction-one", lambda c: RegressionConfig(validation_fraction=1.0), ConfigError, r"validation_fraction must be .*< 1"),
+    Case("regression-eta-gap-nan", lambda c: RegressionConfig(ranking_min_eta_gap=NAN), ConfigError, r"ranking_min_eta_gap must be a finite number >= 0"),
+    # sequences of ints (issue: "256" -> (2, 5, 6), (2.7, 9.9) -> (2, 9), "64" -> (6, 4))
+    Case("hidden-sizes-string", lambda c: RegressionConfig(hidden_sizes="256"), ConfigError, r"hidden_sizes must be a list/tuple of positive int layer widths.*'256' \(a str\)"),
+    Case("hidden-sizes-fractional", lambda c: RegressionConfig(hidden_sizes=(2.7, 9.9)), ConfigError, r"hidden_sizes must be a list/tuple of positive int.*element 2.7 is not an int"),
+    Case("net-arch-string", lambda c: PPOConfig(net_arch="64"), ConfigError, r"net_arch must be a list/tuple of positive int layer widths"),
+    Case("hidden-sizes-int", lambda c: RegressionConfig(hidden_sizes=256), ConfigError, r"hidden_sizes must be a list/tuple.*\(an int\)"),
+    Case("hidden-sizes-bool", lambda c: RegressionConfig(hidden_sizes=[True, 8]), ConfigError, r"hidden_sizes must be a list/tuple of positive int"),
+    Case("hidden-sizes-nan", lambda c: RegressionConfig(hidden_sizes=[NAN]), ConfigError, r"hidden_sizes must be a list/tuple of positive int"),
+    Case("reward-hid-sizes-zero", lambda c: AIRLConfig(reward_hid_sizes=(0,)), ConfigError, r"reward_hid_sizes must be .* each between 1 and 16,384"),
+    Case("potential-hid-sizes-negative", lambda c: AIRLConfig(potential_hid_sizes=(-3,)), ConfigError, r"potential_hid_sizes must be .* each between 1 and"),
+    Case("hidden-sizes-too-wide", lambda c: RegressionConfig(hidden_sizes=(10**6,)), ConfigError, r"each between 1 and 16,384"),
+    Case("hidden-sizes-too-deep", lambda c: RegressionConfig(hidden_sizes=(4,) * 65), ConfigError, r"at most 64 hidden layers"),
+    # memory caps (issue: PPOConfig(n_steps=10**8) -> MemoryError in SB3)
+    Case("ppo-n-steps-huge", lambda c: PPOConfig(n_steps=10**8), ConfigError, r"n_steps must be a positive int <= 2,097,152.*exhaust memory"),
+    Case("airl-round-too-large", lambda c: AIRLConfig(n_envs=600, ppo=PPOConfig(n_steps=8192)), ConfigError, r"one AIRL round .* exceeds the cap.*lower ppo.n_steps or n_envs"),
+    Case("airl-n-envs-huge", lambda c: AIRLConfig(n_envs=10**6), ConfigError, r"n_envs must be a positive int <= 1,024"),
+    Case("airl-replay-buffer-huge", lambda c: AIRLConfig(gen_replay_buffer_capacity=10**9), ConfigError, r"gen_replay_buffer_capacity must be a positive int <= "),
+    Case("regression-minibatch-huge", lambda c: RegressionConfig(batch_size=10**5), ConfigError, r"minibatch .* exceeds the cap.*lower batch_size or snippet_max_length"),
+    Case("regression-n-snippets-huge", lambda c: RegressionConfig(n_snippets=10**9), ConfigError, r"n_snippets must be a positive int <= 10,000,000"),
+    Case("regression-ensemble-zero", lambda c: RegressionConfig(ensemble_size=0), ConfigError, r"ensemble_size must be a positive int <= 64"),
+    Case("regression-ensemble-huge", lambda c: RegressionConfig(ensemble_size=10**6), ConfigError, r"ensemble_size must be a positive int <= 64"),
+    Case("rollouts-per-level-huge", lambda c: RolloutConfig(rollouts_per_level=10**9), ConfigError, r"rollouts_per_level must be a positive int <= 10,000"),
+    Case("max-episode-steps-float", lambda c: RolloutConfig(max_episode_steps=100.0), ConfigError, r"max_episode_steps must be a positive int.*\(a float\)"),
+    # ints, bools and choices
+    Case("ppo-n-epochs-float", lambda c: PPOConfig(n_epochs=2.5), ConfigError, r"n_epochs must be a positive int"),
+    Case("regression-iterations-bool", lambda c: RegressionConfig(iterations=True), ConfigError, r"iterations must be a positive int"),
+    Case("regression-use-actions-string", lambda c: RegressionConfig(use_actions="no"), ConfigError, r"use_actions must be True or False, got 'no'"),
+    Case("regression-normalize-inputs-int", lambda c: RegressionConfig(normalize_inputs=2), ConfigError, r"normalize_inputs must be True or False"),
+    Case("airl-normalize-reward-string", lambda c: AIRLConfig(normalize_reward="false"), ConfigError, r"normalize_reward must be True or False"),
+    Case("curve-normalize-string", lambda c: CurveConfig(normalize="yes"), ConfigError, r"normalize must be True or False"),
+    Case("regression-loss-unknown", lambda c: RegressionConfig(loss="mse"), ConfigError, r"loss must be one of 'regression', 'ranking'"),
+    Case("airl-device-bad-string", lambda c: AIRLConfig(device="gpu"), ConfigError, r"device must be a torch device string such as 'cpu'"),
+    Case("airl-device-int", lambda c: AIRLConfig(device=0), ConfigError, r"device must be a torch device string"),
+    Case("airl-ppo-dict", lambda c: AIRLConfig(ppo={"n_steps": 8}), ConfigError, r"ppo must be a PPOConfig"),
+]
+
+LEARNER_CASES = [
+    Case("seed-negative", lambda c: S3RRRewardLearner(seed=-1), ConfigError, r"seed must be an int between 0 and 2\*\*63 - 1, got -1"),
+    Case("seed-2**63", lambda c: S3RRRewardLearner(seed=2**63), ConfigError, r"seed must be an int between 0 and 2\*\*63 - 1"),
+    Case("seed-2**70", lambda c: S3RRRewardLearner(seed=2**70), ConfigError, r"seed must be an int between 0 and 2\*\*63 - 1"),
+    Case("seed-bool", lambda c: S3RRRewardLearner(seed=True), ConfigError, r"seed must be an int .*\(a bool\)"),
+    Case("seed-float", lambda c: S3RRRewardLearner(seed=1.0), ConfigError, r"seed must be an int .*\(a float\)"),
+    Case("seed-string", lambda c: S3RRRewardLearner(seed="0"), ConfigError, r"seed must be an int .*\(a str\)"),
+    Case("learner-airl-dict", lambda c: S3RRRewardLearner(airl={"n_envs": 2}), ConfigError, r"airl must be an AIRLConfig or None"),
+    Case("learner-regression-wrong-config", lambda c: S3RRRewardLearner(regression=PPOConfig()), ConfigError, r"regression must be an RegressionConfig or None"),
+    Case("learner-shortcut-negative", lambda c: S3RRRewardLearner(regression_iterations=-5), ConfigError, r"iterations must be a positive int"),
+    Case("learner-device-unavailable", lambda c: S3RRRewardLearner(airl=AIRLConfig(device="cuda:7")), ConfigError, r"(CUDA is not available|this machine has \d+ CUDA device).*'cpu'"),
+    Case("learner-device-weird", lambda c: check_device_available("meta"), ConfigError, r"runs on 'cpu', 'cuda' or 'mps'"),
+    Case("learner-n-jobs-zero", lambda c: S3RRRewardLearner(n_jobs=0), ConfigError, r"n_jobs"),
+    Case("learner-executor-unknown", lambda c: S3RRRewardLearner(executor="threads"), ConfigError, r"executor must be one of 'serial'"),
+]
+
+FIT_CASES = [
+    # env and env_kwargs (issue: raw tracebacks)
+    Case("fit-env-kwargs-list", lambda c: c.fit(env_kwargs=[("g", 9.8)]), ConfigError, r"env_kwargs must be a mapping of gymnasium.make keyword arguments"),
+    Case("fit-env-kwargs-string", lambda c: c.fit(env_kwargs="g=9.8"), ConfigError, r"env_kwargs must be a mapping"),
+    Case("fit-env-kwargs-unknown", lambda c: c.fit(env_kwargs={"bogus": 1}), ConfigError, r"not accepted by Pendulum-v1.*valid keywords: .*\bg\b.*max_episode_steps"),
+    Case("fit-env-kwargs-unknown-mujoco", lambda c: c.fit(env_kwargs={"bogus": 1}, env_id="HalfCheetah-v4"), ConfigError, r"not accepted by HalfCheetah-v4.*ctrl_cost_weight"),
+    Case("fit-env-kwargs-int-key", lambda c: c.fit(env_kwargs={1: 2}), ConfigError, r"env_kwargs keys must be strings"),
+    Case("fit-env-unknown", lambda c: c.fit(env_id="NoSuchEnv-v0"), UnknownEnvironmentError, r"cannot make env 'NoSuchEnv-v0'"),
+    Case("fit-env-not-a-string", lambda c: c.fit(env_id=5), UnknownEnvironmentError, r"env_id must be a string"),
+    # checkpoint_dir (issue: "" silently disables checkpointing; under a file / not a path)
+    Case("fit-checkpoint-dir-empty", lambda c: c.fit(checkpoint_dir=""), ConfigError, r"checkpoint_dir is an empty path; pass None for none, or a folder"),
+    Case("fit-checkpoint-dir-blank", lambda c: c.fit(checkpoint_dir="  "), ConfigError, r"checkpoint_dir is an empty path"),
+    Case("fit-checkpoint-dir-int", lambda c: c.fit(checkpoint_dir=5), ConfigError, r"checkpoint_dir must be a folder path \(str or os.PathLike\) or None"),
+    Case("fit-checkpoint-dir-under-file", lambda c: c.fit(checkpoint_dir=os.path.join(c.a_file(), "ckpt")), ConfigError, r"lies under .*a_file.txt', which is a file.*choose another path"),
+    Case("fit-checkpoint-dir-is-file", lambda c: c.fit(checkpoint_dir=c.a_file()), ConfigError, r"is an existing file, not a folder"),
+    # demos (issue: strings / ragged -> raw tracebacks)
+    Case("demos-obs-string", lambda c: c.fit([{"obs": "abc", "acts": [[0.0]]}]), InvalidDemonstrationsError, r"demo 0: obs is a str, expected a \(T\+1, \*obs_shape\) array of numbers"),
+    Case("demos-obs-strings-array", lambda c: c.fit([{"obs": [["a", "b", "c"]] * 3, "acts": [[0.0]] * 2}]), InvalidDemonstrationsError, r"demo 0: obs has dtype <U1 \(strings\), expected"),
+    Case("demos-obs-ragged", lambda c: c.fit([{"obs": [[1, 2, 3], [4, 5]], "acts": [[0.0]]}]), InvalidDemonstrationsError, r"demo 0: obs is ragged \(rows of different lengths\)"),
+    Case("demos-acts-object-array", lambda c: c.fit([{"obs": np.zeros((3, 3)), "acts": np.array([np.zeros(1), np.zeros(2)], dtype=object)}]), InvalidDemonstrationsError, r"demo 0: acts is an object array"),
+    Case("demos-rews-strings", lambda c: c.fit([{"obs": np.zeros((3, 3)), "acts": np.zeros((2, 1)), "rews": ["x", "y"]}]), InvalidDemonstrationsError, r"demo 0: rews has dtype"),
+    Case("demos-obs-dict", lambda c: c.fit([{"obs": {"pos": np.zeros((3, 3))}, "acts": np.zeros((2, 1))}]), InvalidDemonstrationsError, r"dict of arrays.*FlattenObservation"),
+    Case("demos-terminal-string", lambda c: c.fit([{"obs": np.zeros((3, 3)), "acts": np.zeros((2, 1)), "terminal": "False"}]), InvalidDemonstrationsError, r"terminal must be True or False, got 'False'"),
+    Case("demos-trajectory-strings", lambda c: c.fit([Trajectory(obs=np.array([["a"] * 3] * 3), acts=np.zeros((2, 1)), infos=None, terminal=True)]), InvalidDemonstrationsError, r"demo 0: obs has dtype <U1 \(strings\)"),
+    Case("demos-one-array", lambda c: c.fit(np.zeros((5, 3))), InvalidDemonstrationsError, r"demos is a list of trajectories, not one array"),
+    Case("demos-wrong-width", lambda c: c.fit([{"obs": np.zeros((3, 4)), "acts": np.zeros((2, 1))}]), SpaceMismatchError, r"observations have shape \(4,\) but the env's observation space has shape \(3,\)"),
+    Case("demos-far-outside-bounds-error", lambda c: c.fit([{**d, "obs": np.asarray(d["obs"]) * 100} for d in _raw("Pendulum-v1")], demo_bounds="error"), InvalidDemonstrationsError, r"of the demo observations .* lie outside Pendulum-v1's observation bounds"),
+    Case("demos-bounds-option-unknown", lambda c: c.fit(demo_bounds="strict"), ConfigError, r"must be one of 'warn', 'error', 'ignore'"),
+    Case("demos-random-bytes-npz", lambda c: c.fit(_random_bytes_file(c, "demos.npz")), InvalidDemonstrationsError, r"is not a valid \.npz file .*save_npz"),
+    Case("demos-empty-npz", lambda c: load_demos(_random_bytes_file(c, "empty.npz", size=0)), InvalidDemonstrationsError, r"is not a valid \.npz file"),
+    # degraders (issue: get("noise", bogus=1), levels=["a","b"], levels=None -> raw tracebacks)
+    Case("degrader-unknown-setting", lambda c: get_degrader("noise", bogus=1), ConfigError, r"degrader 'noise' has no setting\(s\) 'bogus'; valid: levels, noisy_airl, noisy_epsilons"),
+    Case("degrader-levels-strings", lambda c: get_degrader("noise", levels=["a", "b"]), ConfigError, r"noise levels must be a list of at least 2 distinct numbers in \[0, 1\]"),
+    Case("degrader-levels-none", lambda c: get_degrader("noise", levels=None), ConfigError, r"noise levels must be a list of at least 2 distinct numbers"),
+    Case("degrader-levels-string", lambda c: get_degrader("noise", levels="01"), ConfigError, r"noise levels must be a list"),
+    Case("degrader-levels-nan", lambda c: get_degrader("noise", levels=[0.0, NAN]), ConfigError, r"noise levels must lie in \[0, 1\]"),
+    Case("degrader-levels-bools", lambda c: get_degrader("noise", levels=[False, True]), ConfigError, r"noise levels must be a list"),
+    Case("degrader-sparsity-lambda-inf", lambda c: get_degrader("weight_sparsity", lambdas=[INF, 0.0]), ConfigError, r"lambdas must be finite numbers >= 0"),
+    Case("degrader-unknown-name", lambda c: c.fit(degrader="gaussian"), UnknownDegraderError, r"unknown degrader 'gaussian'; available: .*noise"),
+    Case("degrader-wrong-type", lambda c: c.fit(degrader=5), UnknownDegraderError, r"degrader must be a registered name, a Degrader instance or a list"),
+]
+
+WRAPPER_CASES = [
+    # issue: a HalfCheetah-v4 reward wraps Walker2d-v4 (same shapes) without a word
+    Case("wrapper-other-env", lambda c: LearnedRewardWrapper(gym.make("Walker2d-v4"), _cheetah_reward()), EnvironmentMismatchError, r"learned on 'HalfCheetah-v4' but the env is 'Walker2d-v4'.*allow_env_mismatch=True"),
+    Case("vec-wrapper-other-env", lambda c: LearnedRewardVecWrapper(DummyVecEnv([lambda: gym.make("Walker2d-v4")]), _cheetah_reward()), EnvironmentMismatchError, r"learned on 'HalfCheetah-v4' but the env is 'Walker2d-v4'.*allow_env_mismatch=True"),
+    Case("wrapper-other-bounds", lambda c: LearnedRewardWrapper(gym.make("Pendulum-v1"), _pendulum_reward()), EnvironmentMismatchError, r"observation bounds \[-1, 1\] .*differ from the env's.*allow_env_mismatch=True"),
+    Case("wrapper-other-shape", lambda c: LearnedRewardWrapper(gym.make("Hopper-v4"), _cheetah_reward(), allow_env_mismatch=True), SpaceMismatchError, r"observations of shape \(17,\) but the env's observation space has shape \(11,\)"),
+    Case("wrapper-opt-out-not-bool", lambda c: LearnedRewardWrapper(gym.make("HalfCheetah-v4"), _cheetah_reward(), allow_env_mismatch="yes"), ConfigError, r"allow_env_mismatch must be True or False"),
+]
+
+ALL_CASES = CONFIG_CASES + LEARNER_CASES + FIT_CASES + WRAPPER_CASES
+
+
+@pytest.fixture(scope="module")
+def demos() -> List[Any]:
+    return make_demos([30, 31])
+
+
+@pytest.mark.parametrize("case", ALL_CASES, ids=[c.id for c in ALL_CASES])
+def test_bad_input_raises_a_package_error_naming_the_fix(case: Case, demos, tmp_path):
+    if case.id == "learner-device-unavailable" and th.cuda.device_count() > 7:
+        pytest.skip("this machine has a cuda:7")
+    ctx = Ctx(tmp_path, demos, str(tmp_path / "levels-started.txt"))
+    with pytest.raises(case.error, match=case.match) as info:
+        case.run(ctx)
+    exc = info.value
+    assert type(exc) is case.error, f"{type(exc).__name__} raised, {case.error.__name__} expected"
+    assert isinstance(exc, S3RRError) and isinstance(exc, (ValueError, TypeError))
+    assert "\n" not in str(exc), "a package error is one line"
+    assert not os.path.exists(ctx.counter), "the check fired after phase 1 had started"
+
+
+def test_case_ids_are_unique():
+    ids = [c.id for c in ALL_CASES]
+    assert len(ids) == len(set(ids))
+
+
+# -- the opt-outs and the accepted neighbours of the refused cases ------------------------
+
+
+def test_allow_env_mismatch_lets_a_deliberate_transfer_through():
+    reward = _cheetah_reward()
+    env = LearnedRewardWrapper(gym.make("Walker2d-v4"), reward, allow_env_mismatch=True)
+    obs, _ = env.reset(seed=0)
+    _, r, *_ = env.step(env.action_space.sample())
+    assert np.isfinite(r)
+    assert env.spec.additional_wrappers[-1].kwargs["allow_env_mismatch"] is True  # the spec re-creates it alike
+    venv = LearnedRewardVecWrapper(DummyVecEnv([lambda: gym.make("Walker2d-v4")]), reward, allow_env_mismatch=True)
+    venv.reset()
+    assert venv.step(np.zeros((1, 6), np.float32))[1].shape == (1,)
+
+
+def test_reward_without_env_id_skips_the_id_check_but_not_the_bounds():
+    env = gym.make("Pendulum-v1")
+    reward = LearnedReward(env.observation_space, env.action_space, hidden_sizes=(4,), ensemble_size=1)
+    LearnedRewardWrapper(env, reward)  # no recorded id: nothing to compare
+    with pytest.raises(EnvironmentMismatchError, match="bounds"):
+        LearnedRewardWrapper(gym.make("Pendulum-v1"), LearnedReward(
+            gym.spaces.Box(-1.0, 1.0, (3,)), env.action_space, hidden_sizes=(4,), ensemble_size=1))
+
+
+def test_demos_outside_the_bounds_warn_with_the_fraction_by_default():
+    env = gym.make("Pendulum-v1")
+    demos = as_trajectories(_raw("Pendulum-v1"))
+    validate_demos(demos, env.observation_space, env.action_space)  # inside: no warning expected
+    far = as_trajectories([{**d, "acts": np.asarray(d["acts"]) * 10} for d in _raw("Pendulum-v1")])
+    with pytest.warns(DemoBoundsWarning, match=r"\d+\.\d% of the demo actions .* lie outside Pendulum-v1's action bounds \[-2, 2\], by up to"):
+        validate_demos(far, env.observation_space, env.action_space, env_id="Pendulum-v1")
+    with pytest.warns(DemoBoundsWarning) as caught:
+        validate_demos(far, env.observation_space, env.action_space)
+    assert "observations" not in str(caught[0].message)  # only the actions are outside
+    validate_demos(far, env.observation_space, env.action_space, bounds="ignore")
+
+
+def test_accepted_neighbours_of_refused_values():
+    # integral floats (from a JSON / TOML file) and () are fine; so are numpy ints
+    assert RegressionConfig(hidden_sizes=[64.0, 32]).hidden_sizes == (64, 32)
+    assert RegressionConfig(hidden_sizes=()).hidden_sizes == ()
+    assert PPOConfig(net_arch=np.array([8, 8])).net_arch == (8, 8)
+    assert PPOConfig(gamma=1.0, learning_rate=np.float32(1e-3)).gamma == 1.0
+    assert AIRLConfig(device="auto").device == "auto"
+    assert S3RRRewardLearner(seed=np.int64(5), progress=False).seed == 5
+    assert S3RRRewardLearner(seed=2**63 - 1, progress=False).seed == 2**63 - 1
+    assert get_degrader("noise", levels=[0, 1]).levels([])[1].eta == 1.0
