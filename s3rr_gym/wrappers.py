@@ -140,8 +140,14 @@ class LearnedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             (:func:`check_reward_matches_env`).
 
     Example:
-        >>> # env = LearnedRewardWrapper(gym.make("HalfCheetah-v4"), result.reward_net)
-        >>> # SAC("MlpPolicy", env).learn(10_000)
+        >>> from s3rr_gym.reward import LearnedReward
+        >>> base = gym.make("Pendulum-v1")
+        >>> env = LearnedRewardWrapper(base, LearnedReward(base.observation_space, base.action_space))
+        >>> _ = env.reset(seed=0)
+        >>> obs, r, terminated, truncated, info = env.step(env.action_space.sample())
+        >>> isinstance(r, float)
+        True
+        >>> # training: SAC("MlpPolicy", env).learn(10_000)
     """
 
     def __init__(
@@ -202,8 +208,15 @@ class LearnedRewardVecWrapper(VecEnvWrapper):
         normalize, update_stats, allow_env_mismatch: as in :class:`LearnedRewardWrapper`.
 
     Example:
-        >>> # venv = LearnedRewardVecWrapper(make_vec_env("HalfCheetah-v4", 8), reward)
-        >>> # PPO("MlpPolicy", venv).learn(100_000)
+        >>> from stable_baselines3.common.env_util import make_vec_env
+        >>> from s3rr_gym.reward import LearnedReward
+        >>> venv = make_vec_env("Pendulum-v1", n_envs=2, seed=0)
+        >>> venv = LearnedRewardVecWrapper(venv, LearnedReward(venv.observation_space, venv.action_space))
+        >>> _ = venv.reset()
+        >>> obs, rewards, dones, infos = venv.step(np.stack([venv.action_space.sample()] * 2))
+        >>> rewards.shape
+        (2,)
+        >>> # training: PPO("MlpPolicy", venv).learn(100_000)
     """
 
     def __init__(
@@ -271,7 +284,11 @@ def rl_zoo_wrapper(
         allow_env_mismatch: as in :class:`LearnedRewardWrapper`.
 
     Example:
-        >>> # env = rl_zoo_wrapper(gym.make("HalfCheetah-v4"), reward_path="runs/cheetah")
+        >>> from s3rr_gym.reward import LearnedReward
+        >>> base = gym.make("Pendulum-v1")
+        >>> path = LearnedReward(base.observation_space, base.action_space).save("reward")
+        >>> type(rl_zoo_wrapper(base, reward_path=path)).__name__
+        'LearnedRewardWrapper'
     """
     return LearnedRewardWrapper(
         env, LearnedReward.load(reward_path), normalize=normalize, allow_env_mismatch=allow_env_mismatch

@@ -11,18 +11,18 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
-from typing import Any, Callable, List, NamedTuple, Optional, Type
+from typing import Any, Callable, List, NamedTuple, Type
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from imitation.data.types import Trajectory
-from stable_baselines3.common.vec_env import DummyVecEnv
-
 from conftest import tiny_learner
 from counting_degrader import CountingDegrader
 from demo_helpers import make_demos
+from imitation.data.types import Trajectory
+from stable_baselines3.common.vec_env import DummyVecEnv
+
 from s3rr_gym import (
     AIRLConfig,
     CurveConfig,
