@@ -240,6 +240,7 @@ class S3RRRewardLearner:
                     use_actions=self.regression.use_actions, env_id=env_id,
                 )
                 reg = regress(reward, dataset, curve, self.regression, seed=self.seed, progress=progress)
+                reg.reward.check_finite("after phase 3 (the regression diverged)")
                 timings["regression_s"] = time.perf_counter() - t
                 log.info("phase 3 done: %d reward net(s) regressed (%.1f s)",
                          reward.ensemble_size, timings["regression_s"])

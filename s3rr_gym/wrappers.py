@@ -53,6 +53,12 @@ def _check_reward(reward: Any) -> LearnedReward:
     return reward
 
 
+def _snapshot(reward: LearnedReward):
+    """The numpy predictor of finite weights (NaN weights would give NaN rewards)."""
+    reward.check_finite("(refusing to wrap an env with it)")
+    return reward.numpy_predictor()
+
+
 def _env_id(env: Any) -> Optional[str]:
     """The registered id of a Gymnasium env or of the first env of a VecEnv (``None``
     for an env made without ``gymnasium.make``)."""
@@ -164,13 +170,17 @@ class LearnedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         check_reward_matches_env(self.reward, env, allow_env_mismatch=allow_env_mismatch)
         self.normalize, self.update_stats = normalize, update_stats
         self.stats = RunningRewardScale()
-        self._predict = self.reward.numpy_predictor()
+        self._predict = _snapshot(self.reward)
         self._last_obs: Optional[np.ndarray] = None
         self._obs_dim = self.reward.obs_dim
 
     def refresh(self) -> None:
-        """Re-snapshot the reward's weights."""
-        self._predict = self.reward.numpy_predictor()
+        """Re-snapshot the reward's weights.
+
+        Raises:
+            NonFiniteWeightsError: the weights hold NaN or inf.
+        """
+        self._predict = _snapshot(self.reward)
 
     def reset(self, **kwargs: Any) -> Tuple[Any, dict]:
         obs, info = self.env.reset(**kwargs)
@@ -228,13 +238,17 @@ class LearnedRewardVecWrapper(VecEnvWrapper):
         check_reward_matches_env(self.reward, venv, allow_env_mismatch=allow_env_mismatch)
         self.normalize, self.update_stats = normalize, update_stats
         self.stats = RunningRewardScale()
-        self._predict = self.reward.numpy_predictor()
+        self._predict = _snapshot(self.reward)
         self._last_obs: Optional[np.ndarray] = None
         self._actions: Optional[np.ndarray] = None
 
     def refresh(self) -> None:
-        """Re-snapshot the reward's weights."""
-        self._predict = self.reward.numpy_predictor()
+        """Re-snapshot the reward's weights.
+
+        Raises:
+            NonFiniteWeightsError: the weights hold NaN or inf.
+        """
+        self._predict = _snapshot(self.reward)
 
     def reset(self) -> np.ndarray:
         obs = self.venv.reset()

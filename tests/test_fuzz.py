@@ -219,7 +219,23 @@ WRAPPER_CASES = [
     Case("wrapper-opt-out-not-bool", lambda c: LearnedRewardWrapper(gym.make("HalfCheetah-v4"), _cheetah_reward(), allow_env_mismatch="yes"), ConfigError, r"allow_env_mismatch must be True or False"),
 ]
 
-ALL_CASES = CONFIG_CASES + LEARNER_CASES + FIT_CASES + WRAPPER_CASES
+
+# -- the reward itself (LearnedReward's own arguments) ------------------------------------
+
+_BOX3, _BOX1 = gym.spaces.Box(-1.0, 1.0, (3,)), gym.spaces.Box(-1.0, 1.0, (1,))
+REWARD_CASES = [
+    Case("reward-ensemble-zero", lambda c: LearnedReward(_BOX3, _BOX1, ensemble_size=0), ConfigError, r"ensemble_size must be an int between 1 and 64"),
+    Case("reward-width-negative", lambda c: LearnedReward(_BOX3, _BOX1, hidden_sizes=(-4,)), ConfigError, r"hidden_sizes must be .* each between 1 and"),
+    Case("reward-width-string", lambda c: LearnedReward(_BOX3, _BOX1, hidden_sizes="16"), ConfigError, r"hidden_sizes must be a list/tuple of positive int"),
+    Case("reward-use-actions-string", lambda c: LearnedReward(_BOX3, _BOX1, use_actions="yes"), ConfigError, r"use_actions must be True or False"),
+    Case("reward-input-std-zero", lambda c: LearnedReward(_BOX3, _BOX1, input_std=np.zeros(3)), ConfigError, r"input_std must be > 0"),
+    Case("reward-input-mean-nan", lambda c: LearnedReward(_BOX3, _BOX1, input_mean=[0.0, np.nan, 0.0]), ConfigError, r"input_mean must be finite"),
+    Case("reward-input-mean-wrong-size", lambda c: LearnedReward(_BOX3, _BOX1, input_mean=np.zeros(4)), ConfigError, r"input_mean must hold 3 values"),
+    Case("reward-predict-wrong-width", lambda c: LearnedReward(_BOX3, _BOX1, hidden_sizes=(4,)).predict(None, None, np.zeros((5, 6))), SpaceMismatchError, r"next_obs has shape \(5, 6\), but the reward expects observations of shape \(3,\)"),
+    Case("reward-predict-none", lambda c: LearnedReward(_BOX3, _BOX1, hidden_sizes=(4,)).predict(None, None, None), SpaceMismatchError, r"next_obs is None; this reward needs observations"),
+]
+
+ALL_CASES = CONFIG_CASES + LEARNER_CASES + FIT_CASES + WRAPPER_CASES + REWARD_CASES
 
 
 @pytest.fixture(scope="module")
@@ -293,3 +309,4 @@ def test_accepted_neighbours_of_refused_values():
     assert S3RRRewardLearner(seed=np.int64(5), progress=False).seed == 5
     assert S3RRRewardLearner(seed=2**63 - 1, progress=False).seed == 2**63 - 1
     assert get_degrader("noise", levels=[0, 1]).levels([])[1].eta == 1.0
+

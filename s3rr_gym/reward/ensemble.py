@@ -24,8 +24,10 @@ from torch import nn
 
 from s3rr_gym._util import atomic_write as _atomic_write
 from s3rr_gym._util import package_version
+from s3rr_gym.config import MAX_ENSEMBLE_SIZE
+from s3rr_gym.config import _sizes as _config_sizes
 from s3rr_gym.data import check_box_space
-from s3rr_gym.errors import ArtifactError, SpaceMismatchError
+from s3rr_gym.errors import ArtifactError, ConfigError, NonFiniteWeightsError, SpaceMismatchError
 from s3rr_gym.reward.predictor import NumpyRewardPredictor
 
 FORMAT_VERSION = 1
@@ -41,6 +43,39 @@ def _mlp(in_size: int, hidden: Sequence[int]) -> nn.Sequential:
         size = h
     layers.append(nn.Linear(size, 1))
     return nn.Sequential(*layers)
+
+
+def _layer_sizes(name: str, value: Any) -> tuple:
+    """Hidden widths, validated like the configs' (``()``: a linear reward)."""
+    return _config_sizes(name, value)
+
+
+def _stats(name: str, value: Any, size: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.size != size:
+        raise ConfigError(f"{name} must hold {size} values (one per input), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{name} must be finite, got NaN/inf values")
+    return arr.reshape(size)
+
+
+def _rows(value: Any, shape: tuple, flat: int, name: str, what: str) -> np.ndarray:
+    """``value`` as ``(n, flat)`` float32 rows: one row of ``shape`` or a batch of them."""
+    if value is None:
+        raise SpaceMismatchError(f"{name} is None; this reward needs {what}")
+    arr = np.asarray(value, dtype=np.float32)
+    if arr.shape == tuple(shape) or (arr.ndim <= 1 and arr.size == flat):
+        return arr.reshape(1, flat)
+    if flat == 1 and arr.ndim == 1:  # a batch of scalars for a one-dimensional space
+        return arr.reshape(len(arr), 1)
+    if arr.ndim >= 1 and arr.shape[1:] == tuple(shape):
+        return arr.reshape(len(arr), flat)
+    if arr.ndim == 2 and arr.shape[1] == flat:
+        return arr
+    raise SpaceMismatchError(
+        f"{name} has shape {arr.shape}, but the reward expects {what} of shape {tuple(shape)} "
+        f"(one row) or (n, {', '.join(map(str, shape)) or flat}) (a batch)"
+    )
 
 
 class LearnedReward(nn.Module):
@@ -81,15 +116,23 @@ class LearnedReward(nn.Module):
         super().__init__()
         self.observation_space = check_box_space(observation_space, "observation")
         self.action_space = check_box_space(action_space, "action")
-        self.hidden_sizes = tuple(int(h) for h in hidden_sizes)
+        self.hidden_sizes = _layer_sizes("hidden_sizes", hidden_sizes)
+        if isinstance(ensemble_size, bool) or not isinstance(ensemble_size, (int, np.integer)) or not (
+            1 <= ensemble_size <= MAX_ENSEMBLE_SIZE
+        ):
+            raise ConfigError(f"ensemble_size must be an int between 1 and {MAX_ENSEMBLE_SIZE}, got {ensemble_size!r}")
+        if not isinstance(use_actions, (bool, np.bool_)):
+            raise ConfigError(f"use_actions must be True or False, got {use_actions!r}")
         self.use_actions = bool(use_actions)
         self.env_id = env_id
         self.obs_dim = int(np.prod(self.observation_space.shape))
         self.act_dim = int(np.prod(self.action_space.shape))
         self.in_size = self.obs_dim + (self.act_dim if self.use_actions else 0)
         self.members = nn.ModuleList(_mlp(self.in_size, self.hidden_sizes) for _ in range(int(ensemble_size)))
-        mean = np.zeros(self.in_size) if input_mean is None else np.asarray(input_mean)
-        std = np.ones(self.in_size) if input_std is None else np.asarray(input_std)
+        mean = np.zeros(self.in_size) if input_mean is None else _stats("input_mean", input_mean, self.in_size)
+        std = np.ones(self.in_size) if input_std is None else _stats("input_std", input_std, self.in_size)
+        if np.any(std <= 0):
+            raise ConfigError(f"input_std must be > 0 everywhere, got {std.min():g}")
         self.register_buffer("input_mean", th.as_tensor(mean, dtype=th.float32).reshape(self.in_size).clone())
         self.register_buffer("input_std", th.as_tensor(std, dtype=th.float32).reshape(self.in_size).clone())
 
@@ -99,12 +142,23 @@ class LearnedReward(nn.Module):
 
     # -- inputs -----------------------------------------------------------------
     def inputs(self, obs: Any, acts: Any, next_obs: Any) -> np.ndarray:
-        """The net's input rows for a batch of transitions, ``(n, in_size)`` float32."""
+        """The net's input rows for a batch of transitions, ``(n, in_size)`` float32.
+
+        Each argument is one row (the space's shape) or a batch of them
+        (``(n, *shape)`` or ``(n, flat size)``); anything else is refused rather than
+        reshaped into rows of another transition.
+
+        Raises:
+            SpaceMismatchError: an argument of the wrong width, or obs and acts of
+                different lengths.
+        """
         if self.use_actions:
-            o = np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim)
-            a = np.asarray(acts, dtype=np.float32).reshape(len(o), self.act_dim)
+            o = _rows(obs, self.observation_space.shape, self.obs_dim, "obs", "observations")
+            a = _rows(acts, self.action_space.shape, self.act_dim, "acts", "actions")
+            if len(o) != len(a):
+                raise SpaceMismatchError(f"obs has {len(o)} rows but acts has {len(a)}; pass one action per observation")
             return np.concatenate([o, a], axis=1)
-        return np.asarray(next_obs, dtype=np.float32).reshape(-1, self.obs_dim)
+        return _rows(next_obs, self.observation_space.shape, self.obs_dim, "next_obs", "observations")
 
     def trajectory_inputs(self, traj: Any) -> np.ndarray:
         """Input rows of every transition of a trajectory."""
@@ -131,6 +185,21 @@ class LearnedReward(nn.Module):
         """Sum of the learned reward over a trajectory's transitions."""
         with th.no_grad():
             return float(self.forward(th.as_tensor(self.trajectory_inputs(traj))).sum())
+
+    def check_finite(self, when: str = "") -> None:
+        """Raise :class:`NonFiniteWeightsError` if a weight or a normalisation statistic
+        is NaN or inf (such a reward predicts NaN for every input).
+
+        Args:
+            when: where the check runs, for the message (e.g. ``"after phase 3"``).
+        """
+        bad = [k for k, v in self.state_dict().items() if not bool(th.isfinite(v).all())]
+        if bad:
+            raise NonFiniteWeightsError(
+                f"the reward's {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''} hold NaN/inf "
+                f"values{' ' + when if when else ''}: it would predict NaN everywhere; a regression "
+                "that diverged needs a smaller regression learning_rate / init_std"
+            )
 
     def numpy_predictor(self) -> NumpyRewardPredictor:
         """A fast numpy snapshot of the current weights (used by the wrappers)."""
@@ -162,6 +231,7 @@ class LearnedReward(nn.Module):
 
     def save(self, path: Union[str, os.PathLike]) -> Path:
         """Write ``reward.safetensors`` and ``reward.json`` into folder ``path``."""
+        self.check_finite("(refusing to save it)")
         folder = Path(path)
         folder.mkdir(parents=True, exist_ok=True)
         blob = st_save_bytes(self._tensors())
@@ -241,10 +311,16 @@ class LearnedReward(nn.Module):
             ):
                 raise ArtifactError(f"{wpath} holds tensors that do not match the manifest's architecture")
             reward.load_state_dict({k: th.from_numpy(np.ascontiguousarray(v)) for k, v in tensors.items()})
+            try:
+                reward.check_finite()
+            except NonFiniteWeightsError as exc:
+                raise ArtifactError(f"{wpath} holds a reward that cannot be used: {exc}") from exc
         except ArtifactError:
             raise
         except (SafetensorError, KeyError, TypeError, ValueError) as exc:
             raise ArtifactError(f"{folder} is not a valid saved reward: {type(exc).__name__}: {exc}") from exc
+        except ConfigError as exc:  # a manifest asking for an architecture the class refuses
+            raise ArtifactError(f"{mpath} describes an invalid reward: {exc}") from exc
         return reward.eval()
 
     def check_spaces(self, observation_space: gym.Space, action_space: gym.Space) -> None:

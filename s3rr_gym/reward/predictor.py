@@ -13,11 +13,14 @@ import numpy as np
 import torch as th
 from torch import nn
 
+from s3rr_gym.errors import SpaceMismatchError
+
 
 class RewardWeights(Protocol):
     """What :class:`NumpyRewardPredictor` reads from a reward (a ``LearnedReward``)."""
 
     use_actions: bool
+    in_size: int
     input_mean: th.Tensor
     input_std: th.Tensor
     members: Sequence[nn.Sequential]
@@ -97,6 +100,7 @@ class NumpyRewardPredictor:
         layers = [[m for m in member if isinstance(m, nn.Linear)] for member in reward.members]
         m_count = len(layers)
         self.n_members = m_count
+        self.in_size = reward.in_size
 
         def w(layer):
             return layer.weight.detach().cpu().numpy().astype(np.float64).T
@@ -105,6 +109,15 @@ class NumpyRewardPredictor:
             return layer.bias.detach().cpu().numpy().astype(np.float64)
 
         # (x - m)/s @ W + b  =  x @ (W/s) + (b - (m/s) @ W)
+        self.linear = len(layers[0]) == 1
+        if self.linear:
+            # no hidden layer: the first layer is the last, with no ReLU, and the
+            # ensemble mean of linear maps is one linear map
+            w_mean = np.mean([w(ls[0])[:, 0] for ls in layers], axis=0)
+            self.w_lin = (w_mean / std).astype(np.float32)
+            self.b_lin = float(np.mean([b(ls[0])[0] for ls in layers]) - (mean / std) @ w_mean)
+            self.widths, self.middle = [], []
+            return
         w0 = np.concatenate([w(ls[0]) for ls in layers], axis=1)
         b0 = np.concatenate([b(ls[0]) for ls in layers])
         self.w0 = np.ascontiguousarray(w0 / std[:, None], dtype=np.float32)
@@ -167,6 +180,13 @@ class NumpyRewardPredictor:
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Ensemble-mean reward ``(n,)`` (float64) of raw input rows ``x``."""
         x = np.asarray(x, dtype=np.float32)
+        if x.ndim != 2 or x.shape[1] != self.in_size:
+            raise SpaceMismatchError(
+                f"the reward's input rows have width {self.in_size}, got an array of shape {x.shape}; "
+                "build them with .inputs(obs, acts, next_obs)"
+            )
+        if self.linear:
+            return (x @ self.w_lin).astype(np.float64) + self.b_lin
         if len(x) == 1:
             return np.array([self._one(x[0])])
         if len(x) > 256:  # large batches (offline scoring) may use every BLAS thread
@@ -191,6 +211,8 @@ class NumpyRewardPredictor:
 
     def single(self, x: np.ndarray) -> float:
         """The reward of one raw input row (1-d, any float dtype), as a float."""
+        if self.linear:
+            return float(np.dot(np.asarray(x, dtype=np.float32), self.w_lin)) + self.b_lin
         return self._one(x)
 
     def _one(self, x: np.ndarray) -> float:
