@@ -22,7 +22,8 @@ Executors:
   refused with :class:`~s3rr_gym.errors.ParallelExecutionError`). Custom degraders
   and custom Gymnasium envs must be importable in the workers: define them in a
   module, not in a notebook, and register envs in that module (or use Gymnasium's
-  ``"my_module:MyEnv-v0"`` ids).
+  ``"my_module:MyEnv-v0"`` ids). A worker ends by itself within a moment when the
+  fit's process dies (e.g. ``kill -9``), even in the middle of a level.
 * ``"ray"`` (``pip install 's3rr-gym[ray]'``): each unit is a Ray task
   (``num_cpus=torch_threads``), scheduled by Ray on a local Ray (started and shut down
   by the fit when none is running) or on the cluster at ``ray_address``. The cluster's
@@ -43,6 +44,7 @@ import os
 import queue as queue_module
 import random
 import sys
+import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -185,8 +187,35 @@ class SerialExecutor(Executor):
 _WORKER_QUEUE: Any = None
 
 
+#: Exit status of a worker that ends because its parent died (EX_SOFTWARE).
+PARENT_DIED_EXIT_CODE = 70
+
+
+def _exit_when_parent_dies() -> None:
+    """End this worker as soon as the process that started it is gone.
+
+    A worker busy with a level only notices a dead parent when it next talks to the
+    pool, i.e. after the level (minutes of AIRL), so a killed fit would leave its
+    workers computing for nothing. ``multiprocessing.parent_process()`` holds a
+    sentinel (on POSIX the read end of a pipe the parent keeps open, on Windows the
+    parent's process handle) that becomes ready when the parent exits; a daemon thread
+    waits on it and ends the process at once (``os._exit``: nothing of a half-done
+    level is worth flushing; finished levels are already in the checkpoint).
+    """
+    parent = multiprocessing.parent_process()
+    if parent is None:
+        return
+
+    def watch() -> None:
+        parent.join()
+        os._exit(PARENT_DIED_EXIT_CODE)
+
+    threading.Thread(target=watch, name="s3rr-gym-parent-watch", daemon=True).start()
+
+
 def _worker_init(progress_queue: Any, torch_threads: Optional[int]) -> None:
     global _WORKER_QUEUE
+    _exit_when_parent_dies()
     _WORKER_QUEUE = progress_queue
     if torch_threads is not None:
         th.set_num_threads(int(torch_threads))
