@@ -2,6 +2,14 @@
 
 Defaults are the numbers of DESIGN.md section 2 ([SSRR] reference code and the S3RR
 paper) and, for AIRL, ``imitation``'s tuned seals-HalfCheetah settings.
+
+Every field is checked in ``__post_init__`` for type, range and finiteness (``inf`` and
+``nan`` are refused; a bool is not a number; a string is not a list of widths), and
+values that would exhaust memory before any work are capped (the ``MAX_*`` constants
+below). Hidden-layer widths may be empty, ``()``: a net without hidden layers (a
+linear reward / linear policy). It is accepted on purpose, as the classic linear IRL
+reward; torch, SB3 and imitation build it as one linear layer, and the reward's numpy
+predictor has its own linear path, tested against torch.
 """
 
 from __future__ import annotations

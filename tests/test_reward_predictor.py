@@ -254,3 +254,28 @@ def test_a_diverged_regression_is_refused_after_phase_3():
     learner.regression = dataclasses.replace(learner.regression, learning_rate=1e30)
     with pytest.raises(NonFiniteWeightsError, match=r"after phase 3 .*smaller regression learning_rate"):
         learner.fit(random_demos("Pendulum-v1", 2, seed=100), "Pendulum-v1", degrader=NoiseDegrader(levels=(0.0, 1.0)))
+
+
+def test_a_linear_reward_fits_saves_loads_and_wraps_correctly(tmp_path):
+    """Depth 0 end to end (issue 10: wrong in every wrapper before): fit with
+    ``hidden_sizes=()``, save, load, and step both wrappers against torch."""
+    import dataclasses
+
+    from conftest import random_demos, tiny_learner
+    from s3rr_gym.degraders.noise import NoiseDegrader
+
+    learner = tiny_learner(0)
+    learner.regression = dataclasses.replace(learner.regression, hidden_sizes=())
+    result = learner.fit(random_demos("Pendulum-v1", 2, seed=100), "Pendulum-v1", degrader=NoiseDegrader(levels=(0.0, 1.0)))
+    reward = LearnedReward.load(result.reward_net.save(tmp_path / "linear"))
+    assert reward.hidden_sizes == () and len(reward.members[0]) == 1
+    env = LearnedRewardWrapper(gym.make("Pendulum-v1"), reward)
+    obs, _ = env.reset(seed=0)
+    for _ in range(5):
+        obs, r, *_ = env.step(env.action_space.sample())
+        _assert_close([r], reward.predict(None, None, obs[None]))
+    venv = LearnedRewardVecWrapper(DummyVecEnv([lambda: gym.make("Pendulum-v1")] * 2), reward)
+    venv.reset()
+    obs, r, *_ = venv.step(np.zeros((2, 1), np.float32))
+    _assert_close(r, reward.predict(None, None, obs))
+    assert np.ptp(reward.predict(None, None, np.random.default_rng(0).normal(size=(10, 3)))) > 0  # not constant
