@@ -70,7 +70,7 @@ def _reward(a: Arch) -> LearnedReward:
                       use_actions=a.use_actions)
     gen = th.Generator().manual_seed(a.seed)
     with th.no_grad():
-        for name, p in r.members.named_parameters():
+        for p in r.members.parameters():
             fan_in = p.shape[-1] if p.ndim == 2 else 1
             p.copy_(th.randn(p.shape, generator=gen) * math.sqrt(2.0 / fan_in) * (1.0 if p.ndim == 2 else 0.3))
         r.input_mean.copy_(th.randn(r.in_size, generator=gen))
@@ -224,7 +224,8 @@ def test_nan_weights_are_refused_on_load(tmp_path):
     import hashlib
     import json
 
-    from safetensors.numpy import load as st_load, save as st_save
+    from safetensors.numpy import load as st_load
+    from safetensors.numpy import save as st_save
 
     folder = _reward(Arch((4,), 2, False, 3, 1, 0)).save(tmp_path / "r")
     tensors = st_load((folder / "reward.safetensors").read_bytes())
@@ -248,6 +249,7 @@ def test_a_diverged_regression_is_refused_after_phase_3():
     import dataclasses
 
     from conftest import random_demos, tiny_learner
+
     from s3rr_gym.degraders.noise import NoiseDegrader
 
     learner = tiny_learner(0)
@@ -262,6 +264,7 @@ def test_a_linear_reward_fits_saves_loads_and_wraps_correctly(tmp_path):
     import dataclasses
 
     from conftest import random_demos, tiny_learner
+
     from s3rr_gym.degraders.noise import NoiseDegrader
 
     learner = tiny_learner(0)

@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Set
 
 import pytest
-
 from counting_degrader import read_counts
 
 TESTS_DIR = Path(__file__).resolve().parent
