@@ -159,7 +159,11 @@ class S3RRRewardLearner:
             regression = RegressionConfig(**{**config_to_dict(regression), "iterations": regression_iterations})
         self.airl, self.rollout, self.curve, self.regression = airl, rollout, curve or CurveConfig(), regression
         check_device_available(self.airl.device, "airl.device")
+        if not isinstance(progress, (bool, np.bool_)):
+            raise ConfigError(f"progress must be True or False, got {progress!r}")
         self.progress = bool(progress)
+        if tensorboard_log is not None:
+            check_folder_path(tensorboard_log, "tensorboard_log")
         self.tensorboard_log = None if tensorboard_log is None else str(tensorboard_log)
         self.executor = make_executor(executor, n_jobs=n_jobs, torch_threads=torch_threads, ray_address=ray_address)
 

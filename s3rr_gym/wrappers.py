@@ -53,6 +53,12 @@ def _check_reward(reward: Any) -> LearnedReward:
     return reward
 
 
+def _check_flags(**flags: Any) -> None:
+    for name, value in flags.items():
+        if not isinstance(value, (bool, np.bool_)):
+            raise ConfigError(f"{name} must be True or False, got {value!r}")
+
+
 def _snapshot(reward: LearnedReward):
     """The numpy predictor of finite weights (NaN weights would give NaN rewards)."""
     reward.check_finite("(refusing to wrap an env with it)")
@@ -168,6 +174,7 @@ class LearnedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.Wrapper.__init__(self, env)
         self.reward = _check_reward(reward)
         check_reward_matches_env(self.reward, env, allow_env_mismatch=allow_env_mismatch)
+        _check_flags(normalize=normalize, update_stats=update_stats)
         self.normalize, self.update_stats = normalize, update_stats
         self.stats = RunningRewardScale()
         self._predict = _snapshot(self.reward)
@@ -236,6 +243,7 @@ class LearnedRewardVecWrapper(VecEnvWrapper):
         super().__init__(venv)
         self.reward = _check_reward(reward)
         check_reward_matches_env(self.reward, venv, allow_env_mismatch=allow_env_mismatch)
+        _check_flags(normalize=normalize, update_stats=update_stats)
         self.normalize, self.update_stats = normalize, update_stats
         self.stats = RunningRewardScale()
         self._predict = _snapshot(self.reward)

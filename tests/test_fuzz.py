@@ -39,6 +39,7 @@ from s3rr_gym.data import as_trajectories, validate_demos
 from s3rr_gym.degraders.registry import get as get_degrader
 from s3rr_gym.demo_io import load_demos
 from s3rr_gym.errors import (
+    ArtifactError,
     ConfigError,
     DemoBoundsWarning,
     EnvironmentMismatchError,
@@ -47,6 +48,7 @@ from s3rr_gym.errors import (
     SpaceMismatchError,
     UnknownDegraderError,
     UnknownEnvironmentError,
+    UnsupportedRewardError,
 )
 
 INF, NAN = math.inf, math.nan
@@ -57,9 +59,9 @@ class Ctx(NamedTuple):
     demos: List[Any]
     counter: str
 
-    def fit(self, demos: Any = None, env_id: str = "Pendulum-v1", **kwargs: Any) -> Any:
+    def fit(self, demos: Any = "good", env_id: str = "Pendulum-v1", **kwargs: Any) -> Any:
         kwargs.setdefault("degrader", CountingDegrader((0.0, 1.0), counter=self.counter))
-        return tiny_learner(0).fit(self.demos if demos is None else demos, env_id, **kwargs)
+        return tiny_learner(0).fit(self.demos if isinstance(demos, str) and demos == "good" else demos, env_id, **kwargs)
 
     def a_file(self) -> str:
         path = self.tmp / "a_file.txt"
@@ -150,6 +152,12 @@ CONFIG_CASES = [
     Case("airl-device-bad-string", lambda c: AIRLConfig(device="gpu"), ConfigError, r"device must be a torch device string such as 'cpu'"),
     Case("airl-device-int", lambda c: AIRLConfig(device=0), ConfigError, r"device must be a torch device string"),
     Case("airl-ppo-dict", lambda c: AIRLConfig(ppo={"n_steps": 8}), ConfigError, r"ppo must be a PPOConfig"),
+    Case("airl-less-than-a-round", lambda c: AIRLConfig(total_timesteps=10), ConfigError, r"less than one AIRL round"),
+    Case("airl-replay-below-batch", lambda c: AIRLConfig(gen_replay_buffer_capacity=16), ConfigError, r"use None or a value >= demo_batch_size"),
+    Case("regression-snippets-inverted", lambda c: RegressionConfig(snippet_min_length=50, snippet_max_length=10), ConfigError, r"snippet_max_length \(10\) must exceed snippet_min_length \(50\)"),
+    Case("regression-horizon-zero", lambda c: RegressionConfig(horizon=0), ConfigError, r"horizon must be a positive int"),
+    Case("regression-torch-threads-zero", lambda c: RegressionConfig(torch_threads=0), ConfigError, r"torch_threads must be a positive int"),
+    Case("curve-max-evaluations-float", lambda c: CurveConfig(max_evaluations=1e4), ConfigError, r"max_evaluations must be a positive int"),
 ]
 
 LEARNER_CASES = [
@@ -166,6 +174,8 @@ LEARNER_CASES = [
     Case("learner-device-weird", lambda c: check_device_available("meta"), ConfigError, r"runs on 'cpu', 'cuda' or 'mps'"),
     Case("learner-n-jobs-zero", lambda c: S3RRRewardLearner(n_jobs=0), ConfigError, r"n_jobs"),
     Case("learner-executor-unknown", lambda c: S3RRRewardLearner(executor="threads"), ConfigError, r"executor must be one of 'serial'"),
+    Case("learner-progress-string", lambda c: S3RRRewardLearner(progress="no"), ConfigError, r"progress must be True or False"),
+    Case("learner-tensorboard-under-file", lambda c: S3RRRewardLearner(tensorboard_log=os.path.join(c.a_file(), "tb")), ConfigError, r"tensorboard_log=.* lies under .*which is a file"),
 ]
 
 FIT_CASES = [
@@ -193,6 +203,13 @@ FIT_CASES = [
     Case("demos-terminal-string", lambda c: c.fit([{"obs": np.zeros((3, 3)), "acts": np.zeros((2, 1)), "terminal": "False"}]), InvalidDemonstrationsError, r"terminal must be True or False, got 'False'"),
     Case("demos-trajectory-strings", lambda c: c.fit([Trajectory(obs=np.array([["a"] * 3] * 3), acts=np.zeros((2, 1)), infos=None, terminal=True)]), InvalidDemonstrationsError, r"demo 0: obs has dtype <U1 \(strings\)"),
     Case("demos-one-array", lambda c: c.fit(np.zeros((5, 3))), InvalidDemonstrationsError, r"demos is a list of trajectories, not one array"),
+    Case("demos-empty", lambda c: c.fit([]), InvalidDemonstrationsError, r"demos is empty; pass at least one trajectory"),
+    Case("demos-none", lambda c: c.fit(None), InvalidDemonstrationsError, r"demos is None; pass a non-empty sequence"),
+    Case("demos-no-transitions", lambda c: c.fit([{"obs": np.zeros((1, 3)), "acts": np.zeros((0, 1))}]), InvalidDemonstrationsError, r"demo 0 has no transitions"),
+    Case("demos-missing-acts", lambda c: c.fit([{"obs": np.zeros((3, 3))}]), InvalidDemonstrationsError, r"without key\(s\) \['acts'\]; expected 'obs'"),
+    Case("demos-lengths", lambda c: c.fit([{"obs": np.zeros((3, 3)), "acts": np.zeros((3, 1))}]), InvalidDemonstrationsError, r"needs len\(obs\) == len\(acts\) \+ 1"),
+    Case("demos-nan", lambda c: c.fit([{"obs": np.full((3, 3), np.nan), "acts": np.zeros((2, 1))}]), InvalidDemonstrationsError, r"demo 0: obs holds 9 NaN/inf value"),
+    Case("demos-missing-file", lambda c: c.fit(str(c.tmp / "nope.npz")), InvalidDemonstrationsError, r"nope.npz' does not exist"),
     Case("demos-wrong-width", lambda c: c.fit([{"obs": np.zeros((3, 4)), "acts": np.zeros((2, 1))}]), SpaceMismatchError, r"observations have shape \(4,\) but the env's observation space has shape \(3,\)"),
     Case("demos-far-outside-bounds-error", lambda c: c.fit([{**d, "obs": np.asarray(d["obs"]) * 100} for d in _raw("Pendulum-v1")], demo_bounds="error"), InvalidDemonstrationsError, r"of the demo observations .* lie outside Pendulum-v1's observation bounds"),
     Case("demos-bounds-option-unknown", lambda c: c.fit(demo_bounds="strict"), ConfigError, r"must be one of 'warn', 'error', 'ignore'"),
@@ -208,6 +225,8 @@ FIT_CASES = [
     Case("degrader-sparsity-lambda-inf", lambda c: get_degrader("weight_sparsity", lambdas=[INF, 0.0]), ConfigError, r"lambdas must be finite numbers >= 0"),
     Case("degrader-unknown-name", lambda c: c.fit(degrader="gaussian"), UnknownDegraderError, r"unknown degrader 'gaussian'; available: .*noise"),
     Case("degrader-wrong-type", lambda c: c.fit(degrader=5), UnknownDegraderError, r"degrader must be a registered name, a Degrader instance or a list"),
+    Case("degrader-empty-list", lambda c: c.fit(degrader=[]), ConfigError, r"CompositeDegrader needs at least one degrader"),
+    Case("degrader-demo-reduction-too-few", lambda c: c.fit(degrader="demo_reduction"), ConfigError, r"needs \d+ demos but 2 were given; pass more demos or a schedule"),
 ]
 
 WRAPPER_CASES = [
@@ -216,6 +235,10 @@ WRAPPER_CASES = [
     Case("vec-wrapper-other-env", lambda c: LearnedRewardVecWrapper(DummyVecEnv([lambda: gym.make("Walker2d-v4")]), _cheetah_reward()), EnvironmentMismatchError, r"learned on 'HalfCheetah-v4' but the env is 'Walker2d-v4'.*allow_env_mismatch=True"),
     Case("wrapper-other-bounds", lambda c: LearnedRewardWrapper(gym.make("Pendulum-v1"), _pendulum_reward()), EnvironmentMismatchError, r"observation bounds \[-1, 1\] .*differ from the env's.*allow_env_mismatch=True"),
     Case("wrapper-other-shape", lambda c: LearnedRewardWrapper(gym.make("Hopper-v4"), _cheetah_reward(), allow_env_mismatch=True), SpaceMismatchError, r"observations of shape \(17,\) but the env's observation space has shape \(11,\)"),
+    Case("wrapper-normalize-string", lambda c: LearnedRewardWrapper(gym.make("HalfCheetah-v4"), _cheetah_reward(), normalize="yes"), ConfigError, r"normalize must be True or False"),
+    Case("vec-wrapper-update-stats-int", lambda c: LearnedRewardVecWrapper(DummyVecEnv([lambda: gym.make("HalfCheetah-v4")]), _cheetah_reward(), update_stats=2), ConfigError, r"update_stats must be True or False"),
+    Case("wrapper-not-a-reward", lambda c: LearnedRewardWrapper(gym.make("Pendulum-v1"), "runs/x"), UnsupportedRewardError, r"LearnedReward.load\(path\)"),
+    Case("reward-load-missing", lambda c: LearnedReward.load(c.tmp / "nothing"), ArtifactError, r"no saved reward at .*reward.json is missing"),
     Case("wrapper-opt-out-not-bool", lambda c: LearnedRewardWrapper(gym.make("HalfCheetah-v4"), _cheetah_reward(), allow_env_mismatch="yes"), ConfigError, r"allow_env_mismatch must be True or False"),
 ]
 
