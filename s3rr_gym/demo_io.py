@@ -43,6 +43,7 @@ episodes' observations concatenated, T_i + 1 rows each), ``acts`` (concatenated)
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import zipfile
@@ -271,6 +272,38 @@ def load_demos(source: Any) -> List[Trajectory]:
         f"demonstrations file {text!r} does not exist"
         + (" (nor is it a local Minari dataset id)" if "/" in text and path.suffix == "" else "")
     )
+
+
+def recorded_env_id(source: Any) -> Optional[str]:
+    """The env id a demonstrations / trajectories file says it was recorded on, if any.
+
+    Reads, without unpickling, an ``.npz`` written by ``s3rr-gym demos`` (its
+    ``info_json``), or one with an ``env_id`` / ``meta`` entry; ``None`` for anything
+    else (other sources, files that do not record it, unreadable files: reading the
+    trajectories themselves reports those).
+
+    Example:
+        >>> recorded_env_id("no-such-file.npz") is None
+        True
+    """
+    if not isinstance(source, (str, os.PathLike)):
+        return None
+    path = Path(os.fsdecode(os.fspath(source)))
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            if "env_id" in npz.files:
+                value = np.asarray(npz["env_id"]).reshape(-1)
+                return str(value[0]) if value.size else None
+            for key in ("info_json", "meta"):
+                if key in npz.files:
+                    info = json.loads(str(np.asarray(npz[key]).reshape(-1)[0]))
+                    env_id = info.get("env_id") if isinstance(info, dict) else None
+                    return env_id if isinstance(env_id, str) else None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, AttributeError, IndexError):
+        return None
+    return None
 
 
 def load_npz(path: PathLike) -> List[Trajectory]:
