@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from pathlib import Path
 from typing import Any, Callable, List, NamedTuple, Type
 
@@ -333,3 +334,35 @@ def test_accepted_neighbours_of_refused_values():
     assert S3RRRewardLearner(seed=2**63 - 1, progress=False).seed == 2**63 - 1
     assert get_degrader("noise", levels=[0, 1]).levels([])[1].eta == 1.0
 
+
+
+# -- the CLI, in process: one line on stderr, exit status 1, no traceback ------------------
+
+CLI_CASES = [
+    ("fit-seed-negative", ["--seed", "-1"], None, r"seed must be an int between 0 and 2\*\*63 - 1, got -1"),
+    ("fit-env-kwargs-unknown", ["--env-kwargs", "bogus:1"], None, r"not accepted by Pendulum-v1 .*valid keywords: .*\bg\b"),
+    ("fit-config-bad-degrader-levels", [], {"degrader": {"name": "noise", "levels": ["a", "b"]}}, r"noise levels must be a list of at least 2 distinct numbers in \[0, 1\]"),
+    ("fit-config-unknown-degrader-setting", [], {"degrader": {"name": "noise", "bogus": 1}}, r"degrader 'noise' has no setting\(s\) 'bogus'; valid: levels"),
+    ("fit-config-inf-learning-rate", [], {"regression": {"learning_rate": "inf"}}, r"learning_rate must be a finite number > 0"),
+]
+
+
+@pytest.mark.parametrize("case", CLI_CASES, ids=[c[0] for c in CLI_CASES])
+def test_cli_bad_input_is_one_line_and_exit_1(case, demos, tmp_path, capsys):
+    import json
+
+    from s3rr_gym.cli import main
+    from s3rr_gym.demo_io import save_npz
+
+    _, flags, config, match = case
+    save_npz(tmp_path / "demos.npz", demos)
+    argv = ["fit", str(tmp_path / "demos.npz"), "Pendulum-v1", "-o", str(tmp_path / "run"), "-q", *flags]
+    if config is not None:
+        (tmp_path / "config.json").write_text(json.dumps(config).replace('"inf"', "Infinity"))
+        argv += ["--config", str(tmp_path / "config.json")]
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("s3rr-gym: error: "), err
+    assert "Traceback" not in err
+    assert re.search(match, err), err
+    assert not (tmp_path / "run" / "reward").exists()
