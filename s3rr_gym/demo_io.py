@@ -43,6 +43,7 @@ episodes' observations concatenated, T_i + 1 rows each), ``acts`` (concatenated)
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import zipfile
@@ -63,6 +64,55 @@ MINARI_PREFIX = "minari:"
 
 
 # -- demos in memory ------------------------------------------------------------------
+def _numeric_array(value: Any, index: int, key: str, dtype: Any = None) -> np.ndarray:
+    """``value`` as a numeric array, or a clear error for strings, ragged rows, objects.
+
+    ``np.asarray`` alone turns strings into a ``<U`` array (or fails with "could not
+    convert string to float") and ragged rows into an object array (or fails with
+    "setting an array element with a sequence"); neither says which demo is wrong.
+    """
+    expected = {
+        "obs": "a (T+1, *obs_shape) array of numbers",
+        "acts": "a (T, *act_shape) array of numbers",
+        "rews": "a (T,) array of numbers",
+    }[key]
+    if isinstance(value, (str, bytes)):
+        raise InvalidDemonstrationsError(
+            f"demo {index}: {key} is a {type(value).__name__}, expected {expected}"
+        )
+    if isinstance(value, Mapping) or type(value).__name__ == "DictObs":
+        raise InvalidDemonstrationsError(
+            f"demo {index}: {key} is a dict of arrays; s3rr_gym supports Box spaces only, "
+            f"expected {expected} (flatten the env with gymnasium.wrappers.FlattenObservation)"
+        )
+    try:
+        arr = np.asarray(value)
+    except ValueError as exc:  # numpy >= 1.24 refuses ragged nested lists outright
+        raise InvalidDemonstrationsError(
+            f"demo {index}: {key} is ragged (rows of different lengths), expected {expected}"
+        ) from exc
+    if arr.dtype == object:
+        raise InvalidDemonstrationsError(
+            f"demo {index}: {key} is an object array (ragged rows or mixed types), expected "
+            f"{expected}"
+        )
+    if not (np.issubdtype(arr.dtype, np.number) or arr.dtype == np.bool_):
+        raise InvalidDemonstrationsError(
+            f"demo {index}: {key} has dtype {arr.dtype} ({'strings' if arr.dtype.kind in 'US' else 'not numbers'}), "
+            f"expected {expected}"
+        )
+    if np.issubdtype(arr.dtype, np.complexfloating):
+        raise InvalidDemonstrationsError(f"demo {index}: {key} holds complex numbers, expected {expected}")
+    return arr if dtype is None else arr.astype(dtype, copy=False)
+
+
+def _terminal(value: Any, index: int) -> bool:
+    # bool("False") is True: refuse anything that is not a bool or 0/1
+    if isinstance(value, (bool, np.bool_)) or (isinstance(value, (int, np.integer)) and value in (0, 1)):
+        return bool(value)
+    raise InvalidDemonstrationsError(f"demo {index}: terminal must be True or False, got {value!r}")
+
+
 def _from_mapping(item: Mapping[str, Any], index: int) -> Trajectory:
     missing = [k for k in ("obs", "acts") if k not in item]
     if missing:
@@ -70,11 +120,11 @@ def _from_mapping(item: Mapping[str, Any], index: int) -> Trajectory:
             f"demo {index} is a mapping without key(s) {missing}; expected 'obs' "
             "(T+1 observations), 'acts' (T actions) and optionally 'rews' (T rewards)"
         )
-    obs = np.asarray(item["obs"], dtype=np.float32)
-    acts = np.asarray(item["acts"], dtype=np.float32)
-    terminal = bool(item.get("terminal", True))
+    obs = _numeric_array(item["obs"], index, "obs", np.float32)
+    acts = _numeric_array(item["acts"], index, "acts", np.float32)
+    terminal = _terminal(item.get("terminal", True), index)
     if item.get("rews") is not None:
-        rews = np.asarray(item["rews"], dtype=np.float32)
+        rews = _numeric_array(item["rews"], index, "rews", np.float32)
         _check_lengths(obs, acts, index, rews)
         return TrajectoryWithRew(obs=obs, acts=acts, infos=None, terminal=terminal, rews=rews)
     _check_lengths(obs, acts, index)
@@ -117,14 +167,21 @@ def trajectories_from_items(demos: Any) -> List[Trajectory]:
     out: List[Trajectory] = []
     for i, item in enumerate(items):
         if isinstance(item, Trajectory):
-            _check_lengths(np.asarray(item.obs), np.asarray(item.acts), i)
+            obs, acts = _numeric_array(item.obs, i, "obs"), _numeric_array(item.acts, i, "acts")
+            rews = getattr(item, "rews", None)
+            _check_lengths(obs, acts, i, None if rews is None else _numeric_array(rews, i, "rews"))
             out.append(item)
         elif isinstance(item, Mapping):
             out.append(_from_mapping(item, i))
         else:
+            hint = (
+                " (demos is a list of trajectories, not one array: pass "
+                "[{'obs': obs, 'acts': acts}] for a single episode)"
+                if isinstance(item, (np.ndarray, np.generic, list, tuple, float, int, str)) else ""
+            )
             raise InvalidDemonstrationsError(
                 f"demo {i} is a {type(item).__name__}; expected an imitation Trajectory "
-                "or a mapping with 'obs' and 'acts'"
+                f"or a mapping with 'obs' and 'acts'{hint}"
             )
     return out
 
@@ -217,6 +274,38 @@ def load_demos(source: Any) -> List[Trajectory]:
     )
 
 
+def recorded_env_id(source: Any) -> Optional[str]:
+    """The env id a demonstrations / trajectories file says it was recorded on, if any.
+
+    Reads, without unpickling, an ``.npz`` written by ``s3rr-gym demos`` (its
+    ``info_json``), or one with an ``env_id`` / ``meta`` entry; ``None`` for anything
+    else (other sources, files that do not record it, unreadable files: reading the
+    trajectories themselves reports those).
+
+    Example:
+        >>> recorded_env_id("no-such-file.npz") is None
+        True
+    """
+    if not isinstance(source, (str, os.PathLike)):
+        return None
+    path = Path(os.fsdecode(os.fspath(source)))
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            if "env_id" in npz.files:
+                value = np.asarray(npz["env_id"]).reshape(-1)
+                return str(value[0]) if value.size else None
+            for key in ("info_json", "meta"):
+                if key in npz.files:
+                    info = json.loads(str(np.asarray(npz[key]).reshape(-1)[0]))
+                    env_id = info.get("env_id") if isinstance(info, dict) else None
+                    return env_id if isinstance(env_id, str) else None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, AttributeError, IndexError):
+        return None
+    return None
+
+
 def load_npz(path: PathLike) -> List[Trajectory]:
     """Read an ``.npz`` in the s3rr-gym per-episode layout or imitation's flat layout.
 
@@ -225,6 +314,20 @@ def load_npz(path: PathLike) -> List[Trajectory]:
             inconsistent keys, bad lengths.
     """
     path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            magic = fh.read(6)
+    except FileNotFoundError as exc:
+        raise InvalidDemonstrationsError(f"demonstrations file {str(path)!r} does not exist") from exc
+    except OSError as exc:
+        raise InvalidDemonstrationsError(f"cannot read {path} ({type(exc).__name__}: {exc})") from exc
+    # np.load treats anything that is neither a zip nor a .npy as a pickle and says
+    # "contains pickled data", which misleads for a truncated or random file
+    if not (magic.startswith(b"PK\x03\x04") or magic.startswith(b"PK\x05\x06") or magic == b"\x93NUMPY"):
+        raise InvalidDemonstrationsError(
+            f"{path} is not a valid .npz file (it does not start with a zip header); "
+            "write demos with s3rr_gym.demo_io.save_npz or numpy.savez"
+        )
     try:
         npz = np.load(path, allow_pickle=False)
     except FileNotFoundError as exc:
