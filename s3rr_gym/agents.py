@@ -388,7 +388,7 @@ class TrainedAgent:
         copy of the policy, so several snapshots can act side by side)."""
         if snapshot is None:
             return action_fn(self.model, self.normalizer(), deterministic=deterministic)
-        policy = copy.deepcopy(self.model.policy)
+        policy = _fresh_policy(self.model)
         policy.load_state_dict(snapshot.policy_state)
         return action_fn(policy, self.normalizer(snapshot), deterministic=deterministic)
 
@@ -417,6 +417,17 @@ class TrainedAgent:
     def save(self, path: PathLike, *, overwrite: bool = False) -> Path:
         """:func:`save_agent` of :attr:`model` and :attr:`vecnorm`."""
         return save_agent(self.model, self.vecnorm, path, overwrite=overwrite)
+
+
+def _fresh_policy(model: BaseAlgorithm) -> Any:
+    """A new policy of ``model``'s class and settings (as SB3 builds it; a deepcopy fails
+    on gSDE policies), made without touching torch's global RNG."""
+    kwargs = dict(model.policy_kwargs)
+    if getattr(model, "use_sde", False):
+        kwargs["use_sde"] = True
+    with th.random.fork_rng(devices=[]):
+        policy = model.policy_class(model.observation_space, model.action_space, model.lr_schedule, **kwargs)
+    return policy.to(model.device).eval()
 
 
 def _positive_int(value: Any, name: str, *, allow_zero: bool = False) -> int:

@@ -157,37 +157,22 @@ def _info(msg: str) -> None:
     print(msg, flush=True)
 
 
-def _write_json(path: Path, data: Any) -> Path:
-    from s3rr_gym.report import jsonable
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(jsonable(data), indent=2))
-    return path
-
-
-def _run_env(run: Path, env: Optional[str]) -> tuple:
-    """(env_id, env_kwargs) of a run folder (``--env`` wins)."""
-    from s3rr_gym.report import read_report
-    from s3rr_gym.reward import LearnedReward
-
-    report = read_report(run)
-    env_kwargs = dict(report.get("env_kwargs") or {})
-    env_id = env or report.get("env_id")
-    if env_id is None:
-        env_id = LearnedReward.load(run).env_id
-    if env_id is None:
-        raise ConfigError(f"the run folder {run} does not record its env; pass --env")
-    return env_id, env_kwargs
+OVERWRITE_HINT = "pass --overwrite"
 
 
 # -- demos -----------------------------------------------------------------------------------------
 def cmd_demos(args: argparse.Namespace) -> int:
-    from s3rr_gym.demos import make_demos, save_demos
+    from s3rr_gym.agents import check_agent_target
+    from s3rr_gym.demos import check_demos_target, make_demos, save_demos
 
     if args.target_return is None and args.from_checkpoint is None:
         raise ConfigError(
             "give --target-return (train PPO until it reaches it) or --from-checkpoint AGENT.zip"
         )
+    # refuse existing outputs before training, not after
+    check_demos_target(args.output, overwrite=args.overwrite, hint=OVERWRITE_HINT)
+    if args.save_agent:
+        check_agent_target(args.save_agent, overwrite=args.overwrite, hint=OVERWRITE_HINT)
     with _progress(args) as progress:
         demos = make_demos(
             args.env, target_return=args.target_return, n_episodes=args.n,
@@ -196,8 +181,9 @@ def cmd_demos(args: argparse.Namespace) -> int:
             deterministic=args.deterministic, hyperparams=parse_pairs(args.hyperparams, "--hyperparams"),
             env_kwargs=parse_pairs(args.env_kwargs, "--env-kwargs"),
             max_episode_steps=args.max_episode_steps, progress=progress, save_agent=args.save_agent,
+            overwrite=args.overwrite,
         )
-    out = save_demos(args.output, demos)
+    out = save_demos(args.output, demos, overwrite=args.overwrite)
     info = demos.info
     reached = info.get("reached")
     how = (f"from {args.from_checkpoint}" if args.from_checkpoint else
@@ -213,7 +199,7 @@ def cmd_demos(args: argparse.Namespace) -> int:
 # -- fit ---------------------------------------------------------------------------------------------
 def _fit_settings(args: argparse.Namespace) -> Dict[str, Any]:
     """Config file sections with the command-line flags applied on top."""
-    from s3rr_gym.config import AIRLConfig, CurveConfig, RegressionConfig, RolloutConfig, config_to_dict
+    from s3rr_gym.config import AIRLConfig, CurveConfig, RegressionConfig, RolloutConfig
 
     cfg = load_config(args.config)
     where = args.config or "the config"
@@ -256,12 +242,7 @@ def _fit_settings(args: argparse.Namespace) -> Dict[str, Any]:
         "executor": cfg.get("executor"),
         "torch_threads": cfg.get("torch_threads"),
     }
-    settings["config_dict"] = {
-        "seed": settings["seed"],
-        **{k: config_to_dict(settings[k]) for k in ("airl", "rollout", "curve", "regression")},
-        "degrader": {"name": settings["degrader"], **deg_kwargs},
-        "env_kwargs": env_kwargs, "n_jobs": settings["n_jobs"],
-    }
+    settings["degrader_spec"] = {"name": settings["degrader"], **deg_kwargs}
     return settings
 
 
@@ -269,41 +250,41 @@ def cmd_fit(args: argparse.Namespace) -> int:
     from s3rr_gym.data import as_trajectories
     from s3rr_gym.degraders import get
     from s3rr_gym.learner import S3RRRewardLearner
-    from s3rr_gym.report import write_report
+    from s3rr_gym.run_folder import RunWriter, check_target
 
     out = Path(args.output)
-    if (out / "reward").exists() and not args.overwrite:
-        raise ConfigError(f"{out} already holds a fit; pass --overwrite or choose another -o")
+    check_target(out, overwrite=args.overwrite, hint=OVERWRITE_HINT)  # before any work
     s = _fit_settings(args)
     demos = as_trajectories(args.demos)  # read once: the report describes them too
     try:
         degrader = get(s["degrader"], **s["degrader_kwargs"])
     except TypeError as exc:
         raise ConfigError(f"bad settings for degrader {s['degrader']!r}: {exc}") from exc
-    tb = str(out / "tb") if args.tensorboard else None
-    learner_kwargs: Dict[str, Any] = dict(
-        seed=s["seed"], progress=not args.quiet, tensorboard_log=tb, airl=s["airl"], rollout=s["rollout"],
-        curve=s["curve"], regression=s["regression"],
-    )
-    # parallel settings only when asked, so a plain fit runs with the learner's defaults
-    if s["n_jobs"] not in (None, 1):
-        learner_kwargs["n_jobs"] = s["n_jobs"]
-    for key in ("executor", "torch_threads"):
-        if s[key] is not None:
-            learner_kwargs[key] = s[key]
-    learner = S3RRRewardLearner(**learner_kwargs)
-    fit_kwargs: Dict[str, Any] = {"env_kwargs": s["env_kwargs"]}
-    if args.checkpoint_dir:
-        fit_kwargs["checkpoint_dir"] = args.checkpoint_dir
-    result = learner.fit(demos, args.env, degrader=degrader, **fit_kwargs)
-    result.save(out, report=False)
-    _write_json(out / "config.json", s["config_dict"])
-    extra = {
-        "env_kwargs": s["env_kwargs"], "demos_source": str(args.demos),
-        "command": [PROG, *(args.argv or [])], "tensorboard_log": tb,
-    }
-    report_path = write_report(result, out, demos=demos, extra=extra, plots=not args.no_plots)
-    report = json.loads(report_path.read_text())
+    # the run is written into a temporary sibling and renamed into place at the end
+    with RunWriter(out, overwrite=args.overwrite, hint=OVERWRITE_HINT) as writer:
+        tb = str(out / "tb") if args.tensorboard else None
+        learner_kwargs: Dict[str, Any] = dict(
+            seed=s["seed"], progress=not args.quiet, tensorboard_log=str(writer.staging / "tb") if tb else None,
+            airl=s["airl"], rollout=s["rollout"], curve=s["curve"], regression=s["regression"],
+        )
+        # parallel settings only when asked, so a plain fit runs with the learner's defaults
+        if s["n_jobs"] not in (None, 1):
+            learner_kwargs["n_jobs"] = s["n_jobs"]
+        for key in ("executor", "torch_threads"):
+            if s[key] is not None:
+                learner_kwargs[key] = s[key]
+        learner = S3RRRewardLearner(**learner_kwargs)
+        fit_kwargs: Dict[str, Any] = {"env_kwargs": s["env_kwargs"]}
+        if args.checkpoint_dir:
+            fit_kwargs["checkpoint_dir"] = args.checkpoint_dir
+        result = learner.fit(demos, args.env, degrader=degrader, **fit_kwargs)
+        extra = {
+            "env_kwargs": s["env_kwargs"], "demos_source": str(args.demos),
+            "command": [PROG, *(args.argv or [])], "tensorboard_log": tb,
+        }
+        writer.write_result(result, demos=demos, extra=extra, plots=not args.no_plots,
+                            degrader=s["degrader_spec"])
+        report = json.loads((writer.staging / "report.json").read_text())
     corr = (report.get("correlation") or {}).get("degradation_data") or {}
     pearson = corr.get("pearson")
     _info(f"wrote the run folder {out}: reward/, dataset.npz ({len(result.dataset)} trajectories, "
@@ -318,117 +299,71 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
 
 # -- train ---------------------------------------------------------------------------------------------
-def _sac_hyperparams(timesteps: int, overrides: Mapping[str, Any]) -> Dict[str, Any]:
-    # SB3's SAC defaults; rl-zoo's MuJoCo 10k random warm-up steps, capped for short runs
-    hp: Dict[str, Any] = {"learning_starts": min(10_000, max(100, timesteps // 10))}
-    hp.update(overrides)
-    return hp
-
-
 def cmd_train(args: argparse.Namespace) -> int:
-    import gymnasium as gym
-    import numpy as np
-    from stable_baselines3 import PPO, SAC
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    from s3rr_gym.demos import ObsNormalizer, agent_action_fn, ppo_hyperparams, save_agent_files, sb3_kwargs
-    from s3rr_gym.progress import SB3ProgressCallback
-    from s3rr_gym.reward import LearnedReward
-    from s3rr_gym.wrappers import LearnedRewardVecWrapper, LearnedRewardWrapper
+    from s3rr_gym.agents import check_agent_target, evaluate_agent, plain_hyperparams, train_on_reward, write_json
+    from s3rr_gym.run_folder import open_reward
 
     run = Path(args.run)
-    reward = LearnedReward.load(run)
-    env_id, env_kwargs = _run_env(run, args.env)
+    reward, folder = open_reward(run)
+    env_id = args.env or (folder.env_id if folder is not None else None) or reward.env_id
+    if env_id is None:
+        raise ConfigError(f"the run folder {run} does not record its env; pass --env")
+    env_kwargs = dict(folder.env_kwargs) if folder is not None else {}
     if args.timesteps <= 0:
         raise ConfigError(f"--timesteps must be positive, got {args.timesteps}")
-    overrides = parse_pairs(args.hyperparams, "--hyperparams")
-    vecnorm = None
-    if args.algo == "ppo":
-        hp = ppo_hyperparams(env_id, overrides)
-        n_envs = args.n_envs or int(hp.get("n_envs", 1))
-        venv = LearnedRewardVecWrapper(
-            make_vec_env(env_id, n_envs=n_envs, seed=args.seed, env_kwargs=env_kwargs), reward,
-            normalize=args.normalize_reward,
-        )
-        if hp.get("normalize"):  # rl-zoo's VecNormalize, outside: the reward sees raw observations
-            venv = vecnorm = VecNormalize(venv, gamma=float(hp.get("gamma", 0.99)))
-        env: Any = venv
-        kwargs = sb3_kwargs(hp)
-        algo_cls: Any = PPO
-    else:
-        hp = _sac_hyperparams(args.timesteps, overrides)
-        env = LearnedRewardWrapper(gym.make(env_id, **env_kwargs), reward, normalize=args.normalize_reward)
-        kwargs = sb3_kwargs(hp)
-        algo_cls = SAC
-    try:
-        model = algo_cls("MlpPolicy", env, seed=args.seed, verbose=0, device="cpu",
-                         tensorboard_log=args.tensorboard_log, **kwargs)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"bad {args.algo.upper()} hyperparameters {kwargs}: {exc}") from exc
-    logging.getLogger("s3rr_gym.cli").info(
-        "training %s on the learned reward of %s for %d steps (env %s)",
-        args.algo.upper(), run, args.timesteps, env_id)
+    if args.eval_episodes <= 0:
+        raise ConfigError(f"--eval-episodes must be positive, got {args.eval_episodes}")
+    agent_path = check_agent_target(args.output, overwrite=args.overwrite, hint=OVERWRITE_HINT)
     with _progress(args) as progress:
-        callback = SB3ProgressCallback(progress, args.timesteps, f"train: {args.algo} on the learned reward")
-        model.learn(args.timesteps, callback=callback)
-    env.close()
-    agent = save_agent_files(model, vecnorm, args.output)
-
-    # Evaluate on the true reward: the wrapper keeps it in info["original_reward"].
-    act = agent_action_fn(model, ObsNormalizer(vecnorm), deterministic=True)
-    episodes = []
-    for i in range(args.eval_episodes):
-        eval_env = LearnedRewardWrapper(gym.make(env_id, **env_kwargs), reward)
-        obs, _ = eval_env.reset(seed=args.seed + 10_000 + i)
-        true_ret = learned_ret = 0.0
-        steps, done = 0, False
-        while not done:
-            obs, r, term, trunc, info = eval_env.step(act(obs[None])[0])
-            true_ret += float(info["original_reward"])
-            learned_ret += float(r)
-            steps += 1
-            done = term or trunc
-        eval_env.close()
-        episodes.append({"true_return": true_ret, "learned_return": learned_ret, "length": steps})
-    true = np.array([e["true_return"] for e in episodes])
+        agent = train_on_reward(
+            reward, env_id, args.timesteps, algo=args.algo, seed=args.seed, env_kwargs=env_kwargs,
+            hyperparams=parse_pairs(args.hyperparams, "--hyperparams"), n_envs=args.n_envs,
+            normalize_reward=args.normalize_reward, progress=progress, tensorboard_log=args.tensorboard_log,
+        )
+    saved = agent.save(agent_path, overwrite=args.overwrite)
+    # evaluated on the true reward: the wrapper keeps it in info["original_reward"]
+    result = evaluate_agent(agent, env_id, n_episodes=args.eval_episodes, seed=args.seed + 10_000,
+                            env_kwargs=env_kwargs, reward=reward, deterministic=True)
     evaluation = {
-        "agent": str(agent), "algo": args.algo, "timesteps": args.timesteps, "env_id": env_id,
+        "agent": str(saved), "algo": args.algo, "timesteps": args.timesteps, "env_id": env_id,
         "env_kwargs": env_kwargs, "run": str(run), "seed": args.seed, "deterministic": True,
-        "true_return_mean": float(true.mean()), "true_return_std": float(true.std()),
-        "learned_return_mean": float(np.mean([e["learned_return"] for e in episodes])),
-        "episodes": episodes, "hyperparams": {k: repr(v) if callable(v) else v for k, v in hp.items()},
-        "vecnormalize": vecnorm is not None,
+        "true_return_mean": result["true_return_mean"], "true_return_std": result["true_return_std"],
+        "learned_return_mean": result["learned_return_mean"], "episodes": result["episodes"],
+        "hyperparams": plain_hyperparams(agent.hyperparams), "vecnormalize": agent.vecnorm is not None,
     }
-    eval_path = _write_json(agent.with_name(agent.name[:-4] + ".eval.json"), evaluation)
-    _info(f"saved the agent to {agent}; true return over {len(episodes)} episodes: "
-                f"{true.mean():.1f} ± {true.std():.1f} (evaluation: {eval_path})")
+    eval_path = write_json(saved.with_name(saved.name[:-4] + ".eval.json"), evaluation)
+    _info(f"saved the agent to {saved}; true return over {len(result['episodes'])} episodes: "
+          f"{result['true_return_mean']:.1f} ± {result['true_return_std']:.1f} (evaluation: {eval_path})")
     return 0
 
 
 # -- evaluate --------------------------------------------------------------------------------------
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    from s3rr_gym.agents import write_json
     from s3rr_gym.data import as_trajectories
     from s3rr_gym.evaluation import reward_correlation
-    from s3rr_gym.reward import LearnedReward
+    from s3rr_gym.report import jsonable
+    from s3rr_gym.run_folder import DATASET_FILE, open_reward, read_dataset
 
     run = Path(args.run)
-    reward = LearnedReward.load(run)
+    reward, folder = open_reward(run)
     if args.trajectories:
         trajs = as_trajectories(args.trajectories)
         source, note = str(args.trajectories), "held-out trajectories given with --trajectories"
         name = Path(str(args.trajectories).replace(":", "_")).name
         name = name[:-4] if name.endswith(".npz") else name
     else:
-        if not (run / "dataset.npz").is_file():
-            raise ConfigError(f"{run} has no dataset.npz; pass --trajectories")
-        trajs = as_trajectories(run / "dataset.npz")
-        source, note = str(run / "dataset.npz"), "the degradation data the reward was fitted on (optimistic)"
+        if folder is None:
+            raise ConfigError(f"{run} is a reward folder without a dataset; pass --trajectories")
+        trajs = [d.trajectory for d in read_dataset(folder.path)]
+        source, note = str(folder.path / DATASET_FILE), "the degradation data the reward was fitted on (optimistic)"
         name = "degradation_data"
     corr = reward_correlation(reward, trajs)
     out_dir = Path(args.output) if args.output else run / "evaluation"
     report: Dict[str, Any] = {
-        "run": str(run), "trajectories": source, "set": note, **corr.to_dict(),
+        "run": str(run), "env_id": folder.env_id if folder is not None else reward.env_id,
+        "env_kwargs": dict(folder.env_kwargs) if folder is not None else None,
+        "trajectories": source, "set": note, **corr.to_dict(),
         "true_return_min": float(corr.true.min()), "true_return_max": float(corr.true.max()),
         "returns": {"true": corr.true.tolist(), "learned": corr.learned.tolist()},
     }
@@ -442,10 +377,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         except ImportError as exc:
             logging.getLogger("s3rr_gym.cli").warning("no plot: %s", exc)
     report["plot"] = str(plot) if plot else None
-    path = _write_json(out_dir / f"{name}.json", report)
+    path = write_json(out_dir / f"{name}.json", report)
     report["report"] = str(path)
-    from s3rr_gym.report import jsonable
-
     print(json.dumps(jsonable({k: v for k, v in report.items() if k != "returns"}), indent=2))
     return 0
 
@@ -478,7 +411,7 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
         raise ConfigError("this installation has no s3rr_gym.quickstart module")
     budget = qs.TINY if args.tiny else qs.QuickstartBudget()
     report = qs.run(args.env, degrader=args.degrader, seed=args.seed, budget=budget, out=args.output,
-                    progress=not args.quiet)
+                    progress=not args.quiet, overwrite=args.overwrite)
     print(json.dumps(report, indent=2, default=str))
     return 0
 
@@ -524,6 +457,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--hyperparams", nargs="*", metavar="KEY:VALUE", help="PPO overrides, e.g. n_steps:256")
     d.add_argument("--env-kwargs", nargs="*", metavar="KEY:VALUE", help="gymnasium.make keyword arguments")
     d.add_argument("--save-agent", default=None, metavar="AGENT.zip", help="also save the demonstrator")
+    d.add_argument("--overwrite", action="store_true", help="replace existing output files")
     d.set_defaults(func=cmd_demos)
 
     f = sub.add_parser("fit", parents=[common], help="learn a reward and write a run folder",
@@ -546,7 +480,8 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--env-kwargs", nargs="*", metavar="KEY:VALUE", help="gymnasium.make keyword arguments")
     f.add_argument("--tensorboard", action="store_true", help="TensorBoard scalars in RUN/tb")
     f.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    f.add_argument("--overwrite", action="store_true", help="replace an existing run folder's fit")
+    f.add_argument("--overwrite", action="store_true",
+                   help="replace an existing run folder (the whole folder, once the new fit is done)")
     f.set_defaults(func=cmd_fit)
 
     t = sub.add_parser("train", parents=[common], help="train an SB3 agent on a learned reward",
@@ -565,6 +500,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--hyperparams", nargs="*", metavar="KEY:VALUE",
                    help="SB3 overrides, e.g. learning_rate:3e-4")
     t.add_argument("--tensorboard-log", default=None, help="SB3's TensorBoard folder")
+    t.add_argument("--overwrite", action="store_true", help="replace an existing AGENT.zip and its files")
     t.set_defaults(func=cmd_train)
 
     e = sub.add_parser("evaluate", parents=[common], help="correlation of learned and true returns",
@@ -593,6 +529,7 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--seed", type=int, default=0)
         q.add_argument("--tiny", action="store_true", help="a seconds-long smoke budget")
         q.add_argument("-o", "--output", default=None, help="save the run folder here")
+        q.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
         q.set_defaults(func=cmd_quickstart)
     return p
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import random
 import time
@@ -24,8 +23,8 @@ from s3rr_gym.executors import make_executor
 from s3rr_gym.logs import get_logger, open_metrics
 from s3rr_gym.progress import Progress as _Progress
 from s3rr_gym.regression import regress
-from s3rr_gym.report import jsonable
 from s3rr_gym.reward import LearnedReward
+from s3rr_gym.run_folder import read_run, save_run
 
 
 @dataclass(frozen=True)
@@ -51,31 +50,32 @@ class S3RRResult:
     """The reference reward g(s) that scored the degradation data (AIRL's state-only
     term; for evaluation, e.g. as a baseline). Not saved by :meth:`save`."""
 
-    def save(self, path: Union[str, os.PathLike], *, report: bool = True) -> Path:
-        """Write the reward (``reward/``), the curve and the diagnostics (JSON), and the
-        dataset (``dataset.npz``: per-trajectory arrays, η, returns) into ``path``;
-        with ``report``, also ``report.json`` and ``plots/`` (see :mod:`s3rr_gym.report`)."""
-        folder = Path(path)
-        folder.mkdir(parents=True, exist_ok=True)
-        self.reward_net.save(folder / "reward")
-        (folder / "curve.json").write_text(json.dumps(self.curve.to_dict(), indent=2))
-        (folder / "diagnostics.json").write_text(json.dumps(jsonable(self.diagnostics), indent=2))
-        arrays: Dict[str, np.ndarray] = {
-            "eta": np.array([d.eta for d in self.dataset]),
-            "reference_return": np.array([d.reference_return for d in self.dataset]),
-            "true_return": np.array([d.true_return for d in self.dataset]),
-            "source": np.array([d.source for d in self.dataset]),
-        }
-        for i, d in enumerate(self.dataset):
-            arrays[f"obs_{i}"] = d.trajectory.obs
-            arrays[f"acts_{i}"] = d.trajectory.acts
-            arrays[f"rews_{i}"] = d.trajectory.rews
-        np.savez_compressed(folder / "dataset.npz", **arrays)
-        if report:
-            from s3rr_gym.report import write_report
+    def save(self, path: Union[str, os.PathLike], *, report: bool = True, overwrite: bool = False) -> Path:
+        """Write the run folder (:mod:`s3rr_gym.run_folder`): ``reward/``,
+        ``dataset.npz`` (per-trajectory arrays with terminal flags, η, returns),
+        ``curve.json``, ``diagnostics.json``, ``config.json`` (with the env kwargs)
+        and, with ``report``, ``report.json`` and ``plots/`` (see :mod:`s3rr_gym.report`).
 
-            write_report(self, folder)
-        return folder
+        The folder is written beside ``path`` and renamed into place in one step, so
+        an interrupted save never leaves a half-written run.
+
+        Raises:
+            ArtifactError: ``path`` already holds a run and ``overwrite`` is False, or
+                it is something else that is never replaced (a file, another folder).
+        """
+        return save_run(self, path, report=report, overwrite=overwrite)
+
+    @classmethod
+    def load(cls, path: Union[str, os.PathLike]) -> "S3RRResult":
+        """Read a run folder written by :meth:`save` or ``s3rr-gym fit`` back (the
+        reference reward is not saved: ``reference_reward`` is ``None``).
+
+        Raises:
+            ArtifactError: no run folder there, or an incomplete one.
+        """
+        run = read_run(path)
+        return cls(reward_net=run.reward(), dataset=run.dataset(), curve=run.curve(),
+                   diagnostics=run.diagnostics())
 
 
 log = get_logger("learner")
@@ -240,6 +240,7 @@ class S3RRRewardLearner:
         timings["total_s"] = time.perf_counter() - started
         diagnostics = {
             "env_id": env_id,
+            "env_kwargs": dict(env_kwargs),
             "degrader": deg.name,
             "degrader_config": deg.config(),
             "reference_reward": out.reference_source,

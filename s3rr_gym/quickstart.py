@@ -19,20 +19,16 @@ import json
 import sys
 import time
 from dataclasses import dataclass
-from typing import Dict, Optional, Sequence
+from typing import Dict, List, Optional, Sequence
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3 import PPO
-from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.vec_env import VecNormalize
 
+from s3rr_gym.agents import ActionFn, evaluate_agent, rollouts, train_on_reward, train_ppo
 from s3rr_gym.config import AIRLConfig, PPOConfig, RegressionConfig
-from s3rr_gym.demos import ObsNormalizer, agent_action_fn, ppo_hyperparams, sb3_kwargs
 from s3rr_gym.evaluation import reward_correlation
 from s3rr_gym.learner import S3RRRewardLearner
-from s3rr_gym.rollouts import collect_episodes
-from s3rr_gym.wrappers import LearnedRewardVecWrapper
+from s3rr_gym.run_folder import RunWriter, check_target
 
 
 @dataclass(frozen=True)
@@ -57,24 +53,14 @@ TINY = QuickstartBudget(
 )
 
 
-def train_demonstrator(env_id: str, timesteps: int, n_checkpoints: int, seed: int, env_kwargs=None):
-    """PPO with rl-zoo's settings (:func:`s3rr_gym.demos.ppo_hyperparams`) on the true
+def train_demonstrator(env_id: str, timesteps: int, n_checkpoints: int, seed: int,
+                       env_kwargs=None) -> List[ActionFn]:
+    """PPO with rl-zoo's settings (:func:`s3rr_gym.agents.train_ppo`) on the true
     reward; returns one action function on raw observations per checkpoint, early to last."""
-    hp = ppo_hyperparams(env_id)
-    venv = make_vec_env(env_id, n_envs=hp["n_envs"], seed=seed, env_kwargs=env_kwargs)
-    if hp["normalize"]:
-        venv = VecNormalize(venv, gamma=hp.get("gamma", 0.99))
-    model = PPO("MlpPolicy", venv, seed=seed, verbose=0, **sb3_kwargs(hp))
-    checkpoints = []
     chunk = max(timesteps // n_checkpoints, 512)
-    for _ in range(n_checkpoints):
-        model.learn(chunk, reset_num_timesteps=False)
-        snapshot = PPO("MlpPolicy", venv, seed=seed, policy_kwargs=model.policy_kwargs)
-        snapshot.policy.load_state_dict(model.policy.state_dict())
-        norm = ObsNormalizer(venv if isinstance(venv, VecNormalize) else None)
-        checkpoints.append(agent_action_fn(snapshot, norm))
-    venv.close()
-    return checkpoints
+    agent = train_ppo(env_id, chunk * n_checkpoints, seed=seed, env_kwargs=env_kwargs,
+                      checkpoint_steps=[chunk * (i + 1) for i in range(n_checkpoints)], label="quickstart demos")
+    return [agent.act(snap) for snap in agent.snapshots]
 
 
 def run(
@@ -85,27 +71,30 @@ def run(
     budget: QuickstartBudget = QuickstartBudget(),
     out: Optional[str] = None,
     progress: bool = True,
+    overwrite: bool = False,
 ) -> Dict[str, object]:
-    """Run the quickstart and return (and print) its report."""
+    """Run the quickstart and return (and print) its report; with ``out``, also save
+    the run folder there (an existing run is refused before any work unless
+    ``overwrite``)."""
     started = time.perf_counter()
     log = (lambda msg: print(msg, flush=True)) if progress else (lambda msg: None)
+    if out:
+        check_target(out, overwrite=overwrite)  # before any work
     env_kwargs = {} if budget.max_episode_steps is None else {"max_episode_steps": budget.max_episode_steps}
-    env_fn = lambda: gym.make(env_id, **env_kwargs)  # noqa: E731
     log(f"[1/4] training a demonstrator on the true reward ({budget.demo_agent_timesteps} PPO steps)")
     checkpoints = train_demonstrator(env_id, budget.demo_agent_timesteps, budget.n_checkpoints, seed, env_kwargs)
-    demos = collect_episodes(checkpoints[-1], env_fn, budget.n_demos, seed=seed + 1000)
+    demos = rollouts(checkpoints[-1], env_id, budget.n_demos, seed=seed + 1000, env_kwargs=env_kwargs)
     demo_returns = [float(np.sum(t.rews)) for t in demos]
     log(f"      demos: {len(demos)} episodes, true return mean {np.mean(demo_returns):.1f}, best {np.max(demo_returns):.1f}")
 
     held_out = []
     for i, ck in enumerate(checkpoints[:-1]):
-        held_out += collect_episodes(ck, env_fn, 2, seed=seed + 2000 + 10 * i)
-    space = env_fn().action_space
+        held_out += rollouts(ck, env_id, 2, seed=seed + 2000 + 10 * i, env_kwargs=env_kwargs)
+    space = gym.make(env_id, **env_kwargs).action_space
     rng = np.random.default_rng(seed)
-    held_out += collect_episodes(
-        lambda o: rng.uniform(space.low, space.high, (len(o),) + space.shape), env_fn, 2, seed=seed + 3000
-    )
-    held_out += collect_episodes(checkpoints[-1], env_fn, 2, seed=seed + 4000)
+    held_out += rollouts(lambda o: rng.uniform(space.low, space.high, (len(o),) + space.shape), env_id, 2,
+                         seed=seed + 3000, env_kwargs=env_kwargs)
+    held_out += rollouts(checkpoints[-1], env_id, 2, seed=seed + 4000, env_kwargs=env_kwargs)
 
     log(f"[2/4] fitting the reward with degrader={degrader!r} (AIRL {budget.airl_timesteps} steps)")
     learner = S3RRRewardLearner(
@@ -123,12 +112,11 @@ def run(
     log(f"      (on the SSRR-style pool of demos + degradation data: Pearson {pooled.pearson:.3f})")
 
     log(f"[4/4] training SB3 PPO on the learned reward ({budget.agent_timesteps} steps)")
-    venv = LearnedRewardVecWrapper(make_vec_env(env_id, n_envs=4, seed=seed, env_kwargs=env_kwargs), result.reward_net, normalize=True)
-    agent = PPO("MlpPolicy", venv, seed=seed, verbose=0, n_steps=512, batch_size=64)
-    agent.learn(budget.agent_timesteps)
-    venv.close()
-    agent_eval = collect_episodes(lambda o: agent.predict(o, deterministic=True)[0], env_fn, 3, seed=seed + 5000)
-    agent_returns = [float(np.sum(t.rews)) for t in agent_eval]
+    agent = train_on_reward(result.reward_net, env_id, budget.agent_timesteps, algo="ppo", seed=seed,
+                            env_kwargs=env_kwargs, n_envs=4, normalize_reward=True,
+                            hyperparams={"n_steps": 512, "batch_size": 64})
+    agent_eval = evaluate_agent(agent, env_id, n_episodes=3, seed=seed + 5000, env_kwargs=env_kwargs)
+    agent_returns = [e["true_return"] for e in agent_eval["episodes"]]
     report = {
         "env_id": env_id, "degrader": degrader, "seed": seed, "budget": budget.__dict__,
         "demo_return_mean": float(np.mean(demo_returns)), "demo_return_best": float(np.max(demo_returns)),
@@ -143,9 +131,10 @@ def run(
     log(f"      agent true return {np.mean(agent_returns):.1f} (demos: mean {np.mean(demo_returns):.1f})")
     log(f"done in {report['wall_s']:.0f} s")
     if out:
-        folder = result.save(out)
-        (folder / "quickstart.json").write_text(json.dumps(report, indent=2))
-        log(f"saved the run to {folder}")
+        with RunWriter(out, overwrite=overwrite) as writer:
+            writer.write_result(result, demos=demos, extra={"demos_source": "quickstart"})
+            writer.write_json("quickstart.json", report)
+        log(f"saved the run to {writer.path}")
     return report
 
 
@@ -156,10 +145,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--tiny", action="store_true", help="a seconds-long smoke budget")
     p.add_argument("-o", "--out", default=None, help="save the run folder here")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing run folder at --out")
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)
     report = run(a.env, degrader=a.degrader, seed=a.seed, budget=TINY if a.tiny else QuickstartBudget(),
-                 out=a.out, progress=not a.quiet)
+                 out=a.out, progress=not a.quiet, overwrite=a.overwrite)
     print(json.dumps(report, indent=2))
     return 0
 

@@ -29,6 +29,10 @@ from s3rr_gym.errors import ArtifactError, SpaceMismatchError
 FORMAT_VERSION = 1
 WEIGHTS_FILE = "reward.safetensors"
 MANIFEST_FILE = "reward.json"
+#: The file a finished run-folder save writes last (:mod:`s3rr_gym.run_folder`): a folder
+#: holding ``reward/`` without it (nor, from s3rr-gym 0.1, ``report.json``) is an
+#: interrupted save, and its reward is not loaded from it.
+RUN_MARKER = "run.json"
 
 
 def _package_version() -> str:
@@ -178,14 +182,21 @@ class LearnedReward(nn.Module):
 
     @classmethod
     def load(cls, path: Union[str, os.PathLike]) -> "LearnedReward":
-        """Load a reward saved by :meth:`save` (or a run folder holding one).
+        """Load a reward saved by :meth:`save` (or a complete run folder holding one).
 
         Raises:
             ArtifactError: missing files, bad JSON, wrong format version, a weights
-                file whose hash does not match the manifest, or unexpected tensors.
+                file whose hash does not match the manifest, unexpected tensors, or a
+                run folder whose save did not finish.
         """
         folder = Path(path)
         if (folder / "reward" / MANIFEST_FILE).exists():
+            if not (folder / RUN_MARKER).is_file() and not (folder / "report.json").is_file():
+                raise ArtifactError(
+                    f"{folder} is not a complete run folder: {RUN_MARKER} is missing, so its save "
+                    f"was interrupted; fit again, or load the reward alone with "
+                    f"LearnedReward.load('{folder / 'reward'}')"
+                )
             folder = folder / "reward"
         mpath, wpath = folder / MANIFEST_FILE, folder / WEIGHTS_FILE
         for p in (mpath, wpath):

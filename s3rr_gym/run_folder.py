@@ -1,0 +1,510 @@
+"""The run folder: the one writer and the one reader of a saved fit.
+
+:meth:`S3RRResult.save`, ``s3rr-gym fit``, ``train``, ``evaluate`` and the benchmarks all
+go through this module, so a folder saved from Python and one written by the CLI are the
+same format::
+
+    RUN/
+      run.json          written last: format, package version, env id and kwargs, files
+      reward/           the LearnedReward (reward.safetensors + reward.json)
+      dataset.npz       obs_i, acts_i, rews_i, terminal_i per trajectory, plus eta,
+                        reference_return, true_return, source (one entry per trajectory)
+      curve.json        the fitted degradation curve
+      diagnostics.json  per-level stats, timings, AIRL stats, execution
+      config.json       the settings of the fit (seed, airl, rollout, curve, regression,
+                        degrader, env_kwargs, n_jobs, executor, torch_threads)
+      report.json       what the fit did, readable without code (unless report=False)
+      plots/            degradation curve and return scatter (needs matplotlib)
+      tb/               TensorBoard logs (``s3rr-gym fit --tensorboard``)
+      evaluation/       added later by ``s3rr-gym evaluate``
+
+**Atomic.** :class:`RunWriter` writes everything into a temporary sibling
+(``.RUN.tmp-<pid>-<token>``) and renames it into place in one step: a reader sees the
+old run or the new one, never a mix. Replacing a run (``overwrite=True``) swaps the
+folders with one ``renameat2(RENAME_EXCHANGE)`` call where Linux offers it (else two
+renames, with a moment when no run is there), then deletes the old one, so no stale
+``plots/`` or ``evaluation/`` survive. A temporary left by a killed save is deleted by
+the next save to the same path. A folder without ``run.json`` is refused by
+:func:`read_run` (and by ``LearnedReward.load``) with an error that says what is
+missing; folders of s3rr-gym 0.1 are read when their ``report.json`` (written last
+then) is there.
+
+**No accidental overwrite.** :func:`check_target` refuses an existing path unless
+``overwrite`` is set, and refuses to replace anything that is not a run folder even
+then; writers call it before any work starts.
+
+Example:
+    >>> # save_run(result, "runs/cheetah")            # = result.save("runs/cheetah")
+    >>> # run = read_run("runs/cheetah"); run.env_kwargs, run.reward(), run.dataset()
+"""
+
+from __future__ import annotations
+
+import ctypes
+import datetime as _dt
+import errno
+import json
+import os
+import re
+import secrets
+import shutil
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Set, Tuple, Union
+
+import numpy as np
+
+from s3rr_gym import __version__
+from s3rr_gym._io import fsync_dir
+from s3rr_gym.curve import SigmoidCurve
+from s3rr_gym.data import DegradationDataset, DegradedTrajectory
+from s3rr_gym.demo_io import load_npz, save_npz
+from s3rr_gym.errors import ArtifactError
+from s3rr_gym.logs import get_logger
+from s3rr_gym.report import REPORT_FILE, build_report, jsonable, write_plots
+from s3rr_gym.reward import MANIFEST_FILE, RUN_MARKER, LearnedReward
+
+log = get_logger("run_folder")
+
+PathLike = Union[str, os.PathLike]
+
+FORMAT = "s3rr_gym.run"
+FORMAT_VERSION = 1
+REWARD_DIR = "reward"
+DATASET_FILE = "dataset.npz"
+CURVE_FILE = "curve.json"
+DIAGNOSTICS_FILE = "diagnostics.json"
+CONFIG_FILE = "config.json"
+#: What every run folder holds (``report.json`` and ``plots/`` are optional).
+CORE_FILES = (REWARD_DIR, DATASET_FILE, CURVE_FILE, DIAGNOSTICS_FILE, CONFIG_FILE)
+#: Keys of ``config.json``, all present in every run (``None`` when unknown); a
+#: subset of the ``--config`` file keys of the CLI.
+CONFIG_KEYS = ("seed", "airl", "rollout", "curve", "regression", "degrader", "env_kwargs", "n_jobs",
+               "executor", "torch_threads")
+#: Keys the report gets from the caller; ``None`` from Python where unknown.
+REPORT_EXTRA_KEYS = ("env_kwargs", "demos_source", "command", "tensorboard_log")
+_DATASET_KEYS = ("eta", "reference_return", "true_return", "source")
+
+_TEMP = re.compile(r"^\.(?P<name>.+)\.(?:tmp|old)-(?P<pid>\d+)-[0-9a-f]+$")
+_ACTIVE: Set[str] = set()  # staging folders of this process's open writers
+
+
+# -- the target path -----------------------------------------------------------------------
+def looks_like_run(path: PathLike) -> bool:
+    """Whether ``path`` is a folder written as a run folder (complete or not)."""
+    p = Path(path)
+    return p.is_dir() and any((p / n).exists() for n in (RUN_MARKER, REWARD_DIR, REPORT_FILE, DATASET_FILE))
+
+
+def check_target(path: PathLike, *, overwrite: bool, hint: str = "pass overwrite=True") -> Path:
+    """Check that a run folder may be written at ``path``, before any work starts.
+
+    Absent paths and empty folders are fine. An existing run folder needs
+    ``overwrite``; anything else that exists (a file, a folder of other things) is never
+    replaced.
+
+    Raises:
+        ArtifactError: the path exists and may not be replaced (the message names the
+            fix, e.g. ``hint``).
+    """
+    p = Path(path)
+    if not os.path.lexists(p) or (p.is_dir() and not p.is_symlink() and not any(p.iterdir())):
+        return p
+    if not looks_like_run(p) or p.is_symlink():
+        kind = "a file" if p.is_file() else "a folder that is not an s3rr-gym run folder"
+        raise ArtifactError(f"{p} exists and is {kind}; refusing to replace it: choose another path")
+    if not overwrite:
+        raise ArtifactError(f"{p} already holds a run; {hint} to replace it, or choose another path")
+    return p
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    except OSError:
+        return False
+    return True
+
+
+def clean_stale(path: PathLike) -> List[Path]:
+    """Delete the temporaries that killed saves to ``path`` left beside it (their
+    process is gone); returns what was deleted."""
+    p = Path(path)
+    removed = []
+    try:
+        siblings = list(p.parent.iterdir())
+    except OSError:
+        return removed
+    for s in siblings:
+        m = _TEMP.match(s.name)
+        if not m or m.group("name") != p.name or str(s) in _ACTIVE:
+            continue
+        pid = int(m.group("pid"))
+        if pid != os.getpid() and _pid_alive(pid):
+            continue  # another process is saving there right now
+        shutil.rmtree(s, ignore_errors=True)
+        log.info("removed %s, left by an interrupted save", s)
+        removed.append(s)
+    return removed
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux ``renameat2(RENAME_EXCHANGE)``); False where
+    the system or the filesystem cannot."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    at_fdcwd, rename_exchange = -100, 2
+    if renameat2(at_fdcwd, os.fsencode(str(a)), at_fdcwd, os.fsencode(str(b)), rename_exchange) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP, errno.EXDEV):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def _fsync_tree(root: Path) -> None:
+    for dirpath, _, files in os.walk(root):
+        for name in files:
+            try:
+                fd = os.open(os.path.join(dirpath, name), os.O_RDONLY)
+            except OSError:
+                continue
+            try:
+                os.fsync(fd)
+            except OSError:
+                pass
+            finally:
+                os.close(fd)
+        fsync_dir(Path(dirpath))
+
+
+# -- writing ---------------------------------------------------------------------------------
+def run_config(diagnostics: Mapping[str, Any], *, degrader: Optional[Mapping[str, Any]] = None) -> Dict[str, Any]:
+    """The content of ``config.json`` from a fit's diagnostics.
+
+    ``degrader`` (``{"name": ..., <constructor arguments>}``, what the CLI was given)
+    replaces the section built from the degrader's own ``config()``.
+    """
+    diag = dict(diagnostics or {})
+    cfg = dict(diag.get("config") or {})
+    execution = dict(diag.get("execution") or {})
+    deg = dict(degrader) if degrader is not None else {"name": diag.get("degrader"),
+                                                       **dict(diag.get("degrader_config") or {})}
+    out = {
+        "seed": diag.get("seed"),
+        **{k: cfg.get(k) for k in ("airl", "rollout", "curve", "regression")},
+        "degrader": deg,
+        "env_kwargs": dict(diag.get("env_kwargs") or {}),
+        "n_jobs": execution.get("n_jobs"),
+        "executor": execution.get("executor"),
+        "torch_threads": execution.get("torch_threads"),
+    }
+    return jsonable(out)
+
+
+def _write_json(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(jsonable(data), indent=2))
+
+
+class RunWriter:
+    """Writes a run folder into a temporary sibling and renames it into place.
+
+    Checks the target (:func:`check_target`) and cleans stale temporaries when made,
+    so call it before the work; use it as a context manager: the folder is committed
+    when the block ends normally and discarded when it raises.
+
+    Args:
+        path: the run folder.
+        overwrite: replace an existing run folder (the whole folder).
+        hint: how the error tells the user to overwrite (``"pass --overwrite"`` in
+            the CLI).
+
+    Attributes:
+        staging: the temporary folder; write extra files there (e.g. ``tb/``).
+
+    Example:
+        >>> # with RunWriter("runs/x") as w:
+        >>> #     result = learner.fit(...)          # the target was checked before this
+        >>> #     w.write_result(result)
+    """
+
+    def __init__(self, path: PathLike, *, overwrite: bool = False, hint: str = "pass overwrite=True"):
+        self.path = check_target(path, overwrite=overwrite, hint=hint)
+        self.overwrite, self.hint = bool(overwrite), hint
+        clean_stale(self.path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        token = secrets.token_hex(4)
+        self.staging = self.path.with_name(f".{self.path.name}.tmp-{os.getpid()}-{token}")
+        self.staging.mkdir()
+        _ACTIVE.add(str(self.staging))
+        self._env: Tuple[Optional[str], Dict[str, Any]] = (None, {})
+        self._done = False
+
+    # -- content ----------------------------------------------------------------------------
+    def write_result(self, result: Any, *, report: bool = True, plots: bool = True,
+                     demos: Optional[Sequence[Any]] = None, extra: Optional[Mapping[str, Any]] = None,
+                     degrader: Optional[Mapping[str, Any]] = None) -> None:
+        """Write an :class:`~s3rr_gym.S3RRResult`: reward, dataset, curve, diagnostics,
+        config and, with ``report``, ``report.json`` (and ``plots/`` with ``plots``).
+
+        Args:
+            result: the fit's result.
+            report, plots: write the report / the plots.
+            demos: the demos the fit saw (for the report's demo statistics).
+            extra: more report entries (the CLI's command line, demo source, ...).
+            degrader: the ``config.json`` degrader section (see :func:`run_config`).
+        """
+        folder = self.staging
+        diag = dict(result.diagnostics or {})
+        env_kwargs = dict(diag.get("env_kwargs") or {})
+        self._env = (diag.get("env_id", getattr(result.reward_net, "env_id", None)), env_kwargs)
+        result.reward_net.save(folder / REWARD_DIR)
+        (folder / CURVE_FILE).write_text(json.dumps(result.curve.to_dict(), indent=2))
+        _write_json(folder / DIAGNOSTICS_FILE, diag)
+        write_dataset(folder / DATASET_FILE, result.dataset)
+        _write_json(folder / CONFIG_FILE, run_config(diag, degrader=degrader))
+        if report:
+            extras: Dict[str, Any] = {k: None for k in REPORT_EXTRA_KEYS}
+            extras["env_kwargs"] = env_kwargs
+            extras.update(dict(extra or {}))
+            content = build_report(result, demos=demos, extra=extras)
+            content.setdefault("demos", None)
+            files = {name: name for name in (REWARD_DIR, DATASET_FILE, CURVE_FILE, DIAGNOSTICS_FILE)}
+            files.update(write_plots(result, folder, demos=demos) if plots else {})
+            content["files"] = files
+            _write_json(folder / REPORT_FILE, content)
+
+    def write_json(self, name: str, data: Any) -> Path:
+        """Write one more JSON file into the run (e.g. the quickstart's report)."""
+        path = self.staging / name
+        _write_json(path, data)
+        return path
+
+    # -- commit / abort ---------------------------------------------------------------------
+    def commit(self) -> Path:
+        """Write ``run.json`` and rename the folder into place; returns its path.
+
+        Raises:
+            ArtifactError: the core files were not written, or the target appeared
+                meanwhile and may not be replaced.
+        """
+        if self._done:
+            raise ArtifactError(f"the run folder {self.path} was already committed or discarded")
+        missing = [n for n in CORE_FILES if not (self.staging / n).exists()]
+        if missing:
+            raise ArtifactError(f"the run folder {self.path} lacks {', '.join(missing)}; write_result() first")
+        env_id, env_kwargs = self._env
+        files = sorted(p.name for p in self.staging.iterdir())
+        manifest = {
+            "format": FORMAT, "format_version": FORMAT_VERSION, "package_version": __version__,
+            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "env_id": env_id, "env_kwargs": env_kwargs, "files": files,
+        }
+        _write_json(self.staging / RUN_MARKER, manifest)
+        _fsync_tree(self.staging)
+        check_target(self.path, overwrite=self.overwrite, hint=self.hint)  # it may have appeared meanwhile
+        if not os.path.lexists(self.path):
+            os.rename(self.staging, self.path)
+        elif _exchange(self.staging, self.path):
+            shutil.rmtree(self.staging, ignore_errors=True)  # now the old run
+        else:  # no atomic exchange here: two renames, the old run parked beside
+            old = self.path.with_name(f".{self.path.name}.old-{os.getpid()}-{secrets.token_hex(4)}")
+            os.rename(self.path, old)
+            os.rename(self.staging, self.path)
+            shutil.rmtree(old, ignore_errors=True)
+        fsync_dir(self.path.parent)
+        _ACTIVE.discard(str(self.staging))
+        self._done = True
+        return self.path
+
+    def abort(self) -> None:
+        """Discard the temporary folder (the target is left as it was)."""
+        if not self._done:
+            shutil.rmtree(self.staging, ignore_errors=True)
+            _ACTIVE.discard(str(self.staging))
+            self._done = True
+
+    def __enter__(self) -> "RunWriter":
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.abort()
+
+
+def save_run(result: Any, path: PathLike, *, report: bool = True, plots: bool = True,
+             overwrite: bool = False, demos: Optional[Sequence[Any]] = None,
+             extra: Optional[Mapping[str, Any]] = None) -> Path:
+    """Write ``result`` as a run folder at ``path`` (see the module docstring).
+
+    Raises:
+        ArtifactError: ``path`` exists and ``overwrite`` is False, or it is not a run
+            folder.
+    """
+    with RunWriter(path, overwrite=overwrite) as writer:
+        writer.write_result(result, report=report, plots=plots, demos=demos, extra=extra)
+    return writer.path
+
+
+def write_dataset(path: PathLike, dataset: Sequence[DegradedTrajectory]) -> Path:
+    """``dataset.npz``: the trajectories in the demo layout (``obs_i``, ``acts_i``,
+    ``rews_i``, ``terminal_i``) plus one entry per trajectory in ``eta``,
+    ``reference_return``, ``true_return`` and ``source``."""
+    items = list(dataset)
+    return save_npz(
+        path, [d.trajectory for d in items],
+        eta=np.array([d.eta for d in items], dtype=np.float64),
+        reference_return=np.array([d.reference_return for d in items], dtype=np.float64),
+        true_return=np.array([d.true_return for d in items], dtype=np.float64),
+        source=np.array([str(d.source) for d in items]),
+    )
+
+
+# -- reading ---------------------------------------------------------------------------------
+def read_dataset(path: PathLike) -> DegradationDataset:
+    """Read a ``dataset.npz`` (or the one of a run folder) back into a dataset.
+
+    Raises:
+        ArtifactError: missing per-trajectory entries.
+        InvalidDemonstrationsError: malformed trajectories.
+    """
+    p = Path(path)
+    if p.is_dir():
+        p = p / DATASET_FILE
+    trajs = load_npz(p)
+    with np.load(p, allow_pickle=False) as z:
+        missing = [k for k in ("eta", "reference_return") if k not in z.files]
+        if missing:
+            raise ArtifactError(f"{p} is not a run's dataset: it lacks {', '.join(missing)}")
+        eta, ref = z["eta"], z["reference_return"]
+        source = z["source"] if "source" in z.files else np.array([""] * len(trajs))
+    if not (len(eta) == len(ref) == len(source) == len(trajs)):
+        raise ArtifactError(f"{p}: {len(trajs)} trajectories but {len(eta)} eta / {len(ref)} reference returns")
+    return DegradationDataset([
+        DegradedTrajectory(eta=float(e), trajectory=t, reference_return=float(r), source=str(s))
+        for t, e, r, s in zip(trajs, eta, ref, source)
+    ])
+
+
+def _read_json(path: Path) -> Dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ArtifactError(f"cannot read {path}: {type(exc).__name__}: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ArtifactError(f"{path} must hold a JSON object, got {type(data).__name__}")
+    return data
+
+
+@dataclass(frozen=True)
+class RunFolder:
+    """A complete run folder, as :func:`read_run` found it (files are read on demand).
+
+    Attributes:
+        path: the folder.
+        manifest: ``run.json`` (empty for a folder of s3rr-gym 0.1).
+        env_id: the env the reward was fitted on.
+        env_kwargs: its ``gymnasium.make`` keywords.
+        config: ``config.json`` (empty when absent in an old folder).
+        report: ``report.json`` (empty when saved with ``report=False``).
+    """
+
+    path: Path
+    manifest: Mapping[str, Any] = field(default_factory=dict)
+    env_id: Optional[str] = None
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    config: Mapping[str, Any] = field(default_factory=dict)
+    report: Mapping[str, Any] = field(default_factory=dict)
+
+    def reward(self) -> LearnedReward:
+        """The learned reward (``reward/``)."""
+        return LearnedReward.load(self.path / REWARD_DIR)
+
+    def dataset(self) -> DegradationDataset:
+        """The degradation dataset (``dataset.npz``), terminal flags included."""
+        return read_dataset(self.path / DATASET_FILE)
+
+    def curve(self) -> SigmoidCurve:
+        """The fitted curve (``curve.json``)."""
+        try:
+            return SigmoidCurve.from_dict(json.loads((self.path / CURVE_FILE).read_text()))
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ArtifactError(f"cannot read {self.path / CURVE_FILE}: {type(exc).__name__}: {exc}") from exc
+
+    def diagnostics(self) -> Dict[str, Any]:
+        """``diagnostics.json``."""
+        return _read_json(self.path / DIAGNOSTICS_FILE)
+
+
+def _incomplete(p: Path, missing: Sequence[str]) -> ArtifactError:
+    present = sorted(x.name + ("/" if x.is_dir() else "") for x in p.iterdir())
+    return ArtifactError(
+        f"{p} is not a complete run folder: {', '.join(missing)} missing (present: "
+        f"{', '.join(present) or 'nothing'}). Its save was interrupted or it was assembled by "
+        f"hand: fit again (with overwrite), or load the reward alone with LearnedReward.load('{p / REWARD_DIR}')"
+    )
+
+
+def read_run(path: PathLike) -> RunFolder:
+    """Open a run folder written by :class:`RunWriter` (or by s3rr-gym 0.1).
+
+    Raises:
+        ArtifactError: no folder there, or an incomplete one (the message names what
+            is missing), or one of another format version.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise ArtifactError(f"no run folder at {p}")
+    if not p.is_dir():
+        raise ArtifactError(f"{p} is a file, not a run folder")
+    marker = p / RUN_MARKER
+    if marker.is_file():
+        manifest = _read_json(marker)
+        if manifest.get("format") != FORMAT:
+            raise ArtifactError(f"{marker} is not an s3rr-gym run manifest")
+        if manifest.get("format_version") != FORMAT_VERSION:
+            raise ArtifactError(f"{marker} has format_version {manifest.get('format_version')!r}; this "
+                                f"s3rr_gym reads version {FORMAT_VERSION}")
+        listed = [str(n) for n in manifest.get("files") or []]
+        missing = [n for n in sorted(set(listed) | set(CORE_FILES)) if not (p / n).exists()]
+        if missing:
+            raise _incomplete(p, missing)
+        config = _read_json(p / CONFIG_FILE)
+        report = _read_json(p / REPORT_FILE) if (p / REPORT_FILE).is_file() else {}
+        return RunFolder(path=p, manifest=manifest, env_id=manifest.get("env_id"),
+                         env_kwargs=dict(manifest.get("env_kwargs") or {}), config=config, report=report)
+    # s3rr-gym 0.1 wrote no run.json; its report.json came last
+    if (p / REPORT_FILE).is_file() and (p / REWARD_DIR / MANIFEST_FILE).is_file():
+        report = _read_json(p / REPORT_FILE)
+        config = _read_json(p / CONFIG_FILE) if (p / CONFIG_FILE).is_file() else {}
+        env_kwargs = dict(report.get("env_kwargs") or config.get("env_kwargs") or {})
+        return RunFolder(path=p, env_id=report.get("env_id"), env_kwargs=env_kwargs, config=config, report=report)
+    raise _incomplete(p, [RUN_MARKER] + [n for n in CORE_FILES if not (p / n).exists()])
+
+
+def open_reward(path: PathLike) -> Tuple[LearnedReward, Optional[RunFolder]]:
+    """(reward, run) for a run folder, or (reward, ``None``) for a bare reward folder
+    (the ``reward/`` of a run, or one written by ``LearnedReward.save``).
+
+    Raises:
+        ArtifactError: neither a reward folder nor a complete run folder.
+    """
+    p = Path(path)
+    if (p / MANIFEST_FILE).is_file():
+        return LearnedReward.load(p), None
+    run = read_run(p)
+    return run.reward(), run
