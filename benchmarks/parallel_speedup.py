@@ -74,13 +74,12 @@ def random_demos(env_id: str, n: int, seed: int):
     """Uniform-random episodes (the timing does not depend on the demos' quality)."""
     import gymnasium as gym
 
-    from s3rr_gym.airl import make_env_fn
-    from s3rr_gym.rollouts import collect_episodes
+    from s3rr_gym.agents import rollouts
 
     space = gym.make(env_id).action_space
     rng = np.random.default_rng(seed)
     act = lambda obs: rng.uniform(space.low, space.high, size=(len(obs),) + space.shape).astype(np.float32)  # noqa: E731
-    return collect_episodes(act, make_env_fn(env_id, {}), n, seed=seed)
+    return rollouts(act, env_id, n, seed=seed)
 
 
 def learner_for(args: argparse.Namespace, n_jobs: int):

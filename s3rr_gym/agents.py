@@ -46,6 +46,7 @@ from stable_baselines3 import A2C, PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from s3rr_gym.errors import ArtifactError, ConfigError, SpaceMismatchError, UnknownEnvironmentError
@@ -615,7 +616,9 @@ def train_on_reward(
     _check_env_id(env_id)
     hp = sac_hyperparams(timesteps, hyperparams)
     started = time.perf_counter()
-    env = LearnedRewardWrapper(gym.make(env_id, **env_kwargs), reward, normalize=normalize_reward)
+    # Monitor inside the wrapper (SB3 then adds none outside): episode returns in
+    # model.ep_info_buffer are the true ones, as with train_ppo's make_vec_env
+    env = LearnedRewardWrapper(Monitor(gym.make(env_id, **env_kwargs)), reward, normalize=normalize_reward)
     try:
         model = SAC("MlpPolicy", env, seed=seed, verbose=0, device="cpu", tensorboard_log=tensorboard_log,
                     **sb3_kwargs(hp))

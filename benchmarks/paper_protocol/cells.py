@@ -1,0 +1,184 @@
+"""Stage 2, one Table-1 cell (degrader × seed: a fit and its correlations), and stage 3,
+a Table-2 policy trained on a cell's learned reward."""
+
+from __future__ import annotations
+
+import inspect
+import math
+import time
+from pathlib import Path
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+from scipy import stats
+
+from benchmarks.paper_protocol.data import load_heldout, load_trajectories
+from benchmarks.paper_protocol.profiles import CELL_TITLES, ENV_SPECS, Profile, env_kwargs_for
+from s3rr_gym import AIRLConfig, PPOConfig, RegressionConfig, RolloutConfig, S3RRRewardLearner
+from s3rr_gym.agents import evaluate_agent, plain_hyperparams, train_on_reward
+from s3rr_gym.degraders import get
+from s3rr_gym.evaluation import reward_correlation
+from s3rr_gym.plots import plot_degradation_curve, plot_return_scatter
+from s3rr_gym.run_folder import open_reward
+
+
+# -- stage 2 -----------------------------------------------------------------------------------
+def degrader_for(cell: str, env_id: str, profile: Profile, available: Sequence[str]) -> Tuple[Optional[str], Dict[str, Any], str]:
+    """(registry name, kwargs, reason-if-unavailable) of a cell."""
+    name = "noise" if cell.startswith("noise") else cell
+    if name not in available:
+        return None, {}, f"degrader {name!r} is not registered (available: {', '.join(available)})"
+    kwargs: Dict[str, Any] = {}
+    if name == "noise" and profile.noise_levels is not None:
+        kwargs["levels"] = tuple(profile.noise_levels)
+    if cell == "noise_noisy_airl":
+        params = inspect.signature(type(get("noise"))).parameters
+        if "noisy_airl" not in params:
+            return None, {}, "NoiseDegrader has no noisy_airl option yet"
+        kwargs["noisy_airl"] = True
+    if cell == "model_capacity":
+        params = inspect.signature(type(get(name))).parameters
+        if "width" in params:
+            kwargs["width"] = ENV_SPECS[env_id].model_capacity_width
+    kwargs.update(profile.degrader_kwargs.get(cell, {}))
+    return name, kwargs, ""
+
+
+def learner_for(profile: Profile, seed: int):
+    airl = dict(profile.airl)
+    ppo = PPOConfig(**airl.pop("ppo", {}))
+    return S3RRRewardLearner(
+        seed=seed, progress=False,
+        airl=AIRLConfig(ppo=ppo, **airl),
+        rollout=RolloutConfig(rollouts_per_level=profile.rollouts_per_level, max_episode_steps=profile.episode_steps),
+        regression=RegressionConfig(**profile.regression),
+    )
+
+
+def _spearman(x: Sequence[float], y: Sequence[float]) -> Optional[float]:
+    if len(x) < 2 or np.ptp(x) == 0 or np.ptp(y) == 0:
+        return None
+    return float(stats.spearmanr(x, y)[0])
+
+
+def stage_cell(task: Mapping[str, Any]) -> Dict[str, Any]:
+    profile = Profile(**task["profile"])
+    env_id, cell, seed = task["env_id"], task["cell"], int(task["seed"])
+    started = time.perf_counter()
+    demos, _ = load_trajectories(Path(task["demos_path"]))
+    held, held_labels = load_heldout(task)
+    degrader = get(task["degrader"], **task["degrader_kwargs"])
+    result = learner_for(profile, seed).fit(demos, env_id, degrader=degrader, env_kwargs=env_kwargs_for(env_id, profile))
+    run_dir = Path(task["run_dir"])
+    result.save(run_dir, overwrite=True)  # the protocol's own folder: a rerun replaces it whole
+
+    pool = list(demos) + [d.trajectory for d in result.dataset]
+    corr = {
+        "held_out": reward_correlation(result.reward_net, held),
+        "pool_ssrr": reward_correlation(result.reward_net, pool),
+    }
+    g = getattr(result, "reference_reward", None)
+    if g is not None:
+        corr["g_held_out"] = reward_correlation(g, held)
+        corr["g_pool_ssrr"] = reward_correlation(g, pool)
+    fig_dir = Path(task["figures_dir"])
+    stem = f"{env_id}_{cell}_s{seed}"
+    title = f"{env_id} {CELL_TITLES[cell]}, seed {seed}"
+    scatter = plot_return_scatter(result.reward_net, fig_dir / f"scatter_{stem}.png", demos=demos,
+                                  dataset=result.dataset, held_out=held, title=title)
+    curve_png = plot_degradation_curve(result.dataset, result.curve, fig_dir / f"curve_{stem}.png", title=title)
+    levels = [
+        {k: lv.get(k) for k in ("eta", "params", "true_return_mean", "reference_return_mean", "stats")}
+        for lv in result.diagnostics.get("levels", [])
+    ]
+    etas = [lv["eta"] for lv in levels]
+    diag = result.diagnostics
+    return {
+        "kind": "cell", "status": "ok", "env_id": env_id, "cell": cell, "seed": seed,
+        "degrader": diag.get("degrader"), "degrader_config": diag.get("degrader_config"),
+        "reference_reward": diag.get("reference_reward"),
+        "correlation": {k: c.to_dict() for k, c in corr.items()},
+        "held_out_returns": {
+            "labels": held_labels, "true": corr["held_out"].true, "learned": corr["held_out"].learned,
+            "g": corr["g_held_out"].learned if "g_held_out" in corr else None,
+        },
+        "levels": levels,
+        "monotonic": {
+            "spearman_eta_true_return": _spearman(etas, [lv["true_return_mean"] for lv in levels]),
+            "spearman_eta_reference_return": _spearman(etas, [lv["reference_return_mean"] for lv in levels]),
+        },
+        "curve": diag.get("curve"), "timings": diag.get("timings"), "regression": diag.get("regression"),
+        "shared_airl": diag.get("shared_airl"),
+        "run_dir": str(run_dir),
+        "figures": {"scatter": str(scatter), "curve": str(curve_png)},
+        "wall_s": time.perf_counter() - started,
+    }
+
+
+# -- stage 3 -----------------------------------------------------------------------------------
+def stage_policy(task: Mapping[str, Any]) -> Dict[str, Any]:
+    """PPO (rl-zoo settings + VecNormalize) or SAC on a cell's learned reward; its true
+    return over ``policy_eval_episodes`` against the demos'."""
+    profile = Profile(**task["profile"])
+    env_id, seed = task["env_id"], int(task["seed"])
+    started = time.perf_counter()
+    reward, _ = open_reward(task["run_dir"])
+    kwargs = env_kwargs_for(env_id, profile)
+    steps = int(profile.policy_steps[env_id])
+    if profile.policy_algo == "ppo":
+        agent = train_on_reward(reward, env_id, steps, algo="ppo", seed=seed, env_kwargs=kwargs, n_envs=1)
+        settings = {"algo": "ppo", **plain_hyperparams(agent.hyperparams), "vecnormalize": "obs+reward"}
+    elif profile.policy_algo == "sac":
+        hp = {**dict(ENV_SPECS[env_id].sac_kwargs), "policy_kwargs": {"net_arch": [256, 256]},
+              "learning_starts": min(10_000, steps // 10)}
+        agent = train_on_reward(reward, env_id, steps, algo="sac", seed=seed, env_kwargs=kwargs, hyperparams=hp,
+                                normalize_reward=True)
+        settings = {"algo": "sac", **plain_hyperparams(agent.hyperparams), "reward_normalised": True}
+    else:
+        raise ValueError(f"policy_algo must be 'ppo' or 'sac', got {profile.policy_algo!r}")
+    # Monitor sits inside the learned-reward wrapper: its episode returns are the true ones
+    train_true = [float(ep["r"]) for ep in agent.model.ep_info_buffer]
+    cap = {"max_episode_steps": profile.episode_steps} if profile.episode_steps else {}
+    ev = evaluate_agent(agent, env_id, n_episodes=profile.policy_eval_episodes, seed=6_000_000,
+                        env_kwargs={**kwargs, **cap}, deterministic=True)
+    returns = [e["true_return"] for e in ev["episodes"]]
+    demos = task["demos"]
+    m = float(np.mean(returns))
+    return {
+        "kind": "policy", "status": "ok", "env_id": env_id, "cell": task["cell"], "seed": seed, "steps": steps,
+        "settings": settings, "eval_true_returns": returns, "eval_true_return_mean": m,
+        "eval_true_return_std": float(np.std(returns)),
+        "train_true_return_last_episodes": float(np.mean(train_true[-10:])) if train_true else None,
+        "pct_of_demo_best": 100.0 * m / demos["best"], "pct_of_demo_mean": 100.0 * m / demos["mean"],
+        "wall_s": time.perf_counter() - started,
+    }
+
+
+# -- choosing cells ----------------------------------------------------------------------------
+def expected_cost(cell: str) -> float:
+    """Rough relative cost (AIRL runs) for longest-first scheduling."""
+    return {"weight_sparsity": 5.5, "model_capacity": 5.0, "demo_reduction": 4.2, "noise_noisy_airl": 1.6,
+            "noise": 1.5}.get(cell, 3.0)
+
+
+def _stats(values: Sequence[Optional[float]]) -> Tuple[Optional[float], Optional[float], int]:
+    v = [x for x in values if x is not None and math.isfinite(x)]
+    if not v:
+        return None, None, 0
+    return float(np.mean(v)), (float(np.std(v, ddof=1)) if len(v) > 1 else None), len(v)
+
+
+def best_cells(env_res: Mapping[str, Any], k: Any) -> List[Tuple[str, int, float]]:
+    """(cell, best seed, its held-out r) for the ``k`` cells of best mean held-out r."""
+    ranked = []
+    for cell, seeds in env_res.get("cells", {}).items():
+        ok = [(int(s), float(r["correlation"]["held_out"]["pearson"])) for s, r in seeds.items()
+              if r.get("status") == "ok" and r["correlation"]["held_out"]["pearson"] is not None
+              and math.isfinite(r["correlation"]["held_out"]["pearson"])]
+        if ok:
+            mean = float(np.mean([p for _, p in ok]))
+            seed, p = max(ok, key=lambda sp: sp[1])
+            ranked.append((mean, cell, seed, p))
+    ranked.sort(reverse=True)
+    chosen = ranked if k == "all" else ranked[: int(k)]
+    return [(cell, seed, p) for _, cell, seed, p in chosen]
