@@ -6,7 +6,7 @@ import argparse
 import os
 from typing import Optional, Sequence
 
-from s3rr_gym import LearnedReward
+from s3rr_gym.run_folder import open_reward
 
 TINY_ENV_VAR = "S3RR_EXAMPLES_TINY"
 
@@ -30,9 +30,11 @@ def parse(p: argparse.ArgumentParser, argv: Optional[Sequence[str]] = None) -> a
 
 
 def load(args: argparse.Namespace):
-    """(reward, env_id) for the example."""
-    reward = LearnedReward.load(args.reward)
-    env_id = args.env or reward.env_id
+    """(reward, env_id, env_kwargs) for the example: a run folder records the env's
+    ``gymnasium.make`` keywords; a bare reward folder has none."""
+    reward, run = open_reward(args.reward)
+    env_id = args.env or (run.env_id if run is not None else None) or reward.env_id
     if env_id is None:
         raise SystemExit("the reward does not record its env: pass --env")
-    return reward, env_id
+    env_kwargs = dict(run.env_kwargs) if run is not None and not args.env else {}
+    return reward, env_id, env_kwargs

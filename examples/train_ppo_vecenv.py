@@ -23,18 +23,18 @@ from s3rr_gym import LearnedRewardVecWrapper
 
 def main(argv=None) -> int:
     args = parse(parser(__doc__.splitlines()[0]), argv)
-    reward, env_id = load(args)
+    reward, env_id, env_kwargs = load(args)
     n_envs = 2 if args.tiny else 4
     timesteps = args.timesteps or (128 if args.tiny else 200_000)
     tiny = dict(n_steps=64, batch_size=64, n_epochs=1, policy_kwargs=dict(net_arch=[16]))
     kwargs = tiny if args.tiny else {}
 
-    venv = VecNormalize(LearnedRewardVecWrapper(make_vec_env(env_id, n_envs=n_envs, seed=args.seed), reward))
+    venv = VecNormalize(LearnedRewardVecWrapper(make_vec_env(env_id, n_envs=n_envs, seed=args.seed, env_kwargs=env_kwargs), reward))
     model = PPO("MlpPolicy", venv, seed=args.seed, verbose=0, **kwargs)
     model.learn(timesteps)
 
     # Evaluation envs share the training observation statistics and leave rewards alone.
-    eval_base = make_vec_env(env_id, n_envs=1, seed=args.seed + 1000)
+    eval_base = make_vec_env(env_id, n_envs=1, seed=args.seed + 1000, env_kwargs=env_kwargs)
     eval_venv = VecNormalize(LearnedRewardVecWrapper(eval_base, reward), training=False, norm_reward=False)
     eval_venv.obs_rms = venv.obs_rms
     mean, std = evaluate_policy(model, eval_venv, n_eval_episodes=1 if args.tiny else 5, deterministic=True)
