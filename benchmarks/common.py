@@ -23,9 +23,9 @@ from typing import Any, Dict, Optional
 
 import numpy as np
 
+from s3rr_gym._util import jsonable  # noqa: F401  (re-exported for the benchmark scripts)
 from s3rr_gym.agents import plain_hyperparams, train_ppo
 from s3rr_gym.demo_io import load_npz, save_npz
-from s3rr_gym.report import jsonable  # noqa: F401  (re-exported for the benchmark scripts)
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"

@@ -49,12 +49,12 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
+from s3rr_gym._util import jsonable
 from s3rr_gym.errors import ArtifactError, ConfigError, SpaceMismatchError, UnknownEnvironmentError
 from s3rr_gym.logs import get_logger
+from s3rr_gym.phase1.rollouts import collect_episodes
 from s3rr_gym.progress import ProgressFn, SB3ProgressCallback
-from s3rr_gym.report import jsonable
 from s3rr_gym.reward import LearnedReward
-from s3rr_gym.rollouts import collect_episodes
 from s3rr_gym.wrappers import LearnedRewardVecWrapper, LearnedRewardWrapper
 
 log = get_logger("agents")

@@ -339,10 +339,10 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 # -- evaluate --------------------------------------------------------------------------------------
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    from s3rr_gym._util import jsonable
     from s3rr_gym.agents import write_json
     from s3rr_gym.data import as_trajectories
     from s3rr_gym.evaluation import reward_correlation
-    from s3rr_gym.report import jsonable
     from s3rr_gym.run_folder import DATASET_FILE, open_reward, read_dataset
 
     run = Path(args.run)
@@ -370,7 +370,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     plot = None
     if not args.no_plots:
         try:
-            from s3rr_gym.plots import plot_return_scatter
+            from s3rr_gym.evaluation.plots import plot_return_scatter
 
             plot = plot_return_scatter(reward, out_dir / f"{name}_scatter.png", held_out=trajs,
                                        title=f"Learned vs true return: {name}")

@@ -26,6 +26,7 @@ from typing import Any, Dict, Mapping, Optional, Tuple, Union
 import numpy as np
 from imitation.data.types import TrajectoryWithRew
 
+from s3rr_gym._util import jsonable
 from s3rr_gym.agents import (
     TrainedAgent,
     check_agent_spaces,
@@ -39,7 +40,6 @@ from s3rr_gym.demo_io import save_npz
 from s3rr_gym.errors import ArtifactError, ConfigError
 from s3rr_gym.logs import get_logger
 from s3rr_gym.progress import as_progress
-from s3rr_gym.report import jsonable
 
 log = get_logger("demos")
 

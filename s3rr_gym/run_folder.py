@@ -55,14 +55,13 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Set, Tuple, Uni
 
 import numpy as np
 
-from s3rr_gym import __version__
-from s3rr_gym._io import fsync_dir
+from s3rr_gym._util import fsync_dir, jsonable, package_version
 from s3rr_gym.curve import SigmoidCurve
 from s3rr_gym.data import DegradationDataset, DegradedTrajectory
 from s3rr_gym.demo_io import load_npz, save_npz
 from s3rr_gym.errors import ArtifactError
+from s3rr_gym.evaluation.report import REPORT_FILE, build_report, write_plots
 from s3rr_gym.logs import get_logger
-from s3rr_gym.report import REPORT_FILE, build_report, jsonable, write_plots
 from s3rr_gym.reward import MANIFEST_FILE, RUN_MARKER, LearnedReward
 
 log = get_logger("run_folder")
@@ -308,7 +307,7 @@ class RunWriter:
         env_id, env_kwargs = self._env
         files = sorted(p.name for p in self.staging.iterdir())
         manifest = {
-            "format": FORMAT, "format_version": FORMAT_VERSION, "package_version": __version__,
+            "format": FORMAT, "format_version": FORMAT_VERSION, "package_version": package_version(),
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "env_id": env_id, "env_kwargs": env_kwargs, "files": files,
         }

@@ -18,7 +18,7 @@ from s3rr_gym import AIRLConfig, PPOConfig, RegressionConfig, RolloutConfig, S3R
 from s3rr_gym.agents import evaluate_agent, plain_hyperparams, train_on_reward
 from s3rr_gym.degraders import get
 from s3rr_gym.evaluation import reward_correlation
-from s3rr_gym.plots import plot_degradation_curve, plot_return_scatter
+from s3rr_gym.evaluation.plots import plot_degradation_curve, plot_return_scatter
 from s3rr_gym.run_folder import open_reward
 
 

@@ -1,0 +1,235 @@
+"""The on-disk checkpoint of a fit's phase 1: one folder per finished unit of work.
+
+A :class:`Checkpoint` stores each finished unit's :class:`~s3rr_gym.phase1.packing.Packed`
+output in its own folder holding ``unit.json`` (the tree and the SHA-256 of every
+file), ``arrays.safetensors`` and the blobs, written to a temporary folder and moved
+into place with one ``os.replace``, so a killed fit leaves either a complete unit or
+none. ``manifest.json`` holds the fingerprint of the fit's arguments
+(:mod:`s3rr_gym.phase1.fingerprint`); a directory written for other arguments is
+refused with :class:`~s3rr_gym.errors.CheckpointMismatchError` naming what differs.
+
+Trust: arrays and JSON are read without pickle; an SB3 model zip is loaded with SB3's
+own ``load``, which unpickles the policy class and its settings, so open checkpoint
+directories only from sources you trust, as with any SB3 model file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Dict, Mapping, Optional, Tuple, Union
+
+import numpy as np
+from safetensors import SafetensorError
+from safetensors.numpy import load as st_load_bytes
+from safetensors.numpy import save as st_save_bytes
+
+from s3rr_gym._util import atomic_write as _atomic_write
+from s3rr_gym._util import fsync_dir as _fsync_dir
+from s3rr_gym._util import jsonable, package_version
+from s3rr_gym.errors import ArtifactError, CheckpointMismatchError
+from s3rr_gym.phase1.fingerprint import diff_arguments, fingerprint
+from s3rr_gym.phase1.packing import Packed
+
+FORMAT = "s3rr_gym.checkpoint"
+UNIT_FORMAT = "s3rr_gym.checkpoint.unit"
+FORMAT_VERSION = 1
+MANIFEST_FILE = "manifest.json"
+UNIT_FILE = "unit.json"
+ARRAYS_FILE = "arrays.safetensors"
+UNITS_DIR = "units"
+_SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _write_file(path: Path, data: bytes) -> None:
+    with open(path, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+class Checkpoint:
+    """A directory of finished units of a fit's phase 1, keyed by the fit's arguments.
+
+    Layout::
+
+        manifest.json             format, package version, fingerprint, arguments
+        units/prepare/            the degrader's shared step (if it has one)
+        units/level-000/ ...      one folder per finished level, in ``levels()`` order
+            unit.json             the packed tree, the SHA-256 of each file, wall time
+            arrays.safetensors    rollouts, reward-net tensors
+            b0.zip                an AIRL run's SB3 model zip
+
+    One directory serves one fit at a time. Phase 2 and 3 settings (curve,
+    regression) are not part of the fingerprint: a fit may change them and still
+    reuse the stored levels.
+
+    Args:
+        path: the directory (created if missing).
+        arguments: :func:`fit_arguments` of the fit.
+
+    Raises:
+        CheckpointMismatchError: ``path`` holds a checkpoint of other arguments, or a
+            non-empty directory that is not a checkpoint.
+        ArtifactError: the manifest is unreadable or of another format version.
+
+    Example:
+        >>> import tempfile
+        >>> from s3rr_gym.phase1.packing import pack, unpack
+        >>> ck = Checkpoint(tempfile.mkdtemp(), {"seed": 0})
+        >>> ck.save("level-000", pack({"x": 1}))
+        >>> unpack(ck.load("level-000"))
+        {'x': 1}
+        >>> Checkpoint(ck.path, {"seed": 1})  # doctest: +IGNORE_EXCEPTION_DETAIL
+        Traceback (most recent call last):
+        CheckpointMismatchError: ... seed: 0 -> 1 ...
+    """
+
+    def __init__(self, path: Union[str, os.PathLike], arguments: Mapping[str, Any]):
+        self.path = Path(path)
+        self.arguments = jsonable(dict(arguments))
+        self.fingerprint = fingerprint(self.arguments)
+        self._open()
+
+    def _open(self) -> None:
+        if self.path.exists() and not self.path.is_dir():
+            raise CheckpointMismatchError(f"checkpoint_dir {self.path} exists and is not a directory")
+        self.path.mkdir(parents=True, exist_ok=True)
+        manifest_path = self.path / MANIFEST_FILE
+        if not manifest_path.exists():
+            if any(self.path.iterdir()):
+                raise CheckpointMismatchError(
+                    f"checkpoint_dir {self.path} is not empty and holds no {MANIFEST_FILE}: it is "
+                    "not an s3rr_gym checkpoint; refusing to write into it (pass an empty or new "
+                    "directory)"
+                )
+            manifest = {
+                "format": FORMAT, "format_version": FORMAT_VERSION,
+                "package_version": package_version(), "fingerprint": self.fingerprint,
+                "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "arguments": self.arguments,
+            }
+            (self.path / UNITS_DIR).mkdir(exist_ok=True)
+            _atomic_write(manifest_path, json.dumps(manifest, indent=2).encode())
+            return
+        try:
+            manifest = json.loads(manifest_path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ArtifactError(f"{manifest_path} is not valid JSON: {exc}") from exc
+        if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+            raise ArtifactError(f"{manifest_path} is not an s3rr_gym checkpoint manifest")
+        if manifest.get("format_version") != FORMAT_VERSION:
+            raise ArtifactError(
+                f"{manifest_path} has format_version {manifest.get('format_version')!r}; this "
+                f"s3rr_gym reads version {FORMAT_VERSION}"
+            )
+        if manifest.get("fingerprint") != self.fingerprint:
+            diffs = diff_arguments(manifest.get("arguments", {}), self.arguments)
+            listed = "; ".join(diffs[:12]) + (f"; and {len(diffs) - 12} more" if len(diffs) > 12 else "")
+            raise CheckpointMismatchError(
+                f"checkpoint_dir {self.path} was written by a fit with other arguments "
+                f"(stored -> now: {listed or 'fingerprint differs'}); refusing to mix its levels "
+                "into this fit. Use another directory, or delete this one to start over."
+            )
+        (self.path / UNITS_DIR).mkdir(exist_ok=True)
+        self._remove_stale_temporaries()
+
+    def _remove_stale_temporaries(self) -> None:
+        for p in (self.path / UNITS_DIR).glob(".tmp-*"):
+            shutil.rmtree(p, ignore_errors=True)
+
+    def unit_path(self, key: str) -> Path:
+        return self.path / UNITS_DIR / key
+
+    def keys(self) -> Tuple[str, ...]:
+        """The finished units, sorted."""
+        return tuple(sorted(p.name for p in (self.path / UNITS_DIR).iterdir() if (p / UNIT_FILE).is_file()))
+
+    def has(self, key: str) -> bool:
+        return (self.unit_path(key) / UNIT_FILE).is_file()
+
+    def save(self, key: str, packed: Packed, info: Optional[Mapping[str, Any]] = None) -> None:
+        """Write one finished unit atomically (temporary folder, then ``os.replace``)."""
+        final = self.unit_path(key)
+        tmp = Path(tempfile.mkdtemp(dir=self.path / UNITS_DIR, prefix=f".tmp-{key}-"))
+        try:
+            files: Dict[str, str] = {}
+            if packed.arrays:
+                blob = st_save_bytes({k: np.ascontiguousarray(v) for k, v in packed.arrays.items()})
+                _write_file(tmp / ARRAYS_FILE, blob)
+                files[ARRAYS_FILE] = _sha256(blob)
+            for name, data in packed.blobs.items():
+                _write_file(tmp / name, data)
+                files[name] = _sha256(data)
+            unit = {
+                "format": UNIT_FORMAT, "format_version": FORMAT_VERSION, "key": key,
+                "fingerprint": self.fingerprint, "files": files, "blobs": sorted(packed.blobs),
+                "info": jsonable(dict(info or {})), "tree": packed.tree,
+            }
+            _write_file(tmp / UNIT_FILE, json.dumps(unit).encode())
+            _fsync_dir(tmp)
+            try:
+                os.replace(tmp, final)
+            except OSError:
+                if self.has(key):  # another writer finished the same unit first
+                    shutil.rmtree(tmp, ignore_errors=True)
+                    return
+                raise
+            _fsync_dir(final.parent)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+
+    def load(self, key: str) -> Optional[Packed]:
+        """The stored unit ``key``, or ``None`` when it has not finished.
+
+        Raises:
+            ArtifactError: the unit is corrupted (bad JSON, a file whose SHA-256 does
+                not match, another fit's unit); the message names the folder to delete.
+        """
+        folder = self.unit_path(key)
+        if not (folder / UNIT_FILE).is_file():
+            return None
+        hint = f"delete {folder} to recompute it"
+        try:
+            unit = json.loads((folder / UNIT_FILE).read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ArtifactError(f"{folder / UNIT_FILE} is not valid JSON ({exc}); {hint}") from exc
+        if unit.get("format") != UNIT_FORMAT or unit.get("fingerprint") != self.fingerprint:
+            raise ArtifactError(f"{folder} is not a unit of this checkpoint; {hint}")
+        contents: Dict[str, bytes] = {}
+        for name, digest in unit.get("files", {}).items():
+            if not _SAFE_NAME.fullmatch(str(name)):
+                raise ArtifactError(f"{folder / UNIT_FILE} names an unexpected file {name!r}; {hint}")
+            p = folder / name
+            if not p.is_file():
+                raise ArtifactError(f"{p} is missing; {hint}")
+            data = p.read_bytes()
+            if _sha256(data) != digest:
+                raise ArtifactError(f"{p} does not match the SHA-256 in {UNIT_FILE} (corrupted or modified); {hint}")
+            contents[name] = data
+        arrays: Dict[str, np.ndarray] = {}
+        if ARRAYS_FILE in contents:
+            try:
+                arrays = dict(st_load_bytes(contents[ARRAYS_FILE]))
+            except SafetensorError as exc:
+                raise ArtifactError(f"{folder / ARRAYS_FILE} is not a valid safetensors file; {hint}") from exc
+        missing = [name for name in unit.get("blobs", []) if name not in contents]
+        if missing:
+            raise ArtifactError(f"{folder / UNIT_FILE} lists blob(s) {missing} without a checksum; {hint}")
+        blobs = {name: contents[name] for name in unit.get("blobs", [])}
+        return Packed(tree=unit["tree"], arrays=arrays, blobs=blobs)
+
+    def info(self, key: str) -> Dict[str, Any]:
+        """The ``info`` stored with a finished unit (e.g. its wall time)."""
+        unit = json.loads((self.unit_path(key) / UNIT_FILE).read_text())
+        return dict(unit.get("info", {}))
