@@ -62,7 +62,7 @@ from s3rr_gym.demo_io import load_npz, save_npz
 from s3rr_gym.errors import ArtifactError
 from s3rr_gym.evaluation.report import REPORT_FILE, build_report, write_plots
 from s3rr_gym.logs import get_logger
-from s3rr_gym.reward import MANIFEST_FILE, RUN_MARKER, LearnedReward
+from s3rr_gym.reward.ensemble import MANIFEST_FILE, RUN_MARKER, LearnedReward
 
 log = get_logger("run_folder")
 
