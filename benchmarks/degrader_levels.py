@@ -12,7 +12,7 @@ The JSON (``--out``) and a Markdown table beside it (``.md``) are rewritten afte
 every degrader, so a killed run keeps what it finished.
 
 Demos: PPO on the true reward with rl-zoo's HalfCheetah settings (``--demo-timesteps``,
-DESIGN: ≈ 1,000 true return after 30k steps), ``--demos`` stochastic episodes, cached
+docs/design.md: ≈ 1,000 true return after 30k steps), ``--demos`` stochastic episodes, cached
 under ``benchmarks/results/`` (see ``benchmarks/common.py``).
 
 Usage::

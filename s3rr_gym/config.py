@@ -1,6 +1,6 @@
 """Frozen, keyword-only settings for every phase of a fit.
 
-Defaults are the numbers of DESIGN.md section 2 ([SSRR] reference code and the S3RR
+Defaults are the numbers of docs/design.md section 2 ([SSRR] reference code and the S3RR
 paper) and, for AIRL, ``imitation``'s tuned seals-HalfCheetah settings.
 """
 
@@ -82,7 +82,7 @@ class AIRLConfig:
     """One AIRL run through ``imitation`` with an SB3 PPO generator."""
 
     total_timesteps: int = 1_000_000
-    """Generator env steps (DESIGN: 1M steps reach a true return of about 1,080)."""
+    """Generator env steps (docs/design.md: 1M steps reach a true return of about 1,080)."""
     n_envs: int = 8
     """Parallel generator envs (a ``DummyVecEnv``)."""
     demo_batch_size: int = 2048

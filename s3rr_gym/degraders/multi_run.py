@@ -77,7 +77,7 @@ class MultiRunDegrader(Degrader):
     ``ctx.level_seed(index)``.
 
     Reference reward: by default the state-only g(s) of the lowest-η level's AIRL run
-    scores every level, so returns are comparable across levels (DESIGN.md, Phase 1).
+    scores every level, so returns are comparable across levels (docs/design.md, Phase 1).
 
     Args:
         reference: ``"lowest_eta"`` (default), a fixed

@@ -16,7 +16,7 @@ Two ways to apply it (``penalty=``):
 
 * ``"proximal"`` (default): after Adam's step, soft-threshold each actor weight,
   φ ← sign(φ)·max(|φ| − lr·λ, 0) — the proximal step of lr·λ‖φ‖₁, decoupled from
-  Adam's normalisation like AdamW's weight decay. DESIGN.md measured why: with the
+  Adam's normalisation like AdamW's weight decay. docs/design.md (section 5) measured why: with the
   plain subgradient, Adam divides λ·sign(φ) by its own running scale, so once the
   penalty's sign outweighs PPO's small policy gradients every λ from 0.01 to 100
   drove 99.8–100 % of the actor's weights to within 1e-3 of zero (no levels left).
@@ -40,7 +40,7 @@ from s3rr_gym.phase1.airl import AIRLRun
 
 #: λ schedules by name, most degraded (η = 1) first.
 SCHEDULES: Dict[str, Tuple[float, ...]] = {
-    # Calibrated to DESIGN.md's measurement with the proximal step under SB3's Adam
+    # Calibrated to docs/design.md's measurement with the proximal step under SB3's Adam
     # (lr 4.7e-4, 300k AIRL steps): λ = 0.01 left 2.7 % of the actor's weights near
     # zero, λ = 0.3 zeroed all of them (return ≈ random). About geometric in between.
     "calibrated": (0.3, 0.1, 0.03, 0.01, 0.003),
@@ -153,7 +153,7 @@ class WeightSparsityDegrader(MultiRunDegrader):
     penalised and how.
 
     The default schedule, ``"calibrated"`` = λ 0.3, 0.1, 0.03, 0.01, 0.003, follows
-    DESIGN.md's measurement with the proximal step under SB3's Adam (λ = 0.01 left
+    docs/design.md's measurement with the proximal step under SB3's Adam (λ = 0.01 left
     2.7 % of the actor near zero, λ = 0.3 all of it), *not* the paper; the paper's
     schedule is ``lambdas="paper"``.
 
