@@ -62,7 +62,7 @@ from s3rr_gym.demo_io import load_npz, save_npz
 from s3rr_gym.errors import ArtifactError
 from s3rr_gym.evaluation.report import REPORT_FILE, build_report, write_plots
 from s3rr_gym.logs import get_logger
-from s3rr_gym.reward.ensemble import MANIFEST_FILE, RUN_MARKER, LearnedReward
+from s3rr_gym.reward.ensemble import MANIFEST_FILE, RUN_FILES, RUN_MARKER, LearnedReward
 
 log = get_logger("run_folder")
 
@@ -497,7 +497,8 @@ def read_run(path: PathLike) -> RunFolder:
 
 def open_reward(path: PathLike) -> Tuple[LearnedReward, Optional[RunFolder]]:
     """(reward, run) for a run folder, or (reward, ``None``) for a bare reward folder
-    (the ``reward/`` of a run, or one written by ``LearnedReward.save``).
+    (the ``reward/`` of a run, one written by ``LearnedReward.save``, or a folder that
+    holds only such a ``reward/``).
 
     Raises:
         ArtifactError: neither a reward folder nor a complete run folder.
@@ -505,5 +506,7 @@ def open_reward(path: PathLike) -> Tuple[LearnedReward, Optional[RunFolder]]:
     p = Path(path)
     if (p / MANIFEST_FILE).is_file():
         return LearnedReward.load(p), None
+    if (p / REWARD_DIR / MANIFEST_FILE).is_file() and not any((p / n).exists() for n in RUN_FILES):
+        return LearnedReward.load(p / REWARD_DIR), None  # a reward in a folder, not a run
     run = read_run(p)
     return run.reward(), run

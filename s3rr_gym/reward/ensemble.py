@@ -32,9 +32,12 @@ FORMAT_VERSION = 1
 WEIGHTS_FILE = "reward.safetensors"
 MANIFEST_FILE = "reward.json"
 #: The file a finished run-folder save writes last (:mod:`s3rr_gym.run_folder`): a folder
-#: holding ``reward/`` without it (nor, from s3rr-gym 0.1, ``report.json``) is an
-#: interrupted save, and its reward is not loaded from it.
+#: holding ``reward/`` and the run's other files without it (nor, from s3rr-gym 0.1,
+#: ``report.json``) is an interrupted save, and its reward is not loaded from it.
 RUN_MARKER = "run.json"
+#: The other files of a run folder: beside ``reward/`` without the marker, a sign of an
+#: interrupted save (a folder holding only ``reward/`` is just a reward in a folder).
+RUN_FILES = ("dataset.npz", "curve.json", "diagnostics.json", "config.json")
 
 
 def _mlp(in_size: int, hidden: Sequence[int]) -> nn.Sequential:
@@ -187,7 +190,8 @@ class LearnedReward(nn.Module):
         """
         folder = Path(path)
         if (folder / "reward" / MANIFEST_FILE).exists():
-            if not (folder / RUN_MARKER).is_file() and not (folder / "report.json").is_file():
+            partial = any((folder / n).exists() for n in RUN_FILES)
+            if partial and not (folder / RUN_MARKER).is_file() and not (folder / "report.json").is_file():
                 raise ArtifactError(
                     f"{folder} is not a complete run folder: {RUN_MARKER} is missing, so its save "
                     f"was interrupted; fit again, or load the reward alone with "
