@@ -11,14 +11,10 @@ pytest.importorskip("matplotlib")
 from matplotlib import colors as mcolors  # noqa: E402
 from matplotlib import image as mimage  # noqa: E402
 
-from s3rr_gym import (  # noqa: E402
-    CurveConfig,
-    DegradationDataset,
-    DegradedTrajectory,
-    plots,  # noqa: E402
-)
+from s3rr_gym import CurveConfig, DegradationDataset, DegradedTrajectory  # noqa: E402
 from s3rr_gym.curve import fit_sigmoid  # noqa: E402
 from s3rr_gym.errors import EvaluationError  # noqa: E402
+from s3rr_gym.evaluation import plots  # noqa: E402
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
