@@ -38,8 +38,9 @@ LAYERS: Tuple[Tuple[str, ...], ...] = (
     ("s3rr_gym.reward",),
     ("s3rr_gym.regression", "s3rr_gym.wrappers", "s3rr_gym.evaluation", "s3rr_gym.plots",
      "s3rr_gym.report"),
+    ("s3rr_gym.run_folder", "s3rr_gym.agents"),
     ("s3rr_gym.learner",),
-    ("s3rr_gym.demos", "s3rr_gym.agents", "s3rr_gym.run_folder", "s3rr_gym.quickstart"),
+    ("s3rr_gym.demos", "s3rr_gym.quickstart"),
     ("s3rr_gym.cli", "s3rr_gym.__main__", "s3rr_gym"),
 )
 

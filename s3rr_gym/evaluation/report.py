@@ -60,6 +60,7 @@ class FitResult(Protocol):
 def fit_diagnostics(
     *,
     env_id: str,
+    env_kwargs: Optional[Mapping[str, Any]] = None,
     degrader: Degrader,
     output: DegradationOutput,
     curve: SigmoidCurve,
@@ -73,6 +74,7 @@ def fit_diagnostics(
     (``configs``: phase name -> its config dataclass)."""
     return {
         "env_id": env_id,
+        "env_kwargs": dict(env_kwargs or {}),
         "degrader": degrader.name,
         "degrader_config": degrader.config(),
         "reference_reward": output.reference_source,
