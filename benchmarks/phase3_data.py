@@ -8,7 +8,7 @@ Builds, under ``runs/phase3-data/`` (gitignored):
   (``S3RRRewardLearner(seed=0, airl_timesteps=300_000, regression_iterations=1)``),
   saved with ``S3RRResult.save`` -- its ``dataset.npz`` and ``curve.json`` are the
   phase-3 inputs;
-* ``heldout.npz`` / ``backward.npz``: the held-out set of ``benchmarks/protocol.py``'s
+* ``heldout.npz`` / ``backward.npz``: the held-out set of ``benchmarks/paper_protocol``'s
   quick profile (checkpoints of a second PPO run on the true reward, a uniform-random
   policy, and PPO runners trained to run backwards), built with its functions;
 * ``g_heldout.json``: AIRL's reference reward g scored on the held-out set (the
@@ -30,44 +30,51 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from benchmarks import protocol  # noqa: E402
 from benchmarks.common import ppo_demos, write_atomic  # noqa: E402
+from benchmarks.paper_protocol import data as protocol_data  # noqa: E402
+from benchmarks.paper_protocol.profiles import ENV_SPECS, QUICK, env_kwargs_for  # noqa: E402
 
 DATA = ROOT / "runs" / "phase3-data"
 ENV = "HalfCheetah-v4"
 
 
 def build_heldout(folder: Path) -> None:
-    """The quick profile's held-out runs (protocol.stage_heldout) plus its backward runners."""
-    profile = protocol.QUICK
+    """The quick profile's held-out runs (``stage_heldout``) plus its backward runners
+    (the second half of ``stage_demos``, without its teacher run)."""
+    import functools
+
+    from s3rr_gym.agents import train_ppo
+
+    profile = QUICK
     task = {"profile": profile.to_dict(), "env_id": ENV, "heldout_path": str(folder / "heldout.npz")}
     if not (folder / "heldout.npz").is_file():
-        protocol.stage_heldout(task)
+        protocol_data.stage_heldout(task)
     if (folder / "backward.npz").is_file():
         return
-    spec = protocol.ENV_SPECS[ENV]
+    spec = ENV_SPECS[ENV]
     b = profile.backward_steps
     ckpts = [int(round(b * (i + 1) / profile.backward_checkpoints)) for i in range(profile.backward_checkpoints)]
-    wrapper = (protocol.NegateInfoTerm, {"key": spec.backward_negate_info}) if spec.backward_negate_info else None
-    model, snaps, true_fn, wall = protocol.train_ppo_with_checkpoints(
-        ENV, profile, seed=profile.heldout_seed + 1, steps=b, checkpoint_steps=ckpts, eval_episodes=0,
-        train_env_kwargs=spec.backward_env_kwargs, wrapper=wrapper, label="backward run",
-    )
+    wrapper = (functools.partial(protocol_data.NegateInfoTerm, key=spec.backward_negate_info)
+               if spec.backward_negate_info else None)
+    run = train_ppo(ENV, b, seed=profile.heldout_seed + 1, env_kwargs=env_kwargs_for(ENV, profile),
+                    train_env_kwargs=spec.backward_env_kwargs, wrapper=wrapper, checkpoint_steps=ckpts,
+                    label="backward run")
     trajs, labels = [], []
-    for snap in snaps:
-        got = protocol.rollout_snapshot(model, snap, true_fn, profile.backward_episodes, seed=3_000_000 + snap.step,
-                                        max_steps=profile.episode_steps)
+    for snap in run.snapshots:
+        got = run.rollouts(profile.backward_episodes, seed=3_000_000 + snap.timesteps, snapshot=snap,
+                           max_episode_steps=profile.episode_steps)
         trajs += got
-        labels += [f"backward@{snap.step}"] * len(got)
-    protocol.save_trajectories(folder / "backward.npz", trajs, labels, {
-        "env_id": ENV, "steps": b, "checkpoints": ckpts, "train_wall_s": wall,
+        labels += [f"backward@{snap.timesteps}"] * len(got)
+    protocol_data.save_trajectories(folder / "backward.npz", trajs, labels, {
+        "env_id": ENV, "steps": b, "checkpoints": ckpts, "train_wall_s": run.wall_s,
         "true_returns": [float(np.sum(t.rews)) for t in trajs], "labels": labels,
     })
 
 
 def load_heldout(folder: Path = DATA):
-    return protocol.load_heldout({"heldout_path": str(folder / "heldout.npz"),
-                                  "backward_path": str(folder / "backward.npz")})
+    """(trajectories, labels) of the held-out set."""
+    return protocol_data.load_heldout({"heldout_path": str(folder / "heldout.npz"),
+                                       "backward_path": str(folder / "backward.npz")})
 
 
 def build(folder: Path = DATA, airl_timesteps: int = 300_000) -> None:

@@ -275,8 +275,8 @@ def predictor_check(reward: LearnedReward, x: np.ndarray) -> Dict[str, Any]:
     """The wrappers' numpy predictor on the trained weights: subnormal entries in its
     arrays and activations, and its batch / single-row time as built and with tiny
     entries zeroed (numpy has no flush-to-zero mode)."""
-    import s3rr_gym.reward as reward_module
-    from s3rr_gym.reward import NumpyRewardPredictor
+    import s3rr_gym.reward.predictor as reward_module
+    from s3rr_gym.reward.predictor import NumpyRewardPredictor
 
     x = np.ascontiguousarray(x[:4096], dtype=np.float32)
     out: Dict[str, Any] = {}

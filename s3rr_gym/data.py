@@ -8,16 +8,27 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import warnings
 from dataclasses import dataclass
-from typing import Any, Iterator, List, Mapping, Sequence, Tuple, Union, overload
+from typing import Any, Iterator, List, Sequence, Tuple, overload
 
 import gymnasium as gym
 import numpy as np
 from imitation.data.types import Trajectory, TrajectoryWithRew
 
-from s3rr_gym.errors import InvalidDemonstrationsError, SpaceMismatchError, UnsupportedSpaceError
+from s3rr_gym.demo_io import DemoLike, load_demos, trajectories_from_items
+from s3rr_gym.errors import (
+    ConfigError,
+    DemoBoundsWarning,
+    InvalidDemonstrationsError,
+    SpaceMismatchError,
+    UnsupportedSpaceError,
+)
 
-DemoLike = Union[Trajectory, Mapping[str, Any]]
+__all__ = [
+    "DemoLike", "DegradationDataset", "DegradedTrajectory", "as_trajectories", "check_box_space",
+    "check_demo_bounds", "validate_demos",
+]
 
 
 def check_box_space(space: gym.Space, what: str) -> gym.spaces.Box:
@@ -33,38 +44,6 @@ def check_box_space(space: gym.Space, what: str) -> gym.spaces.Box:
             "spaces only"
         )
     return space
-
-
-def _from_mapping(item: Mapping[str, Any], index: int) -> Trajectory:
-    missing = [k for k in ("obs", "acts") if k not in item]
-    if missing:
-        raise InvalidDemonstrationsError(
-            f"demo {index} is a mapping without key(s) {missing}; expected 'obs' "
-            "(T+1 observations), 'acts' (T actions) and optionally 'rews' (T rewards)"
-        )
-    obs = np.asarray(item["obs"], dtype=np.float32)
-    acts = np.asarray(item["acts"], dtype=np.float32)
-    terminal = bool(item.get("terminal", True))
-    if item.get("rews") is not None:
-        rews = np.asarray(item["rews"], dtype=np.float32)
-        _check_lengths(obs, acts, index, rews)
-        return TrajectoryWithRew(obs=obs, acts=acts, infos=None, terminal=terminal, rews=rews)
-    _check_lengths(obs, acts, index)
-    return Trajectory(obs=obs, acts=acts, infos=None, terminal=terminal)
-
-
-def _check_lengths(obs: np.ndarray, acts: np.ndarray, index: int, rews=None) -> None:
-    if obs.ndim < 1 or acts.ndim < 1 or len(obs) != len(acts) + 1:
-        raise InvalidDemonstrationsError(
-            f"demo {index}: needs len(obs) == len(acts) + 1, got obs shape {obs.shape} "
-            f"and acts shape {acts.shape}"
-        )
-    if len(acts) == 0:
-        raise InvalidDemonstrationsError(f"demo {index} has no transitions")
-    if rews is not None and rews.shape != (len(acts),):
-        raise InvalidDemonstrationsError(
-            f"demo {index}: rews shape {rews.shape} does not match {len(acts)} actions"
-        )
 
 
 def as_trajectories(demos: Any) -> List[Trajectory]:
@@ -86,49 +65,102 @@ def as_trajectories(demos: Any) -> List[Trajectory]:
     if demos is None:
         raise InvalidDemonstrationsError("demos is None; pass a non-empty sequence of trajectories")
     if isinstance(demos, (str, os.PathLike)) or type(demos).__module__.startswith("minari"):
-        from s3rr_gym.demo_io import load_demos  # files and Minari datasets (see demo_io)
+        return load_demos(demos)  # files and Minari datasets (see demo_io)
+    return trajectories_from_items(demos)
 
-        return load_demos(demos)
-    if isinstance(demos, (Trajectory, Mapping)):
-        demos = [demos]
-    try:
-        items = list(demos)
-    except TypeError as exc:
-        raise InvalidDemonstrationsError(
-            f"demos must be a sequence of Trajectory objects or mappings, got "
-            f"{type(demos).__name__}"
-        ) from exc
-    if not items:
-        raise InvalidDemonstrationsError("demos is empty; pass at least one trajectory")
-    out: List[Trajectory] = []
-    for i, item in enumerate(items):
-        if isinstance(item, Trajectory):
-            _check_lengths(np.asarray(item.obs), np.asarray(item.acts), i)
-            out.append(item)
-        elif isinstance(item, Mapping):
-            out.append(_from_mapping(item, i))
-        else:
-            raise InvalidDemonstrationsError(
-                f"demo {i} is a {type(item).__name__}; expected an imitation Trajectory "
-                "or a mapping with 'obs' and 'acts'"
+
+BOUNDS_CHOICES = ("warn", "error", "ignore")
+
+
+def _outside(arr: np.ndarray, space: gym.spaces.Box) -> Tuple[int, float]:
+    """(values outside the space's bounds, largest distance outside)."""
+    low = np.broadcast_to(np.asarray(space.low, dtype=np.float64), arr.shape[1:])
+    high = np.broadcast_to(np.asarray(space.high, dtype=np.float64), arr.shape[1:])
+    a = arr.astype(np.float64, copy=False)
+    excess = np.maximum(low - a, 0.0) + np.maximum(a - high, 0.0)
+    return int(np.count_nonzero(excess)), float(excess.max(initial=0.0))
+
+
+def check_demo_bounds(
+    demos: Sequence[Trajectory],
+    observation_space: gym.spaces.Box,
+    action_space: gym.spaces.Box,
+    *,
+    bounds: str = "warn",
+    env_id: str = "the env",
+) -> None:
+    """Compare the demos' observations and actions with the env's ``Box`` bounds.
+
+    Demos outside the bounds are **warned about**, not refused, by default: bounds of
+    real envs are loose promises (MuJoCo observation spaces are unbounded; demos from
+    Gaussian policies or other pipelines often keep unclipped actions slightly outside
+    [-1, 1], which the env clips), so refusing them would reject good data. Values far
+    outside usually mean another env or other units, so the warning gives, per array,
+    the fraction of values outside and the largest distance outside. Pass
+    ``bounds="error"`` to refuse such demos, ``"ignore"`` to skip the check.
+
+    Raises:
+        InvalidDemonstrationsError: with ``bounds="error"``, any value outside.
+        ConfigError: ``bounds`` is not one of ``"warn"``, ``"error"``, ``"ignore"``.
+
+    Example:
+        >>> import numpy as np, gymnasium as gym
+        >>> box = gym.spaces.Box(-1, 1, (2,))
+        >>> check_demo_bounds(as_trajectories([{"obs": np.zeros((3, 2)), "acts": np.zeros((2, 2))}]), box, box)
+    """
+    if bounds not in BOUNDS_CHOICES:
+        raise ConfigError(
+            f"the demo bounds option (bounds= / fit's demo_bounds=) must be one of "
+            f"{', '.join(map(repr, BOUNDS_CHOICES))}, got {bounds!r}"
+        )
+    if bounds == "ignore" or not demos:
+        return
+    problems = []
+    for name, space, key in (("observations", observation_space, "obs"), ("actions", action_space, "acts")):
+        if not np.any(np.isfinite(space.low)) and not np.any(np.isfinite(space.high)):
+            continue  # unbounded (e.g. MuJoCo observations): nothing to compare
+        arr = np.concatenate([np.asarray(getattr(t, key)) for t in demos])
+        n_out, worst = _outside(arr, space)
+        if n_out:
+            problems.append(
+                f"{n_out / arr.size:.1%} of the demo {name} ({n_out:,} of {arr.size:,} values) "
+                f"lie outside {env_id}'s {name[:-1]} bounds [{np.min(space.low):g}, "
+                f"{np.max(space.high):g}], by up to {worst:.3g}"
             )
-    return out
+    if not problems:
+        return
+    msg = "; ".join(problems) + (
+        ". Check that the demos were recorded on this env (and its env_kwargs) in the same units"
+    )
+    if bounds == "error":
+        raise InvalidDemonstrationsError(msg)
+    warnings.warn(msg + " (bounds='ignore' silences this check)", DemoBoundsWarning, stacklevel=3)
 
 
 def validate_demos(
     demos: Sequence[Trajectory],
     observation_space: gym.Space,
     action_space: gym.Space,
+    *,
+    bounds: str = "warn",
+    env_id: str = "the env",
 ) -> None:
-    """Check that demos match the env's spaces and hold only finite numbers.
+    """Check that demos match the env's spaces and hold only finite numbers, and
+    compare them with the env's bounds (:func:`check_demo_bounds`; a warning by default).
 
     Raises:
         UnsupportedSpaceError: the env has a non-Box space.
         SpaceMismatchError: an observation or action has the wrong shape.
-        InvalidDemonstrationsError: NaN or inf in the demos.
+        InvalidDemonstrationsError: NaN or inf in the demos (or, with
+            ``bounds="error"``, values outside the env's bounds).
     """
     obs_space = check_box_space(observation_space, "observation")
     act_space = check_box_space(action_space, "action")
+    if bounds not in BOUNDS_CHOICES:
+        raise ConfigError(
+            f"the demo bounds option (bounds= / fit's demo_bounds=) must be one of "
+            f"{', '.join(map(repr, BOUNDS_CHOICES))}, got {bounds!r}"
+        )
     for i, traj in enumerate(demos):
         obs, acts = np.asarray(traj.obs), np.asarray(traj.acts)
         if obs.shape[1:] != obs_space.shape:
@@ -150,6 +182,7 @@ def validate_demos(
         rews = getattr(traj, "rews", None)
         if rews is not None and not np.all(np.isfinite(rews)):
             raise InvalidDemonstrationsError(f"demo {i}: rews holds NaN/inf value(s)")
+    check_demo_bounds(demos, obs_space, act_space, bounds=bounds, env_id=env_id)
 
 
 @dataclass(frozen=True)

@@ -2,30 +2,42 @@
 
 from __future__ import annotations
 
-import json
+import inspect
 import os
-import random
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, Mapping, Optional, Sequence, Union
+from typing import Any, Dict, Mapping, Optional, Sequence, Tuple, Union
 
 import gymnasium as gym
 import numpy as np
 import torch as th
 
-from s3rr_gym.config import AIRLConfig, CurveConfig, RegressionConfig, RolloutConfig, config_to_dict
+from s3rr_gym._util import preserved_global_rng
+from s3rr_gym.config import (
+    AIRLConfig,
+    CurveConfig,
+    RegressionConfig,
+    RolloutConfig,
+    check_device_available,
+    check_env_kwargs,
+    check_folder_path,
+    check_seed,
+    config_to_dict,
+)
 from s3rr_gym.curve import SigmoidCurve, fit_sigmoid
-from s3rr_gym.data import DegradationDataset, DegradedTrajectory, as_trajectories, validate_demos
+from s3rr_gym.data import DegradationDataset, as_trajectories, validate_demos
 from s3rr_gym.degraders.base import DegradationContext, Degrader
 from s3rr_gym.degraders.registry import resolve
 from s3rr_gym.errors import ConfigError, UnknownEnvironmentError
-from s3rr_gym.executors import make_executor
+from s3rr_gym.evaluation.report import fit_diagnostics
 from s3rr_gym.logs import get_logger, open_metrics
+from s3rr_gym.phase1.airl import ReferenceReward
+from s3rr_gym.phase1.executors import make_executor
 from s3rr_gym.progress import Progress as _Progress
 from s3rr_gym.regression import regress
-from s3rr_gym.report import jsonable
 from s3rr_gym.reward import LearnedReward
+from s3rr_gym.run_folder import read_run, save_run
 
 
 @dataclass(frozen=True)
@@ -39,43 +51,45 @@ class S3RRResult:
         diagnostics: per-phase wall times, AIRL stats, per-level returns, fit quality.
 
     Example:
-        >>> # result = S3RRRewardLearner(seed=0).fit(demos, "HalfCheetah-v4")
-        >>> # result.save("runs/cheetah"); LearnedReward.load("runs/cheetah")
+        >>> result = S3RRRewardLearner(seed=0).fit(demos, "HalfCheetah-v4")  # doctest: +SKIP
+        >>> result.save("runs/cheetah")  # doctest: +SKIP
+        >>> LearnedReward.load("runs/cheetah")  # doctest: +SKIP
     """
 
     reward_net: LearnedReward
     dataset: DegradationDataset
     curve: SigmoidCurve
     diagnostics: Mapping[str, Any] = field(default_factory=dict)
-    reference_reward: Optional[Any] = None
+    reference_reward: Optional[ReferenceReward] = None
     """The reference reward g(s) that scored the degradation data (AIRL's state-only
     term; for evaluation, e.g. as a baseline). Not saved by :meth:`save`."""
 
-    def save(self, path: Union[str, os.PathLike], *, report: bool = True) -> Path:
-        """Write the reward (``reward/``), the curve and the diagnostics (JSON), and the
-        dataset (``dataset.npz``: per-trajectory arrays, η, returns) into ``path``;
-        with ``report``, also ``report.json`` and ``plots/`` (see :mod:`s3rr_gym.report`)."""
-        folder = Path(path)
-        folder.mkdir(parents=True, exist_ok=True)
-        self.reward_net.save(folder / "reward")
-        (folder / "curve.json").write_text(json.dumps(self.curve.to_dict(), indent=2))
-        (folder / "diagnostics.json").write_text(json.dumps(jsonable(self.diagnostics), indent=2))
-        arrays: Dict[str, np.ndarray] = {
-            "eta": np.array([d.eta for d in self.dataset]),
-            "reference_return": np.array([d.reference_return for d in self.dataset]),
-            "true_return": np.array([d.true_return for d in self.dataset]),
-            "source": np.array([d.source for d in self.dataset]),
-        }
-        for i, d in enumerate(self.dataset):
-            arrays[f"obs_{i}"] = d.trajectory.obs
-            arrays[f"acts_{i}"] = d.trajectory.acts
-            arrays[f"rews_{i}"] = d.trajectory.rews
-        np.savez_compressed(folder / "dataset.npz", **arrays)
-        if report:
-            from s3rr_gym.report import write_report
+    def save(self, path: Union[str, os.PathLike], *, report: bool = True, overwrite: bool = False) -> Path:
+        """Write the run folder (:mod:`s3rr_gym.run_folder`): ``reward/``,
+        ``dataset.npz`` (per-trajectory arrays with terminal flags, η, returns),
+        ``curve.json``, ``diagnostics.json``, ``config.json`` (with the env kwargs)
+        and, with ``report``, ``report.json`` and ``plots/`` (see :mod:`s3rr_gym.evaluation.report`).
 
-            write_report(self, folder)
-        return folder
+        The folder is written beside ``path`` and renamed into place in one step, so
+        an interrupted save never leaves a half-written run.
+
+        Raises:
+            ArtifactError: ``path`` already holds a run and ``overwrite`` is False, or
+                it is something else that is never replaced (a file, another folder).
+        """
+        return save_run(self, path, report=report, overwrite=overwrite)
+
+    @classmethod
+    def load(cls, path: Union[str, os.PathLike]) -> "S3RRResult":
+        """Read a run folder written by :meth:`save` or ``s3rr-gym fit`` back (the
+        reference reward is not saved: ``reference_reward`` is ``None``).
+
+        Raises:
+            ArtifactError: no run folder there, or an incomplete one.
+        """
+        run = read_run(path)
+        return cls(reward_net=run.reward(), dataset=run.dataset(), curve=run.curve(),
+                   diagnostics=run.diagnostics())
 
 
 log = get_logger("learner")
@@ -98,7 +112,7 @@ class S3RRRewardLearner:
             same seed the result is identical to ``n_jobs=1``. Workers are started
             with ``spawn``: call ``fit`` under ``if __name__ == "__main__":`` in a
             script, and keep custom degraders and envs in importable modules (see
-            :mod:`s3rr_gym.executors`).
+            :mod:`s3rr_gym.phase1.executors`).
         executor: ``"serial"``, ``"process"`` or ``"ray"`` (each level a Ray task;
             ``pip install 's3rr-gym[ray]'``); ``None`` picks ``"process"`` when
             ``n_jobs != 1``, else ``"serial"``.
@@ -132,9 +146,11 @@ class S3RRRewardLearner:
         ray_address: Optional[str] = None,
         torch_threads: Optional[int] = 1,
     ):
-        if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
-            raise ConfigError(f"seed must be an int, got {seed!r}")
-        self.seed = int(seed)
+        self.seed = check_seed(seed)
+        for name, value, cls in (("airl", airl, AIRLConfig), ("rollout", rollout, RolloutConfig),
+                                 ("curve", curve, CurveConfig), ("regression", regression, RegressionConfig)):
+            if value is not None and not isinstance(value, cls):
+                raise ConfigError(f"{name} must be an {cls.__name__} or None, got {type(value).__name__}")
         airl = airl or AIRLConfig()
         if airl_timesteps is not None:
             airl = airl.replace(total_timesteps=airl_timesteps)
@@ -145,7 +161,12 @@ class S3RRRewardLearner:
         if regression_iterations is not None:
             regression = RegressionConfig(**{**config_to_dict(regression), "iterations": regression_iterations})
         self.airl, self.rollout, self.curve, self.regression = airl, rollout, curve or CurveConfig(), regression
+        check_device_available(self.airl.device, "airl.device")
+        if not isinstance(progress, (bool, np.bool_)):
+            raise ConfigError(f"progress must be True or False, got {progress!r}")
         self.progress = bool(progress)
+        if tensorboard_log is not None:
+            check_folder_path(tensorboard_log, "tensorboard_log")
         self.tensorboard_log = None if tensorboard_log is None else str(tensorboard_log)
         self.executor = make_executor(executor, n_jobs=n_jobs, torch_threads=torch_threads, ray_address=ray_address)
 
@@ -157,6 +178,7 @@ class S3RRRewardLearner:
         *,
         env_kwargs: Optional[Mapping[str, Any]] = None,
         checkpoint_dir: Optional[Union[str, os.PathLike]] = None,
+        demo_bounds: str = "warn",
     ) -> S3RRResult:
         """Run phases 1–3 and return the learned reward.
 
@@ -172,16 +194,22 @@ class S3RRRewardLearner:
                 settings, seed or package version is refused
                 (:class:`~s3rr_gym.errors.CheckpointMismatchError`). Curve and
                 regression settings may change between runs.
+            demo_bounds: demos outside the env's observation / action bounds:
+                ``"warn"`` (a :class:`~s3rr_gym.errors.DemoBoundsWarning` with the
+                fraction outside), ``"error"`` or ``"ignore"``
+                (see :func:`s3rr_gym.data.check_demo_bounds`).
 
         Raises:
             InvalidDemonstrationsError, SpaceMismatchError, UnsupportedSpaceError,
             UnknownEnvironmentError, UnknownDegraderError: on bad input, before any work.
         """
         started = time.perf_counter()
+        env_kwargs = check_env_kwargs(env_kwargs)
+        if checkpoint_dir is not None:
+            check_folder_path(checkpoint_dir, "checkpoint_dir")
         trajs = as_trajectories(demos)
-        env_kwargs = dict(env_kwargs or {})
         obs_space, act_space = _probe_spaces(env_id, env_kwargs)
-        validate_demos(trajs, obs_space, act_space)
+        validate_demos(trajs, obs_space, act_space, bounds=demo_bounds, env_id=env_id)
         deg = resolve(degrader)
         deg.levels(trajs)  # schedule errors (e.g. too few demos) surface before any work
         progress = _Progress(self.progress)
@@ -189,8 +217,7 @@ class S3RRRewardLearner:
         metrics = open_metrics(self.tensorboard_log)
         timings: Dict[str, float] = {}
         # SB3 seeds the global RNGs; keep the caller's state as it was.
-        py_state, np_state = random.getstate(), np.random.get_state()
-        with th.random.fork_rng(devices=[]):
+        with preserved_global_rng():
             try:
                 th.manual_seed(self.seed)
                 t = time.perf_counter()
@@ -199,15 +226,7 @@ class S3RRRewardLearner:
                     seed=self.seed, progress=progress,
                 )
                 out = deg.degrade(trajs, ctx, executor=self.executor, checkpoint_dir=checkpoint_dir)
-                items = []
-                for level in out.levels:
-                    for traj in level.trajectories:
-                        items.append(DegradedTrajectory(
-                            eta=level.spec.eta, trajectory=traj,
-                            reference_return=out.reference_reward.trajectory_return(traj),
-                            source=level.stats.get("source", deg.name) if level.stats else deg.name,
-                        ))
-                dataset = DegradationDataset(items)
+                dataset = out.dataset(deg.name)
                 timings["degradation_s"] = time.perf_counter() - t
                 log.info("phase 1 done: %d trajectories at %d levels (%.1f s)",
                          len(dataset), len(dataset.levels), timings["degradation_s"])
@@ -227,57 +246,54 @@ class S3RRRewardLearner:
                     ensemble_size=self.regression.ensemble_size,
                     use_actions=self.regression.use_actions, env_id=env_id,
                 )
-                reg = regress(reward, dataset, curve, self.regression, seed=self.seed, progress=progress)
+                reg = regress(reward, dataset, curve, self.regression, seed=self.seed, progress=progress,
+                              demos=trajs if self.regression.use_demos else None)
+                reg.reward.check_finite("after phase 3 (the regression diverged)")
                 timings["regression_s"] = time.perf_counter() - t
                 log.info("phase 3 done: %d reward net(s) regressed (%.1f s)",
                          reward.ensemble_size, timings["regression_s"])
             finally:
-                random.setstate(py_state)
-                np.random.set_state(np_state)
                 progress.close()
                 if metrics is not None:
                     metrics.close()
         timings["total_s"] = time.perf_counter() - started
-        diagnostics = {
-            "env_id": env_id,
-            "degrader": deg.name,
-            "degrader_config": deg.config(),
-            "reference_reward": out.reference_source,
-            "seed": self.seed,
-            "timings": timings,
-            "shared_airl": dict(out.shared_stats),
-            "execution": dict(out.run_info),
-            "levels": [
-                {
-                    "eta": lv.spec.eta, "params": dict(lv.spec.params),
-                    "source": lv.stats.get("source", deg.name),
-                    "reference_return_mean": float(np.mean([out.reference_reward.trajectory_return(t) for t in lv.trajectories])),
-                    "true_return_mean": float(np.mean([np.sum(t.rews) for t in lv.trajectories])),
-                    "airl": dict(lv.airl.stats) if lv.airl is not None else None,
-                    "stats": dict(lv.stats),
-                }
-                for lv in sorted(out.levels, key=lambda r: r.spec.eta)
-            ],
-            "curve": {"degenerate": curve.degenerate, "reason": curve.reason, "rmse": curve.rmse, "r2": curve.r2},
-            "regression": {
-                "members": list(reg.members), "wall_s": reg.wall_s, "gflops_per_s": reg.gflops_per_s,
-            },
-            "config": {
-                "airl": config_to_dict(self.airl), "rollout": config_to_dict(self.rollout),
-                "curve": config_to_dict(self.curve), "regression": config_to_dict(self.regression),
-            },
-        }
+        diagnostics = fit_diagnostics(
+            env_id=env_id, env_kwargs=env_kwargs, degrader=deg, output=out, curve=curve, regression=reg, seed=self.seed,
+            timings=timings,
+            configs={"airl": self.airl, "rollout": self.rollout, "curve": self.curve, "regression": self.regression},
+        )
         return S3RRResult(reward_net=reg.reward, dataset=dataset, curve=curve, diagnostics=diagnostics,
                           reference_reward=out.reference_reward)
 
 
-def _probe_spaces(env_id: str, env_kwargs: Mapping[str, Any]):
+def _env_kwarg_names(env_id: str) -> Sequence[str]:
+    """The keyword arguments ``gymnasium.make(env_id, ...)`` takes (best effort)."""
+    names = ["max_episode_steps", "autoreset", "disable_env_checker", "render_mode"]
+    try:
+        entry = gym.spec(env_id).entry_point
+        cls = gym.envs.registration.load_env_creator(entry) if isinstance(entry, str) else entry
+        params = inspect.signature(cls).parameters.values()
+        names += [p.name for p in params if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    except Exception:  # an entry point without a signature: list make's own only
+        pass
+    return sorted(set(names))
+
+
+def _probe_spaces(env_id: str, env_kwargs: Mapping[str, Any]) -> Tuple[gym.Space, gym.Space]:
     if not isinstance(env_id, str):
         raise UnknownEnvironmentError(f"env_id must be a string, got {type(env_id).__name__}")
     try:
         env = gym.make(env_id, **env_kwargs)
     except gym.error.Error as exc:
         raise UnknownEnvironmentError(f"cannot make env {env_id!r}: {exc}") from exc
+    except TypeError as exc:  # an unknown or ill-typed keyword reaches the env's __init__
+        raise ConfigError(
+            f"env_kwargs {dict(env_kwargs)!r} are not accepted by {env_id} "
+            f"({str(exc).split(' was raised from')[0]}); valid "
+            f"keywords: {', '.join(_env_kwarg_names(env_id))}"
+        ) from exc
+    except (ValueError, OSError, AttributeError, KeyError) as exc:
+        raise ConfigError(f"cannot make env {env_id!r} with env_kwargs {dict(env_kwargs)!r}: {exc}") from exc
     try:
         return env.observation_space, env.action_space
     finally:

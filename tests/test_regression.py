@@ -472,7 +472,7 @@ def test_dead_units_weights_decay_into_subnormals_unless_flushed(state_data):
 
 
 def test_numpy_predictor_zeroes_subnormal_weights():
-    from s3rr_gym.reward import NumpyRewardPredictor
+    from s3rr_gym.reward.predictor import NumpyRewardPredictor
 
     reward = LearnedReward(OBS, ACT, hidden_sizes=(8, 8), ensemble_size=2)
     with th.no_grad():

@@ -13,13 +13,13 @@ from typing import Any, Callable, Dict, List, Mapping, Sequence, Tuple, Union
 import numpy as np
 from imitation.data.types import Trajectory
 
-from s3rr_gym.airl import AIRLRun, ReferenceReward
 from s3rr_gym.degraders.base import DegradationContext, Degrader, LevelResult, LevelSpec
 from s3rr_gym.errors import ConfigError
+from s3rr_gym.phase1.airl import AIRLRun, ReferenceReward
 
 ReferenceFn = Callable[[Sequence[LevelResult]], Union[ReferenceReward, Tuple[ReferenceReward, str]]]
 ReferenceOption = Union[str, ReferenceReward, ReferenceFn]
-"""``"lowest_eta"``, a fixed :class:`~s3rr_gym.airl.ReferenceReward`, or a callable
+"""``"lowest_eta"``, a fixed :class:`~s3rr_gym.phase1.airl.ReferenceReward`, or a callable
 ``fn(level_results) -> ReferenceReward | (ReferenceReward, description)``."""
 
 #: Salt of the AIRL seed (the noise degrader's single AIRL run uses the same salt).
@@ -77,11 +77,11 @@ class MultiRunDegrader(Degrader):
     ``ctx.level_seed(index)``.
 
     Reference reward: by default the state-only g(s) of the lowest-η level's AIRL run
-    scores every level, so returns are comparable across levels (DESIGN.md, Phase 1).
+    scores every level, so returns are comparable across levels (docs/design.md, Phase 1).
 
     Args:
         reference: ``"lowest_eta"`` (default), a fixed
-            :class:`~s3rr_gym.airl.ReferenceReward`, or a callable
+            :class:`~s3rr_gym.phase1.airl.ReferenceReward`, or a callable
             ``fn(level_results) -> ReferenceReward`` (or ``(reward, description)``).
 
     Example:

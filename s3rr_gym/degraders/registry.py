@@ -1,38 +1,87 @@
-"""The degrader registry: entry-point group ``s3rr_gym.degraders``.
+"""The degrader registry: the built-ins listed here, plus entry-point plugins.
 
-Built-ins are declared in our own ``pyproject.toml`` under the same group, so they
-load through the same path as third-party plugins. Entry points are read lazily on
-first use and cached; a plugin that fails to load warns and is skipped; a duplicate
-name warns and the first one wins.
+* Built-ins are listed in code (:data:`BUILTINS`, ``name -> "module:Class"``), so a
+  source checkout finds them without (re)installing the package. They are also
+  declared in our own ``pyproject.toml`` (group ``s3rr_gym.degraders``) with the same
+  values; that declaration is recognised as the built-in itself, not a clash.
+* Plugins are the entry points of group ``s3rr_gym.degraders`` of other packages.
+* Nothing is imported until first use (then cached): built-ins and plugins load
+  through the same ``EntryPoint.load``. A plugin that fails to load, or is not a
+  :class:`~s3rr_gym.degraders.base.Degrader` subclass, warns and is skipped.
+* Name clashes: **a built-in name always means the built-in.** A plugin registered
+  under a built-in's name is skipped (not even imported) with a ``RuntimeWarning``
+  naming the plugin's entry point; pick another name for it. Between two plugins of
+  the same name, the first one read wins and a warning names both.
 """
 
 from __future__ import annotations
 
 import importlib.metadata
+import inspect
 import warnings
-from typing import Any, Dict, Iterable, Optional, Tuple, Type
+from typing import Any, Dict, Iterable, Mapping, Optional, Tuple, Type
 
 from s3rr_gym.degraders.base import Degrader
-from s3rr_gym.errors import UnknownDegraderError
+from s3rr_gym.errors import ConfigError, UnknownDegraderError
 
 GROUP = "s3rr_gym.degraders"
 
+BUILTINS: Mapping[str, str] = {
+    "noise": "s3rr_gym.degraders.noise:NoiseDegrader",
+    "demo_reduction": "s3rr_gym.degraders.demo_reduction:DemoReductionDegrader",
+    "model_capacity": "s3rr_gym.degraders.model_capacity:ModelCapacityDegrader",
+    "weight_sparsity": "s3rr_gym.degraders.weight_sparsity:WeightSparsityDegrader",
+    "auto": "s3rr_gym.degraders.auto:AutoDegrader",
+}
+"""The built-in degraders: registered name -> ``"module:Class"`` (loaded on first use)."""
+
+COMPOSITE = "s3rr_gym.degraders.composite:CompositeDegrader"
+"""What a list of degraders becomes in :func:`resolve` (loaded on first use)."""
+
+
+def _entry_point(name: str, value: str) -> importlib.metadata.EntryPoint:
+    return importlib.metadata.EntryPoint(name=name, value=value, group=GROUP)
+
+
+def load_reference(value: str) -> Any:
+    """The object a ``"module:attr"`` reference names (as an entry point loads it)."""
+    return _entry_point("reference", value).load()
+
 
 class DegraderRegistry:
-    """Degrader classes by name, loaded from entry points on first use.
+    """Degrader classes by name: built-ins and entry-point plugins, loaded on first use.
 
     Args:
-        entry_points: the entry points to read; ``None`` reads the installed ones
-            of group ``s3rr_gym.degraders``.
+        entry_points: the plugin entry points to read; ``None`` reads the installed
+            ones of group ``s3rr_gym.degraders``.
+        builtins: the built-ins, ``name -> "module:Class"``; ``None``: :data:`BUILTINS`
+            when reading the installed entry points, none when ``entry_points`` is
+            given (a registry of exactly those entry points).
 
     Example:
         >>> reg = DegraderRegistry()
         >>> "noise" in reg.available()
         True
+        >>> import warnings
+        >>> clash = DegraderRegistry([_entry_point("noise", "my_pkg:MyNoise")],
+        ...                          builtins={"noise": BUILTINS["noise"]})
+        >>> with warnings.catch_warnings(record=True) as caught:
+        ...     warnings.simplefilter("always")
+        ...     cls = clash.get_class("noise")
+        >>> cls.__name__, "my_pkg:MyNoise" in str(caught[0].message)
+        ('NoiseDegrader', True)
     """
 
-    def __init__(self, entry_points: Optional[Iterable[importlib.metadata.EntryPoint]] = None):
+    def __init__(
+        self,
+        entry_points: Optional[Iterable[importlib.metadata.EntryPoint]] = None,
+        *,
+        builtins: Optional[Mapping[str, str]] = None,
+    ):
         self._entry_points = None if entry_points is None else tuple(entry_points)
+        if builtins is None:
+            builtins = BUILTINS if entry_points is None else {}
+        self._builtins = dict(builtins)
         self._classes: Optional[Dict[str, Type[Degrader]]] = None
 
     def _load(self) -> Dict[str, Type[Degrader]]:
@@ -41,9 +90,21 @@ class DegraderRegistry:
         eps = self._entry_points
         if eps is None:
             eps = tuple(importlib.metadata.entry_points(group=GROUP))
+        builtin_eps = tuple(_entry_point(n, v) for n, v in self._builtins.items())
+        plugins = []
+        for ep in eps:
+            if ep.name not in self._builtins:
+                plugins.append(ep)
+            elif ep.value != self._builtins[ep.name]:  # the same value: our own declaration
+                warnings.warn(
+                    f"s3rr_gym: degrader plugin {ep.name!r} ({ep.value}) has the name of a "
+                    f"built-in degrader ({self._builtins[ep.name]}); the built-in is kept and "
+                    "the plugin is skipped: register it under another name",
+                    RuntimeWarning, stacklevel=3,
+                )
         classes: Dict[str, Type[Degrader]] = {}
         origin: Dict[str, str] = {}
-        for ep in eps:
+        for ep in builtin_eps + tuple(plugins):
             try:
                 cls = ep.load()
             except Exception as exc:  # a broken plugin must not break the package
@@ -89,12 +150,39 @@ class DegraderRegistry:
         return classes[name]
 
     def get(self, name: str, **kwargs: Any) -> Degrader:
-        """An instance of the degrader registered as ``name``."""
-        return self.get_class(name)(**kwargs)
+        """An instance of the degrader registered as ``name``.
+
+        Raises:
+            UnknownDegraderError: no degrader of that name (the message lists them).
+            ConfigError: a setting the degrader does not take (the message lists the
+                ones it does), or a bad value of one (raised by the degrader).
+        """
+        cls = self.get_class(name)
+        _check_settings(name, cls, kwargs)
+        return cls(**kwargs)
 
     def clear_cache(self) -> None:
         """Forget loaded classes (re-read entry points on next use)."""
         self._classes = None
+
+
+def _check_settings(name: str, cls: Type[Degrader], kwargs: Mapping[str, Any]) -> None:
+    """Refuse settings ``cls.__init__`` does not take, with the ones it does (calling
+    it would raise a bare ``TypeError: unexpected keyword argument``)."""
+    try:
+        params = inspect.signature(cls.__init__).parameters
+    except (TypeError, ValueError):  # no introspectable signature: let the class decide
+        return
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return
+    valid = [n for n, p in params.items() if n != "self" and p.kind in (
+        inspect.Parameter.KEYWORD_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)]
+    unknown = sorted(set(kwargs) - set(valid))
+    if unknown:
+        raise ConfigError(
+            f"degrader {name!r} has no setting(s) {', '.join(map(repr, unknown))}; valid: "
+            f"{', '.join(valid) or 'none'}"
+        )
 
 
 _default = DegraderRegistry()
@@ -123,9 +211,8 @@ def resolve(degrader: Any) -> Degrader:
     if isinstance(degrader, str):
         return get(degrader)
     if isinstance(degrader, (list, tuple)):
-        from s3rr_gym.degraders.composite import CompositeDegrader  # loaded on first use only
-
-        return CompositeDegrader(list(degrader))
+        # by reference, like the built-ins: importing the registry imports no degrader
+        return load_reference(COMPOSITE)(list(degrader))
     raise UnknownDegraderError(
         f"degrader must be a registered name, a Degrader instance or a list of them, got "
         f"{type(degrader).__name__}; available: {', '.join(available())}"

@@ -22,19 +22,24 @@ from safetensors.numpy import load as st_load_bytes
 from safetensors.numpy import save as st_save_bytes
 from torch import nn
 
-from s3rr_gym._io import atomic_write as _atomic_write
+from s3rr_gym._util import atomic_write as _atomic_write
+from s3rr_gym._util import package_version
+from s3rr_gym.config import MAX_ENSEMBLE_SIZE
+from s3rr_gym.config import _sizes as _config_sizes
 from s3rr_gym.data import check_box_space
-from s3rr_gym.errors import ArtifactError, SpaceMismatchError
+from s3rr_gym.errors import ArtifactError, ConfigError, NonFiniteWeightsError, SpaceMismatchError
+from s3rr_gym.reward.predictor import NumpyRewardPredictor
 
 FORMAT_VERSION = 1
 WEIGHTS_FILE = "reward.safetensors"
 MANIFEST_FILE = "reward.json"
-
-
-def _package_version() -> str:
-    from s3rr_gym import __version__
-
-    return __version__
+#: The file a finished run-folder save writes last (:mod:`s3rr_gym.run_folder`): a folder
+#: holding ``reward/`` and the run's other files without it (nor, from s3rr-gym 0.1,
+#: ``report.json``) is an interrupted save, and its reward is not loaded from it.
+RUN_MARKER = "run.json"
+#: The other files of a run folder: beside ``reward/`` without the marker, a sign of an
+#: interrupted save (a folder holding only ``reward/`` is just a reward in a folder).
+RUN_FILES = ("dataset.npz", "curve.json", "diagnostics.json", "config.json")
 
 
 def _mlp(in_size: int, hidden: Sequence[int]) -> nn.Sequential:
@@ -45,6 +50,39 @@ def _mlp(in_size: int, hidden: Sequence[int]) -> nn.Sequential:
         size = h
     layers.append(nn.Linear(size, 1))
     return nn.Sequential(*layers)
+
+
+def _layer_sizes(name: str, value: Any) -> tuple:
+    """Hidden widths, validated like the configs' (``()``: a linear reward)."""
+    return _config_sizes(name, value)
+
+
+def _stats(name: str, value: Any, size: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.size != size:
+        raise ConfigError(f"{name} must hold {size} values (one per input), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{name} must be finite, got NaN/inf values")
+    return arr.reshape(size)
+
+
+def _rows(value: Any, shape: tuple, flat: int, name: str, what: str) -> np.ndarray:
+    """``value`` as ``(n, flat)`` float32 rows: one row of ``shape`` or a batch of them."""
+    if value is None:
+        raise SpaceMismatchError(f"{name} is None; this reward needs {what}")
+    arr = np.asarray(value, dtype=np.float32)
+    if arr.shape == tuple(shape) or (arr.ndim <= 1 and arr.size == flat):
+        return arr.reshape(1, flat)
+    if flat == 1 and arr.ndim == 1:  # a batch of scalars for a one-dimensional space
+        return arr.reshape(len(arr), 1)
+    if arr.ndim >= 1 and arr.shape[1:] == tuple(shape):
+        return arr.reshape(len(arr), flat)
+    if arr.ndim == 2 and arr.shape[1] == flat:
+        return arr
+    raise SpaceMismatchError(
+        f"{name} has shape {arr.shape}, but the reward expects {what} of shape {tuple(shape)} "
+        f"(one row) or (n, {', '.join(map(str, shape)) or flat}) (a batch)"
+    )
 
 
 class LearnedReward(nn.Module):
@@ -85,15 +123,23 @@ class LearnedReward(nn.Module):
         super().__init__()
         self.observation_space = check_box_space(observation_space, "observation")
         self.action_space = check_box_space(action_space, "action")
-        self.hidden_sizes = tuple(int(h) for h in hidden_sizes)
+        self.hidden_sizes = _layer_sizes("hidden_sizes", hidden_sizes)
+        if isinstance(ensemble_size, bool) or not isinstance(ensemble_size, (int, np.integer)) or not (
+            1 <= ensemble_size <= MAX_ENSEMBLE_SIZE
+        ):
+            raise ConfigError(f"ensemble_size must be an int between 1 and {MAX_ENSEMBLE_SIZE}, got {ensemble_size!r}")
+        if not isinstance(use_actions, (bool, np.bool_)):
+            raise ConfigError(f"use_actions must be True or False, got {use_actions!r}")
         self.use_actions = bool(use_actions)
         self.env_id = env_id
         self.obs_dim = int(np.prod(self.observation_space.shape))
         self.act_dim = int(np.prod(self.action_space.shape))
         self.in_size = self.obs_dim + (self.act_dim if self.use_actions else 0)
         self.members = nn.ModuleList(_mlp(self.in_size, self.hidden_sizes) for _ in range(int(ensemble_size)))
-        mean = np.zeros(self.in_size) if input_mean is None else np.asarray(input_mean)
-        std = np.ones(self.in_size) if input_std is None else np.asarray(input_std)
+        mean = np.zeros(self.in_size) if input_mean is None else _stats("input_mean", input_mean, self.in_size)
+        std = np.ones(self.in_size) if input_std is None else _stats("input_std", input_std, self.in_size)
+        if np.any(std <= 0):
+            raise ConfigError(f"input_std must be > 0 everywhere, got {std.min():g}")
         self.register_buffer("input_mean", th.as_tensor(mean, dtype=th.float32).reshape(self.in_size).clone())
         self.register_buffer("input_std", th.as_tensor(std, dtype=th.float32).reshape(self.in_size).clone())
 
@@ -103,12 +149,23 @@ class LearnedReward(nn.Module):
 
     # -- inputs -----------------------------------------------------------------
     def inputs(self, obs: Any, acts: Any, next_obs: Any) -> np.ndarray:
-        """The net's input rows for a batch of transitions, ``(n, in_size)`` float32."""
+        """The net's input rows for a batch of transitions, ``(n, in_size)`` float32.
+
+        Each argument is one row (the space's shape) or a batch of them
+        (``(n, *shape)`` or ``(n, flat size)``); anything else is refused rather than
+        reshaped into rows of another transition.
+
+        Raises:
+            SpaceMismatchError: an argument of the wrong width, or obs and acts of
+                different lengths.
+        """
         if self.use_actions:
-            o = np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim)
-            a = np.asarray(acts, dtype=np.float32).reshape(len(o), self.act_dim)
+            o = _rows(obs, self.observation_space.shape, self.obs_dim, "obs", "observations")
+            a = _rows(acts, self.action_space.shape, self.act_dim, "acts", "actions")
+            if len(o) != len(a):
+                raise SpaceMismatchError(f"obs has {len(o)} rows but acts has {len(a)}; pass one action per observation")
             return np.concatenate([o, a], axis=1)
-        return np.asarray(next_obs, dtype=np.float32).reshape(-1, self.obs_dim)
+        return _rows(next_obs, self.observation_space.shape, self.obs_dim, "next_obs", "observations")
 
     def trajectory_inputs(self, traj: Any) -> np.ndarray:
         """Input rows of every transition of a trajectory."""
@@ -136,7 +193,22 @@ class LearnedReward(nn.Module):
         with th.no_grad():
             return float(self.forward(th.as_tensor(self.trajectory_inputs(traj))).sum())
 
-    def numpy_predictor(self) -> "NumpyRewardPredictor":
+    def check_finite(self, when: str = "") -> None:
+        """Raise :class:`NonFiniteWeightsError` if a weight or a normalisation statistic
+        is NaN or inf (such a reward predicts NaN for every input).
+
+        Args:
+            when: where the check runs, for the message (e.g. ``"after phase 3"``).
+        """
+        bad = [k for k, v in self.state_dict().items() if not bool(th.isfinite(v).all())]
+        if bad:
+            raise NonFiniteWeightsError(
+                f"the reward's {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''} hold NaN/inf "
+                f"values{' ' + when if when else ''}: it would predict NaN everywhere; a regression "
+                "that diverged needs a smaller regression learning_rate / init_std"
+            )
+
+    def numpy_predictor(self) -> NumpyRewardPredictor:
         """A fast numpy snapshot of the current weights (used by the wrappers)."""
         return NumpyRewardPredictor(self)
 
@@ -145,7 +217,7 @@ class LearnedReward(nn.Module):
         return {
             "format": "s3rr_gym.LearnedReward",
             "format_version": FORMAT_VERSION,
-            "package_version": _package_version(),
+            "package_version": package_version(),
             "env_id": self.env_id,
             "observation_space": {"shape": list(self.observation_space.shape), "dtype": str(self.observation_space.dtype)},
             "action_space": {"shape": list(self.action_space.shape), "dtype": str(self.action_space.dtype)},
@@ -166,6 +238,7 @@ class LearnedReward(nn.Module):
 
     def save(self, path: Union[str, os.PathLike]) -> Path:
         """Write ``reward.safetensors`` and ``reward.json`` into folder ``path``."""
+        self.check_finite("(refusing to save it)")
         folder = Path(path)
         folder.mkdir(parents=True, exist_ok=True)
         blob = st_save_bytes(self._tensors())
@@ -178,14 +251,22 @@ class LearnedReward(nn.Module):
 
     @classmethod
     def load(cls, path: Union[str, os.PathLike]) -> "LearnedReward":
-        """Load a reward saved by :meth:`save` (or a run folder holding one).
+        """Load a reward saved by :meth:`save` (or a complete run folder holding one).
 
         Raises:
             ArtifactError: missing files, bad JSON, wrong format version, a weights
-                file whose hash does not match the manifest, or unexpected tensors.
+                file whose hash does not match the manifest, unexpected tensors, or a
+                run folder whose save did not finish.
         """
         folder = Path(path)
         if (folder / "reward" / MANIFEST_FILE).exists():
+            partial = any((folder / n).exists() for n in RUN_FILES)
+            if partial and not (folder / RUN_MARKER).is_file() and not (folder / "report.json").is_file():
+                raise ArtifactError(
+                    f"{folder} is not a complete run folder: {RUN_MARKER} is missing, so its save "
+                    f"was interrupted; fit again, or load the reward alone with "
+                    f"LearnedReward.load('{folder / 'reward'}')"
+                )
             folder = folder / "reward"
         mpath, wpath = folder / MANIFEST_FILE, folder / WEIGHTS_FILE
         for p in (mpath, wpath):
@@ -245,10 +326,16 @@ class LearnedReward(nn.Module):
             ):
                 raise ArtifactError(f"{wpath} holds tensors that do not match the manifest's architecture")
             reward.load_state_dict({k: th.from_numpy(np.ascontiguousarray(v)) for k, v in tensors.items()})
+            try:
+                reward.check_finite()
+            except NonFiniteWeightsError as exc:
+                raise ArtifactError(f"{wpath} holds a reward that cannot be used: {exc}") from exc
         except ArtifactError:
             raise
         except (SafetensorError, KeyError, TypeError, ValueError) as exc:
             raise ArtifactError(f"{folder} is not a valid saved reward: {type(exc).__name__}: {exc}") from exc
+        except ConfigError as exc:  # a manifest asking for an architecture the class refuses
+            raise ArtifactError(f"{mpath} describes an invalid reward: {exc}") from exc
         return reward.eval()
 
     def check_spaces(self, observation_space: gym.Space, action_space: gym.Space) -> None:
@@ -265,202 +352,6 @@ class LearnedReward(nn.Module):
                 f"the reward expects actions of shape {self.action_space.shape} but the "
                 f"env's action space has shape {act.shape}"
             )
-
-
-class _SingleThreadedBlas:
-    """Run numpy's OpenBLAS on one thread for the duration of a small product.
-
-    A wrapper's batch (a few envs × 256 units) is far too small to split across
-    threads, and when the other cores are busy (the RL update, other envs) OpenBLAS's
-    threads wait on each other: measured here with one core busy, 8 × 2×256 rewards
-    took 242 µs with 2 BLAS threads and 83 µs with 1. The previous thread count is
-    restored on exit, so nothing outlasts the call. A BLAS other than OpenBLAS (or
-    none found) is left alone.
-    """
-
-    def __init__(self) -> None:
-        self._ready = False
-        self._get = self._set = None
-
-    def _find(self) -> None:
-        self._ready = True
-        try:
-            import ctypes
-
-            from threadpoolctl import threadpool_info
-        except ImportError:
-            return
-        for lib in threadpool_info():
-            if lib.get("internal_api") != "openblas" or "numpy" not in str(lib.get("filepath", "")):
-                continue
-            try:
-                dll = ctypes.CDLL(lib["filepath"])
-            except OSError:
-                return
-            for prefix in ("openblas", "scipy_openblas"):
-                for suffix in ("", "64_"):
-                    get = getattr(dll, f"{prefix}_get_num_threads{suffix}", None)
-                    set_ = getattr(dll, f"{prefix}_set_num_threads{suffix}", None)
-                    if get is not None and set_ is not None:
-                        self._get, self._set = get, set_
-                        return
-
-    def __enter__(self) -> None:
-        if not self._ready:
-            self._find()
-        if self._set is not None:
-            self._old = self._get()
-            if self._old != 1:
-                self._set(1)
-
-    def __exit__(self, *exc: Any) -> None:
-        if self._set is not None and self._old != 1:
-            self._set(self._old)
-
-
-_single_threaded_blas = _SingleThreadedBlas()
-
-
-#: Weights below this magnitude are zeroed in the numpy predictor (see regression.TINY).
-_TINY = 1e-20
-
-
-class NumpyRewardPredictor:
-    """A numpy copy of a :class:`LearnedReward`'s weights for per-step use.
-
-    torch's per-call overhead (≈ 190 µs a step at batch 1) dominates a small MLP; the
-    same maths in numpy float32 costs a few µs. The input standardisation is folded
-    into the first layer, the members' first layers are fused into one matrix and
-    their last layers into one vector (the ensemble mean is linear); only the middle
-    layers run per member. Batch 1 (one env step) takes a path with preallocated
-    buffers.
-    """
-
-    def __init__(self, reward: LearnedReward):
-        self.use_actions = reward.use_actions
-        self.inputs = reward.inputs
-        mean = reward.input_mean.detach().cpu().numpy().astype(np.float64)
-        std = reward.input_std.detach().cpu().numpy().astype(np.float64)
-        layers = [[m for m in member if isinstance(m, nn.Linear)] for member in reward.members]
-        m_count = len(layers)
-        self.n_members = m_count
-
-        def w(layer):
-            return layer.weight.detach().cpu().numpy().astype(np.float64).T
-
-        def b(layer):
-            return layer.bias.detach().cpu().numpy().astype(np.float64)
-
-        # (x - m)/s @ W + b  =  x @ (W/s) + (b - (m/s) @ W)
-        w0 = np.concatenate([w(ls[0]) for ls in layers], axis=1)
-        b0 = np.concatenate([b(ls[0]) for ls in layers])
-        self.w0 = np.ascontiguousarray(w0 / std[:, None], dtype=np.float32)
-        self.b0 = (b0 - (mean / std) @ w0).astype(np.float32)
-        self.widths = [ls[0].out_features for ls in layers[:1]] + [
-            layers[0][i].out_features for i in range(1, len(layers[0]) - 1)
-        ]
-        # middle layers: per member, kept as (W, b) pairs
-        self.middle = [
-            [(np.ascontiguousarray(w(ls[i]), dtype=np.float32), b(ls[i]).astype(np.float32)) for ls in layers]
-            for i in range(1, len(layers[0]) - 1)
-        ]
-        # last layer: mean_m (h_m . v_m + c_m) = h_flat . (v_flat / M) + mean(c)
-        self.w_last = (np.concatenate([w(ls[-1])[:, 0] for ls in layers]) / m_count).astype(np.float32)
-        self.b_last = float(np.mean([b(ls[-1])[0] for ls in layers]))
-        # numpy has no flush-to-zero mode: a subnormal weight (a reward regressed before
-        # phase 3 zeroed them) makes every product it enters ~100x slower on x86
-        for a in [self.w0, self.b0, self.w_last] + [t for layer in self.middle for pair in layer for t in pair]:
-            a[np.abs(a) < _TINY] = 0.0
-        self._build_single(m_count)
-
-    def _build_single(self, m_count: int) -> None:
-        """Batch-1 form: every bias folded into its matrix through a constant unit.
-
-        The input gets a trailing 1 and each member's hidden block a unit that is
-        always 1 (zero weights, bias 1, unchanged by ReLU), so a layer is one ``dot``
-        and one in-place ReLU: per-call overhead, not arithmetic, dominates here.
-        """
-        d = self.w0.shape[0]
-        self._x1 = np.ones(d + 1, dtype=np.float32)
-        blocks = []
-        for layer_i, width in enumerate(self.widths):
-            if layer_i == 0:
-                w = np.zeros((d + 1, m_count * (width + 1)), dtype=np.float32)
-                for m in range(m_count):
-                    cols = slice(m * (width + 1), m * (width + 1) + width)
-                    w[:d, cols] = self.w0[:, m * width:(m + 1) * width]
-                    w[d, cols] = self.b0[m * width:(m + 1) * width]
-                    w[d, m * (width + 1) + width] = 1.0
-                blocks.append([w])
-            else:
-                width_in = self.widths[layer_i - 1]
-                per_member = []
-                for wm, bm in self.middle[layer_i - 1]:
-                    w = np.zeros((width_in + 1, width + 1), dtype=np.float32)
-                    w[:width_in, :width] = wm
-                    w[width_in, :width] = bm
-                    w[width_in, width] = 1.0
-                    per_member.append(w)
-                blocks.append(per_member)
-        last_width = self.widths[-1]
-        w_last = np.zeros(m_count * (last_width + 1), dtype=np.float32)
-        for m in range(m_count):
-            w_last[m * (last_width + 1):m * (last_width + 1) + last_width] = (
-                self.w_last[m * last_width:(m + 1) * last_width]
-            )
-        # the constant units carry the mean of the last biases
-        w_last[last_width::last_width + 1] = self.b_last / m_count
-        self._blocks = blocks
-        self._w_last1 = w_last
-        self._h1 = [np.empty(m_count * (w + 1), dtype=np.float32) for w in self.widths]
-        self._zero = np.float32(0.0)
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        """Ensemble-mean reward ``(n,)`` (float64) of raw input rows ``x``."""
-        x = np.asarray(x, dtype=np.float32)
-        if len(x) == 1:
-            return np.array([self._one(x[0])])
-        if len(x) > 256:  # large batches (offline scoring) may use every BLAS thread
-            return self._batch(x)
-        with _single_threaded_blas:
-            return self._batch(x)
-
-    def _batch(self, x: np.ndarray) -> np.ndarray:
-        h = x @ self.w0
-        h += self.b0
-        np.maximum(h, 0.0, out=h)
-        for li, layer in enumerate(self.middle):
-            width_in, width_out = self.widths[li], self.widths[li + 1]
-            nxt = np.empty((len(x), self.n_members * width_out), dtype=np.float32)
-            for m, (wm, bm) in enumerate(layer):
-                out = h[:, m * width_in:(m + 1) * width_in] @ wm
-                out += bm
-                nxt[:, m * width_out:(m + 1) * width_out] = out
-            np.maximum(nxt, 0.0, out=nxt)
-            h = nxt
-        return (h @ self.w_last).astype(np.float64) + self.b_last
-
-    def single(self, x: np.ndarray) -> float:
-        """The reward of one raw input row (1-d, any float dtype), as a float."""
-        return self._one(x)
-
-    def _one(self, x: np.ndarray) -> float:
-        xa = self._x1
-        xa[:-1] = x
-        h = self._h1[0]
-        np.dot(xa, self._blocks[0][0], out=h)
-        np.maximum(h, self._zero, out=h)
-        for li in range(1, len(self._blocks)):
-            nxt = self._h1[li]
-            wi, wo = self.widths[li - 1] + 1, self.widths[li] + 1
-            for m, wm in enumerate(self._blocks[li]):
-                np.dot(h[m * wi:(m + 1) * wi], wm, out=nxt[m * wo:(m + 1) * wo])
-            np.maximum(nxt, self._zero, out=nxt)
-            h = nxt
-        return float(np.dot(h, self._w_last1))
-
-    def predict(self, obs: Any, acts: Any, next_obs: Any) -> np.ndarray:
-        return self(self.inputs(obs, acts, next_obs))
 
 
 def _manifest_digest(manifest: Mapping[str, Any]) -> str:
