@@ -417,8 +417,8 @@ def test_flush_denormal_is_scoped_to_the_regression(state_data):
 
 
 @pytest.mark.parametrize("field, value, match", [
-    ("loss", "mse", "'regression', 'ranking' or 'both'"),
-    ("formulation", "cumsum", "'gather' or 'prefix'"),
+    ("loss", "mse", "'regression', 'ranking', 'both'"),
+    ("formulation", "cumsum", "'gather', 'prefix'"),
     ("trajectories_per_batch", 0, "trajectories_per_batch"),
     ("ranking_weight", -1.0, "ranking_weight"),
     ("demo_margin", -0.1, "demo_margin"),
