@@ -284,3 +284,14 @@ def test_learner_shortcuts_and_bad_settings():
             tiny_learner(bad)
     with pytest.raises(ConfigError, match="less than one AIRL round"):
         tiny_learner(0, airl_timesteps=100)  # one round is 64 steps x 2 envs
+
+
+def test_use_demos_passes_the_demos_to_phase_3(tiny_fit):
+    base = tiny_learner(0)
+    learner = tiny_learner(0, regression=dataclasses.replace(base.regression, use_demos=True, demo_margin=0.25))
+    result = learner.fit(tiny_fit.demos, tiny_fit.env_id, degrader=NoiseDegrader(levels=tiny_fit.levels))
+    members = result.diagnostics["regression"]["members"]
+    assert [m["n_demos"] for m in members] == [len(tiny_fit.demos)] * len(members)
+    assert members[0]["demo_eta"] < min(tiny_fit.levels)
+    # the default leaves them out
+    assert all(m["n_demos"] == 0 for m in tiny_fit.result.diagnostics["regression"]["members"])
