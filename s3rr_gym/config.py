@@ -460,12 +460,12 @@ class RegressionConfig:
     × ranking)."""
     ranking_weight: float = 1.0
     """Weight of the ranking term when ``loss="both"``."""
-    formulation: str = "gather"
+    formulation: str = "prefix"
     """How a step computes its snippet sums: ``"gather"`` (SSRR: every snippet's
     states through the net, a fixed pool of ``n_snippets``) or ``"prefix"`` (a few
     whole trajectories through the net once, the snippets read off their prefix sums;
     fresh snippets every step). Same loss and gradient for the same snippets."""
-    trajectories_per_batch: int = 2
+    trajectories_per_batch: int = 1
     """``formulation="prefix"``: trajectories evaluated per step (the ranking loss
     uses ``trajectories_per_batch // 2`` pairs of them); the step's ``batch_size``
     snippets are drawn on them."""

@@ -486,3 +486,12 @@ def test_numpy_predictor_zeroes_subnormal_weights():
     with th.no_grad():
         np.testing.assert_allclose(pred(x), reward(th.from_numpy(x)).numpy(), rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(pred.single(x[0]), float(reward(th.from_numpy(x[:1]))[0]), rtol=1e-5, atol=1e-6)
+
+
+def test_gather_formulation_still_learns(state_data):
+    # SSRR's own formulation stays available (formulation="gather")
+    ds, curve, held = state_data
+    reward, res = _fit(ds, curve, _config(formulation="gather"))
+    learned, true = _returns(reward, held)
+    assert stats.pearsonr(learned, true)[0] > 0.95
+    assert all(m["rows_per_iteration"] > T for m in res.members)  # 64 snippets' states, gathered
