@@ -308,6 +308,83 @@ def predictor_check(reward: LearnedReward, x: np.ndarray) -> Dict[str, Any]:
     return out
 
 
+def collapsed_step(bench: Bench, saved: Path, steps: int = 6) -> Dict[str, Any]:
+    """The cost of today's gather step once the slowdown has set in: one SSRR batch
+    (64 snippets) forward + backward through weights trained 3,000 iterations without
+    the fix (they hold subnormals), against the same weights with tiny entries zeroed;
+    FTZ off in both (today's code never set it)."""
+    reward = LearnedReward.load(saved)
+    net = reward.members[0]
+    cfg = RegressionConfig(ensemble_size=1, formulation="gather")
+    flat = _flatten(reward, bench.data["dataset"])
+    _demo_setup(flat, bench.data["curve"], cfg)
+    z = ((flat.x - reward.input_mean) / reward.input_std).contiguous()
+    sampler = _GatherSampler(flat, bench.data["curve"], cfg, np.random.default_rng(0), int(flat.lengths.max()))
+    rng = np.random.default_rng(1)
+    batches = [sampler.batch(rng) for _ in range(steps)]
+    th.set_num_threads(1)
+    th.set_flush_denormal(False)
+    out: Dict[str, Any] = {"subnormal_weights": {n: _subnormal(p) for n, p in net.named_parameters()}}
+    for label in ("as_trained", "tiny_zeroed"):
+        if label == "tiny_zeroed":
+            with th.no_grad():
+                for p in net.parameters():
+                    p.masked_fill_(p.abs() < 1e-20, 0.0)
+        times = []
+        for b in batches:
+            t = time.process_time()
+            loss, rows = _batch_loss(net, z, flat, b, cfg, prefix=False)
+            (loss + cfg.l2 * _l2(net)).backward()
+            net.zero_grad(set_to_none=True)
+            times.append(time.process_time() - t)
+        out[label] = {"cpu_s_per_step": float(np.median(times)), "rows": rows}
+    out["slowdown"] = out["as_trained"]["cpu_s_per_step"] / out["tiny_zeroed"]["cpu_s_per_step"]
+    print(f"collapsed gather step: {out}", flush=True)
+    return out
+
+
+def summarise(results: Mapping[str, Any]) -> Dict[str, Any]:
+    """Per variant: held-out Pearson / Spearman (mean and per seed), CPU seconds per
+    member, GFLOP per CPU-second; and today's phase 3 estimated over 3,000 iterations."""
+    by: Dict[str, List[Mapping[str, Any]]] = {}
+    for key, rec in results.get("runs", {}).items():
+        if "heldout" in rec and "first_process" not in key:
+            by.setdefault(rec["name"], []).append(rec)
+    out: Dict[str, Any] = {}
+    for name, recs in sorted(by.items()):
+        p = [r["heldout"]["pearson"] for r in recs]
+        sp = [r["heldout"]["spearman"] for r in recs]
+
+        def mean(v):  # None: a constant reward (no correlation defined)
+            v = [x for x in v if x is not None and np.isfinite(x)]
+            return float(np.mean(v)) if v else None
+
+        out[name] = {
+            "seeds": [r["seed"] for r in recs], "pearson": p, "spearman": sp,
+            "pearson_mean": mean(p), "spearman_mean": mean(sp),
+            "cpu_s_per_member": float(np.mean([r["cpu_s"] / r.get("config", {}).get("ensemble_size", 1) for r in recs])),
+            "gflops_per_cpu_s": float(np.mean([r["gflops_per_cpu_s"] for r in recs])),
+            "cpu_gflops_first_200": float(np.mean([r["cpu_gflops_first_200"] for r in recs])),
+            "cpu_gflops_last_500": float(np.mean([r["cpu_gflops_last_500"] for r in recs])),
+            "rows_per_iteration": float(np.mean([r["rows_per_iteration"] for r in recs])),
+        }
+    summary: Dict[str, Any] = {"variants": out}
+    noflush = results.get("runs", {}).get("prefix_k2_noflush/seed0")
+    coll = results.get("collapsed")
+    if noflush and coll and "gather_flush" in out:
+        w = np.array(noflush["cpu_gflops_windows"])
+        onset = int(np.argmax(w < 0.5 * np.median(w[:10]))) * 50 + 50  # first window at < half the rate
+        its = noflush["config"].get("iterations", 3000)
+        base = out["gather_flush"]["cpu_s_per_member"]
+        est = base * (onset / its + (1 - onset / its) * coll["slowdown"])
+        summary["today_estimate"] = {
+            "how": "gather_flush CPU s x (onset/3000 + (1 - onset/3000) x collapsed slowdown); onset from the "
+                   "no-flush prefix run's CPU-time windows, slowdown from the collapsed gather step",
+            "onset_iteration": onset, "collapsed_slowdown": coll["slowdown"], "cpu_s_per_member": est,
+        }
+    return summary
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--stages", nargs="+", default=["denormal", "formulation", "demos", "loss"])
@@ -352,15 +429,35 @@ def main(argv: Optional[List[str]] = None) -> int:
                     for seed in a.seeds:
                         bench.run(f"{a.formulation}_k{a.k}_{loss}" + ("_demos" if demos else ""), seed, demos=demos,
                                   use_demos=demos, demo_margin=a.margin, loss=loss, **f)
+        elif stage == "extra":
+            f = dict(formulation="prefix", trajectories_per_batch=1, iterations=its)
+            for seed in a.seeds:
+                bench.run("prefix_k1_demos_margin1.0", seed, demos=True, use_demos=True, demo_margin=1.0, **f)
+            for seed in a.seeds:  # ranking at SSRR's L2 (0.1) collapses to a constant; without it:
+                bench.run("prefix_k1_ranking_l2_0", seed, loss="ranking", l2=0.0, **f)
+                bench.run("prefix_k1_ranking_l2_0_demos", seed, demos=True, use_demos=True, loss="ranking", l2=0.0, **f)
+                bench.run("prefix_k1_both_demos_margin0.5", seed, demos=True, use_demos=True, demo_margin=0.5,
+                          loss="both", **f)
+        elif stage == "default":
+            # the package's new default phase 3 (RegressionConfig() but one torch thread), whole:
+            # 3 members, the demos passed in
+            d = RegressionConfig()
+            bench.run("default_3_members", a.seeds[0], demos=True, ensemble_size=d.ensemble_size, iterations=its)
         elif stage == "noflush":
             # the same decay without the fix, on the cheap formulation: the rate over a long
             # run, and trained weights with subnormals for the numpy predictor's check
             bench.run("prefix_k2_noflush", a.seeds[0], formulation="prefix", trajectories_per_batch=2,
                       flush_denormal=False, iterations=its)
+        elif stage == "collapsed":
+            if "collapsed" not in bench.results:
+                bench.results["collapsed"] = collapsed_step(bench, a.out.parent / "regression_runs" / "prefix_k2_noflush_seed0")
+                bench.save()
         elif stage == "today":
             bench.run("today_gather_noflush", a.seeds[0], formulation="gather", flush_denormal=False, iterations=its)
         else:
             raise SystemExit(f"unknown stage {stage!r}")
+    bench.results["summary"] = summarise(bench.results)
+    bench.save()
     return 0
 
 

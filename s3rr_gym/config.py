@@ -469,11 +469,14 @@ class RegressionConfig:
     """``formulation="prefix"``: trajectories evaluated per step (the ranking loss
     uses ``trajectories_per_batch // 2`` pairs of them); the step's ``batch_size``
     snippets are drawn on them."""
-    use_demos: bool = False
-    """Add the demos (passed to ``regress(demos=...)``) as an extra level above every
-    degraded one."""
-    demo_margin: float = 0.0
-    """The demos' σ: max σ(levels) + demo_margin × (max − min σ(levels))."""
+    use_demos: bool = True
+    """Add the demos (passed to ``regress(demos=...)``; ``fit`` passes them) as an extra
+    level above every degraded one. Measured on HalfCheetah-v4 (benchmarks/regression.py):
+    held-out Pearson 0.448 without them, 0.881 with them at ``demo_margin=1``."""
+    demo_margin: float = 1.0
+    """The demos' σ: max σ(levels) + demo_margin × (max − min σ(levels)): with 1, the demos
+    sit as far above the best degraded level as it sits above the worst (measured: 0 →
+    0.691, 0.5 → 0.858, 1 → 0.881 held-out Pearson)."""
     flush_denormal: bool = True
     """Keep subnormal floats out of phase 3 (they made it ~2x slower as it trained):
     weights and Adam moments below 1e-20 in magnitude (dead units' weights, decayed by

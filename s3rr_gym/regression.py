@@ -472,7 +472,9 @@ def regress(
 
 def _regress(reward, dataset, curve, config, seed, progress, demos, started) -> RegressionResult:
     levels = np.array(dataset.levels, dtype=np.float64)
-    demo_eta = float(levels.min()) - max(config.ranking_min_eta_gap, 0.05)
+    # the demos' η only orders them for the ranking loss: below every level by more than
+    # the gap, so every (demo, level) pair qualifies whatever the rounding
+    demo_eta = float(levels.min()) - max(2.0 * config.ranking_min_eta_gap, 0.1)
     flat = _flatten(reward, dataset, demos, demo_eta)
     demo_info = _demo_setup(flat, curve, config)
     if config.normalize_inputs:

@@ -293,5 +293,7 @@ def test_use_demos_passes_the_demos_to_phase_3(tiny_fit):
     members = result.diagnostics["regression"]["members"]
     assert [m["n_demos"] for m in members] == [len(tiny_fit.demos)] * len(members)
     assert members[0]["demo_eta"] < min(tiny_fit.levels)
-    # the default leaves them out
-    assert all(m["n_demos"] == 0 for m in tiny_fit.result.diagnostics["regression"]["members"])
+    # use_demos=False leaves them out
+    off = tiny_learner(0, regression=dataclasses.replace(base.regression, use_demos=False))
+    result = off.fit(tiny_fit.demos, tiny_fit.env_id, degrader=NoiseDegrader(levels=tiny_fit.levels))
+    assert all(m["n_demos"] == 0 for m in result.diagnostics["regression"]["members"])
