@@ -80,7 +80,7 @@ def test_stop_at_target_and_bad_arguments():
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_train_on_a_learned_reward_and_evaluate_on_the_true_one(algo, reward_factory):
     env = gym.make(ENV)
-    reward = reward_factory(env.observation_space, env.action_space, seed=3)
+    reward = reward_factory(env.observation_space, env.action_space, seed=3, env_id=ENV)
     hp = TINY if algo == "ppo" else {"learning_starts": 16, "batch_size": 16, "policy_kwargs": {"net_arch": [8]}}
     agent = train_on_reward(reward, ENV, 64, algo=algo, seed=0, hyperparams=hp, env_kwargs={"max_episode_steps": 15})
     assert agent.timesteps >= 64

@@ -20,7 +20,6 @@ from imitation.rewards.reward_nets import RewardNet
 from scipy.stats import spearmanr
 
 from s3rr_gym import AIRLConfig, ConfigError, RegressionConfig, RolloutConfig, S3RRRewardLearner
-from s3rr_gym.phase1.airl import ReferenceReward
 from s3rr_gym.degraders import DegradationContext, Degrader, LevelResult, LevelSpec
 from s3rr_gym.degraders.auto import (
     CRITERIA,
@@ -29,6 +28,7 @@ from s3rr_gym.degraders.auto import (
     score_candidate,
     weighted_concordance,
 )
+from s3rr_gym.phase1.airl import ReferenceReward
 from s3rr_gym.phase1.rollouts import collect_episodes
 
 ENV = "Pendulum-v1"
