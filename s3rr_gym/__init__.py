@@ -15,6 +15,7 @@ from s3rr_gym.errors import (
     EvaluationError,
     InvalidDemonstrationsError,
     MissingDependencyError,
+    OutputExistsError,
     ParallelExecutionError,
     S3RRError,
     SerializationError,
@@ -38,5 +39,6 @@ __all__ = [
     "RegressionConfig", "RolloutConfig", "S3RRError", "S3RRResult", "S3RRRewardLearner",
     "SpaceMismatchError", "UnknownDegraderError", "UnknownEnvironmentError",
     "UnsupportedSpaceError", "as_trajectories", "reward_correlation", "__version__",
-    "CheckpointMismatchError", "EvaluationError", "UnsupportedRewardError", "MissingDependencyError", "ParallelExecutionError", "SerializationError",
+    "CheckpointMismatchError", "EvaluationError", "UnsupportedRewardError", "MissingDependencyError",
+    "OutputExistsError", "ParallelExecutionError", "SerializationError",
 ]

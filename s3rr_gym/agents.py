@@ -50,7 +50,13 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from s3rr_gym._util import jsonable
-from s3rr_gym.errors import ArtifactError, ConfigError, SpaceMismatchError, UnknownEnvironmentError
+from s3rr_gym.errors import (
+    ArtifactError,
+    ConfigError,
+    OutputExistsError,
+    SpaceMismatchError,
+    UnknownEnvironmentError,
+)
 from s3rr_gym.logs import get_logger
 from s3rr_gym.phase1.rollouts import collect_episodes
 from s3rr_gym.progress import ProgressFn, SB3ProgressCallback
@@ -819,14 +825,14 @@ def _read_vecnormalize(path: Path) -> VecNormalize:
 
 
 def check_agent_target(path: PathLike, *, overwrite: bool, hint: str = "pass overwrite=True") -> Path:
-    """The ``.zip`` path :func:`save_agent` would write; raises :class:`ArtifactError`
+    """The ``.zip`` path :func:`save_agent` would write; raises :class:`OutputExistsError`
     when it (or its statistics / evaluation file) exists and ``overwrite`` is False.
     Call it before training so a long run never ends in a refusal."""
     out, stats, evaluation = agent_files(path)
     if not overwrite:
         for p in (out, stats, evaluation):
             if p.exists():
-                raise ArtifactError(f"{p} already exists; {hint} to replace it, or choose another path")
+                raise OutputExistsError(f"{p} already exists; {hint} to replace it, or choose another path")
     return out
 
 
@@ -850,7 +856,7 @@ def save_agent(model: BaseAlgorithm, vecnorm: Optional[VecNormalize], path: Path
     (``<name>.vecnormalize.pkl``), each file through a temporary one and a rename.
 
     Raises:
-        ArtifactError: a file exists and ``overwrite`` is False.
+        OutputExistsError: a file exists and ``overwrite`` is False.
     """
     out = check_agent_target(path, overwrite=overwrite)
     _, stats, _ = agent_files(out)
@@ -866,7 +872,7 @@ def write_json(path: PathLike, data: Any, *, overwrite: bool = True) -> Path:
     """Write JSON (NaN / inf as ``null``) through a temporary file and a rename."""
     out = Path(path)
     if out.exists() and not overwrite:
-        raise ArtifactError(f"{out} already exists; pass overwrite=True to replace it")
+        raise OutputExistsError(f"{out} already exists; pass overwrite=True to replace it")
     text = json.dumps(jsonable(data), indent=2)
     _replace_file(out, lambda p: p.write_text(text))
     return out

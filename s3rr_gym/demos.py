@@ -37,7 +37,7 @@ from s3rr_gym.agents import (
     train_ppo,
 )
 from s3rr_gym.demo_io import save_npz
-from s3rr_gym.errors import ArtifactError, ConfigError
+from s3rr_gym.errors import ConfigError, OutputExistsError
 from s3rr_gym.logs import get_logger
 from s3rr_gym.progress import as_progress
 
@@ -110,8 +110,8 @@ def make_demos(
     Raises:
         ConfigError: bad numbers, or neither ``target_return`` nor ``checkpoint``.
         UnknownEnvironmentError: unknown ``env_id``.
-        ArtifactError: an unreadable checkpoint, or ``save_agent`` exists and
-            ``overwrite`` is False.
+        ArtifactError: an unreadable checkpoint.
+        OutputExistsError: ``save_agent`` exists and ``overwrite`` is False.
     """
     if not isinstance(n_episodes, int) or isinstance(n_episodes, bool) or n_episodes <= 0:
         raise ConfigError(f"n_episodes must be a positive int, got {n_episodes!r}")
@@ -184,11 +184,11 @@ def demos_path(path: Union[str, os.PathLike]) -> Path:
 
 def check_demos_target(path: Union[str, os.PathLike], *, overwrite: bool,
                        hint: str = "pass overwrite=True") -> Path:
-    """The path :func:`save_demos` would write; raises :class:`ArtifactError` when it
-    exists and ``overwrite`` is False (call it before making the demos)."""
+    """The path :func:`save_demos` would write; raises :class:`OutputExistsError` when
+    it exists and ``overwrite`` is False (call it before making the demos)."""
     out = demos_path(path)
     if out.exists() and not overwrite:
-        raise ArtifactError(f"{out} already exists; {hint} to replace it, or choose another path")
+        raise OutputExistsError(f"{out} already exists; {hint} to replace it, or choose another path")
     return out
 
 
@@ -197,7 +197,7 @@ def save_demos(path: Union[str, os.PathLike], demos: DemoSet, *, overwrite: bool
     through a temporary file renamed into place.
 
     Raises:
-        ArtifactError: the file exists and ``overwrite`` is False.
+        OutputExistsError: the file exists and ``overwrite`` is False.
     """
     out = check_demos_target(path, overwrite=overwrite)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -39,6 +39,14 @@ class ArtifactError(S3RRError, ValueError):
     """A saved artifact is missing, corrupted, tampered with or of another version."""
 
 
+class OutputExistsError(ArtifactError, FileExistsError):
+    """An output file or run folder already exists and ``overwrite`` was not given
+    (``--overwrite`` on the command line, ``overwrite=True`` in Python), or it exists
+    and is something the package never replaces (a file, a folder that is not a run).
+    Raised before any work starts. Also a ``FileExistsError`` (and, through
+    :class:`ArtifactError`, a ``ValueError``)."""
+
+
 class EvaluationError(S3RRError, ValueError):
     """Trajectories or returns that cannot be evaluated (too few, no true rewards, NaN)."""
 

@@ -59,7 +59,7 @@ from s3rr_gym._util import fsync_dir, jsonable, package_version
 from s3rr_gym.curve import SigmoidCurve
 from s3rr_gym.data import DegradationDataset, DegradedTrajectory
 from s3rr_gym.demo_io import load_npz, save_npz
-from s3rr_gym.errors import ArtifactError
+from s3rr_gym.errors import ArtifactError, OutputExistsError
 from s3rr_gym.evaluation.report import REPORT_FILE, build_report, write_plots
 from s3rr_gym.logs import get_logger
 from s3rr_gym.reward.ensemble import MANIFEST_FILE, RUN_FILES, RUN_MARKER, LearnedReward
@@ -104,17 +104,18 @@ def check_target(path: PathLike, *, overwrite: bool, hint: str = "pass overwrite
     replaced.
 
     Raises:
-        ArtifactError: the path exists and may not be replaced (the message names the
-            fix, e.g. ``hint``).
+        OutputExistsError: the path exists and may not be replaced (the message names
+            the fix, e.g. ``hint``).
     """
     p = Path(path)
     if not os.path.lexists(p) or (p.is_dir() and not p.is_symlink() and not any(p.iterdir())):
         return p
     if not looks_like_run(p) or p.is_symlink():
         kind = "a file" if p.is_file() else "a folder that is not an s3rr-gym run folder"
-        raise ArtifactError(f"{p} exists and is {kind}; refusing to replace it: choose another path")
+        raise OutputExistsError(f"{p} exists and is {kind}; refusing to replace it (overwrite replaces "
+                                f"only run folders): choose another path")
     if not overwrite:
-        raise ArtifactError(f"{p} already holds a run; {hint} to replace it, or choose another path")
+        raise OutputExistsError(f"{p} already holds a run; {hint} to replace it, or choose another path")
     return p
 
 
