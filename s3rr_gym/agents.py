@@ -446,12 +446,17 @@ def _positive_int(value: Any, name: str, *, allow_zero: bool = False) -> int:
 
 def _make_venv(env_id: str, hp: Mapping[str, Any], *, n_envs: int, seed: int, env_kwargs: Mapping[str, Any],
                wrapper: Optional[Callable[[gym.Env], gym.Env]], reward: Optional[LearnedReward],
-               normalize_reward: bool) -> Tuple[VecEnv, Optional[VecNormalize]]:
+               normalize_reward: bool, allow_env_mismatch: bool = False) -> Tuple[VecEnv, Optional[VecNormalize]]:
     # Monitor (added by make_vec_env) sits innermost: its episode returns are the true ones
     venv: VecEnv = make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=dict(env_kwargs),
                                 wrapper_class=wrapper)
     if reward is not None:
-        venv = LearnedRewardVecWrapper(venv, reward, normalize=normalize_reward)
+        try:
+            venv = LearnedRewardVecWrapper(venv, reward, normalize=normalize_reward,
+                                           allow_env_mismatch=allow_env_mismatch)
+        except BaseException:
+            venv.close()
+            raise
     vecnorm = None
     if hp.get("normalize"):  # rl-zoo's VecNormalize, outside: a learned reward sees raw observations
         vecnorm = VecNormalize(venv, gamma=float(hp.get("gamma", 0.99)))
@@ -470,6 +475,7 @@ def train_ppo(
     wrapper: Optional[Callable[[gym.Env], gym.Env]] = None,
     reward: Optional[LearnedReward] = None,
     normalize_reward: bool = False,
+    allow_env_mismatch: bool = False,
     n_envs: Optional[int] = None,
     checkpoint_every: Optional[int] = None,
     checkpoint_steps: Optional[Sequence[int]] = None,
@@ -500,6 +506,8 @@ def train_ppo(
             (:class:`~s3rr_gym.wrappers.LearnedRewardVecWrapper`; ``VecNormalize``
             goes outside it so the reward sees raw observations).
         normalize_reward: scale the learned reward by its running std.
+        allow_env_mismatch: train on a ``reward`` learned on another env (same
+            shapes) on purpose; see :func:`~s3rr_gym.wrappers.check_reward_matches_env`.
         n_envs: training envs (default: the settings' ``n_envs``).
         checkpoint_every: take a snapshot every this many steps (and at step 0).
         checkpoint_steps: or at these steps (``0`` included: before training).
@@ -538,7 +546,8 @@ def train_ppo(
     started = time.perf_counter()
     venv, vecnorm = _make_venv(env_id, hp, n_envs=n, seed=seed,
                                env_kwargs={**env_kwargs, **dict(train_env_kwargs or {})},
-                               wrapper=wrapper, reward=reward, normalize_reward=normalize_reward)
+                               wrapper=wrapper, reward=reward, normalize_reward=normalize_reward,
+                               allow_env_mismatch=allow_env_mismatch)
     try:
         model = PPO("MlpPolicy", venv, seed=seed, verbose=0, device="cpu", tensorboard_log=tensorboard_log,
                     **sb3_kwargs(hp))
@@ -602,29 +611,47 @@ def train_on_reward(
     normalize_reward: bool = False,
     progress: Optional[ProgressFn] = None,
     tensorboard_log: Optional[str] = None,
+    allow_env_mismatch: bool = False,
 ) -> TrainedAgent:
     """Train PPO (rl-zoo settings, :func:`train_ppo`) or SAC (:func:`sac_hyperparams`)
     on a learned reward; the env's true reward stays in ``info["original_reward"]``.
 
+    ``n_envs`` (PPO's training envs; default the rl-zoo settings') must be a positive
+    int; SAC trains on one env, so it takes only ``None`` or 1. ``allow_env_mismatch``
+    lets a reward learned on another env (same shapes) be used on purpose.
+
     Raises:
-        ConfigError: an unknown ``algo``, bad budgets or settings.
+        ConfigError: an unknown ``algo``, bad budgets or settings (``n_envs`` < 1, or
+            ``n_envs`` > 1 with SAC).
         SpaceMismatchError: the reward does not fit the env's spaces.
+        EnvironmentMismatchError: the reward was learned on another env (or other
+            bounds) and ``allow_env_mismatch`` is False.
     """
     if algo not in ("ppo", "sac"):
         raise ConfigError(f"algo must be 'ppo' or 'sac', got {algo!r}")
     timesteps = _positive_int(timesteps, "timesteps")
+    if n_envs is not None:
+        n_envs = _positive_int(n_envs, "n_envs")
+        if algo == "sac" and n_envs != 1:
+            raise ConfigError(f"n_envs applies to PPO only (SAC trains on one env), got n_envs={n_envs}")
     env_kwargs = dict(env_kwargs or {})
     log.info("training %s on a learned reward for %d steps (env %s)", algo.upper(), timesteps, env_id)
     if algo == "ppo":
         return train_ppo(env_id, timesteps, seed=seed, hyperparams=hyperparams, env_kwargs=env_kwargs,
                          reward=reward, normalize_reward=normalize_reward, n_envs=n_envs, progress=progress,
-                         label="train: ppo on the learned reward", tensorboard_log=tensorboard_log)
+                         label="train: ppo on the learned reward", tensorboard_log=tensorboard_log,
+                         allow_env_mismatch=allow_env_mismatch)
     _check_env_id(env_id)
     hp = sac_hyperparams(timesteps, hyperparams)
     started = time.perf_counter()
     # Monitor inside the wrapper (SB3 then adds none outside): episode returns in
     # model.ep_info_buffer are the true ones, as with train_ppo's make_vec_env
-    env = LearnedRewardWrapper(Monitor(gym.make(env_id, **env_kwargs)), reward, normalize=normalize_reward)
+    base = Monitor(gym.make(env_id, **env_kwargs))
+    try:
+        env = LearnedRewardWrapper(base, reward, normalize=normalize_reward, allow_env_mismatch=allow_env_mismatch)
+    except BaseException:
+        base.close()
+        raise
     try:
         model = SAC("MlpPolicy", env, seed=seed, verbose=0, device="cpu", tensorboard_log=tensorboard_log,
                     **sb3_kwargs(hp))
@@ -652,6 +679,7 @@ def evaluate_agent(
     reward: Optional[LearnedReward] = None,
     deterministic: bool = True,
     normalizer: Optional[ObsNormalizer] = None,
+    allow_env_mismatch: bool = False,
 ) -> Dict[str, Any]:
     """True return (and, with ``reward``, learned return) of an agent, episode by episode.
 
@@ -667,6 +695,7 @@ def evaluate_agent(
         reward: also sum this learned reward.
         deterministic: the mean action (SB3 agents only).
         normalizer: observation normaliser of a bare SB3 agent.
+        allow_env_mismatch: sum a ``reward`` learned on another env (same shapes).
 
     Returns:
         ``{"episodes": [{"true_return", "learned_return", "length"}, ...],
@@ -675,6 +704,8 @@ def evaluate_agent(
 
     Raises:
         ConfigError: ``n_episodes`` < 1.
+        EnvironmentMismatchError: ``reward`` was learned on another env and
+            ``allow_env_mismatch`` is False.
     """
     n_episodes = _positive_int(n_episodes, "n_episodes")
     if isinstance(agent, TrainedAgent):
@@ -688,7 +719,11 @@ def evaluate_agent(
     for i in range(n_episodes):
         env = gym.make(env_id, **kwargs)
         if reward is not None:
-            env = LearnedRewardWrapper(env, reward)
+            try:
+                env = LearnedRewardWrapper(env, reward, allow_env_mismatch=allow_env_mismatch)
+            except BaseException:
+                env.close()
+                raise
         try:
             obs, _ = env.reset(seed=int(seed) + i)
             true_ret, learned_ret, steps, done = 0.0, 0.0, 0, False

@@ -22,16 +22,17 @@ from __future__ import annotations
 
 import argparse
 import ast
+import contextlib
 import dataclasses
 import json
 import logging
 import sys
 from pathlib import Path
-from typing import Any, Dict, Mapping, Optional, Sequence
+from typing import Any, Dict, Iterator, Mapping, Optional, Sequence
 
 import gymnasium as gym
 
-from s3rr_gym.errors import ConfigError, S3RRError
+from s3rr_gym.errors import ConfigError, EnvironmentMismatchError, S3RRError, UnknownEnvironmentError
 
 PROG = "s3rr-gym"
 
@@ -158,6 +159,37 @@ def _info(msg: str) -> None:
 
 
 OVERWRITE_HINT = "pass --overwrite"
+MISMATCH_FLAG = "--allow-env-mismatch"
+
+
+@contextlib.contextmanager
+def _mismatch_names_the_flag() -> Iterator[None]:
+    """An :class:`EnvironmentMismatchError` from the Python API names ``allow_env_mismatch=True``;
+    on the command line the fix is ``--allow-env-mismatch``."""
+    try:
+        yield
+    except EnvironmentMismatchError as exc:
+        text = str(exc)
+        cli = text.replace("allow_env_mismatch=True", MISMATCH_FLAG)
+        if cli == text:
+            cli = f"{text}; pass {MISMATCH_FLAG} to go ahead anyway"
+        raise EnvironmentMismatchError(cli) from exc
+
+
+def _check_reward_env(reward: Any, env_id: str, env_kwargs: Mapping[str, Any], *, allow: bool) -> None:
+    """Compare the reward with the env it is about to wrap, before any training."""
+    from s3rr_gym.wrappers import check_reward_matches_env
+
+    try:
+        env = gym.make(env_id, **dict(env_kwargs))
+    except gym.error.Error as exc:
+        raise UnknownEnvironmentError(f"cannot make env {env_id!r}: {exc}") from exc
+    except TypeError as exc:
+        raise ConfigError(f"cannot make {env_id} with the env kwargs {dict(env_kwargs)!r}: {exc}") from exc
+    try:
+        check_reward_matches_env(reward, env, allow_env_mismatch=allow)
+    finally:
+        env.close()
 
 
 # -- demos -----------------------------------------------------------------------------------------
@@ -303,33 +335,46 @@ def cmd_train(args: argparse.Namespace) -> int:
     from s3rr_gym.agents import check_agent_target, evaluate_agent, plain_hyperparams, train_on_reward, write_json
     from s3rr_gym.run_folder import open_reward
 
+    # numbers first: nothing is read or built for a command that cannot run
+    if args.timesteps <= 0:
+        raise ConfigError(f"--timesteps must be positive, got {args.timesteps}")
+    if args.eval_episodes <= 0:
+        raise ConfigError(f"--eval-episodes must be positive, got {args.eval_episodes}")
+    if args.n_envs is not None:
+        if args.n_envs <= 0:
+            raise ConfigError(f"--n-envs must be a positive number of PPO envs, got {args.n_envs} "
+                              "(leave it out for rl-zoo's default)")
+        if args.algo == "sac" and args.n_envs != 1:
+            raise ConfigError(f"--n-envs applies to --algo ppo only (SAC trains on one env), got {args.n_envs}")
     run = Path(args.run)
     reward, folder = open_reward(run)
     env_id = args.env or (folder.env_id if folder is not None else None) or reward.env_id
     if env_id is None:
         raise ConfigError(f"the run folder {run} does not record its env; pass --env")
     env_kwargs = dict(folder.env_kwargs) if folder is not None else {}
-    if args.timesteps <= 0:
-        raise ConfigError(f"--timesteps must be positive, got {args.timesteps}")
-    if args.eval_episodes <= 0:
-        raise ConfigError(f"--eval-episodes must be positive, got {args.eval_episodes}")
     agent_path = check_agent_target(args.output, overwrite=args.overwrite, hint=OVERWRITE_HINT)
-    with _progress(args) as progress:
-        agent = train_on_reward(
-            reward, env_id, args.timesteps, algo=args.algo, seed=args.seed, env_kwargs=env_kwargs,
-            hyperparams=parse_pairs(args.hyperparams, "--hyperparams"), n_envs=args.n_envs,
-            normalize_reward=args.normalize_reward, progress=progress, tensorboard_log=args.tensorboard_log,
-        )
-    saved = agent.save(agent_path, overwrite=args.overwrite)
-    # evaluated on the true reward: the wrapper keeps it in info["original_reward"]
-    result = evaluate_agent(agent, env_id, n_episodes=args.eval_episodes, seed=args.seed + 10_000,
-                            env_kwargs=env_kwargs, reward=reward, deterministic=True)
+    allow = args.allow_env_mismatch
+    with _mismatch_names_the_flag():
+        _check_reward_env(reward, env_id, env_kwargs, allow=allow)  # before any training
+        with _progress(args) as progress:
+            agent = train_on_reward(
+                reward, env_id, args.timesteps, algo=args.algo, seed=args.seed, env_kwargs=env_kwargs,
+                hyperparams=parse_pairs(args.hyperparams, "--hyperparams"), n_envs=args.n_envs,
+                normalize_reward=args.normalize_reward, progress=progress, tensorboard_log=args.tensorboard_log,
+                allow_env_mismatch=allow,
+            )
+        saved = agent.save(agent_path, overwrite=args.overwrite)
+        # evaluated on the true reward: the wrapper keeps it in info["original_reward"]
+        result = evaluate_agent(agent, env_id, n_episodes=args.eval_episodes, seed=args.seed + 10_000,
+                                env_kwargs=env_kwargs, reward=reward, deterministic=True,
+                                allow_env_mismatch=allow)
     evaluation = {
         "agent": str(saved), "algo": args.algo, "timesteps": args.timesteps, "env_id": env_id,
         "env_kwargs": env_kwargs, "run": str(run), "seed": args.seed, "deterministic": True,
         "true_return_mean": result["true_return_mean"], "true_return_std": result["true_return_std"],
         "learned_return_mean": result["learned_return_mean"], "episodes": result["episodes"],
         "hyperparams": plain_hyperparams(agent.hyperparams), "vecnormalize": agent.vecnorm is not None,
+        "reward_env_id": reward.env_id, "allow_env_mismatch": allow,
     }
     eval_path = write_json(saved.with_name(saved.name[:-4] + ".eval.json"), evaluation)
     _info(f"saved the agent to {saved}; true return over {len(result['episodes'])} episodes: "
@@ -342,12 +387,22 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from s3rr_gym._util import jsonable
     from s3rr_gym.agents import write_json
     from s3rr_gym.data import as_trajectories
+    from s3rr_gym.demo_io import recorded_env_id
     from s3rr_gym.evaluation import reward_correlation
     from s3rr_gym.run_folder import DATASET_FILE, open_reward, read_dataset
 
     run = Path(args.run)
     reward, folder = open_reward(run)
+    run_env = folder.env_id if folder is not None else reward.env_id
+    recorded = None
     if args.trajectories:
+        recorded = recorded_env_id(args.trajectories)
+        if recorded is not None and run_env is not None and recorded != run_env and not args.allow_env_mismatch:
+            raise EnvironmentMismatchError(
+                f"the trajectories {args.trajectories} were recorded on {recorded!r} but the reward was "
+                f"learned on {run_env!r}; evaluate on {run_env} trajectories, or pass {MISMATCH_FLAG} "
+                "to compare them anyway (a transfer)"
+            )
         trajs = as_trajectories(args.trajectories)
         source, note = str(args.trajectories), "held-out trajectories given with --trajectories"
         name = Path(str(args.trajectories).replace(":", "_")).name
@@ -361,9 +416,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     corr = reward_correlation(reward, trajs)
     out_dir = Path(args.output) if args.output else run / "evaluation"
     report: Dict[str, Any] = {
-        "run": str(run), "env_id": folder.env_id if folder is not None else reward.env_id,
+        "run": str(run), "env_id": run_env,
         "env_kwargs": dict(folder.env_kwargs) if folder is not None else None,
-        "trajectories": source, "set": note, **corr.to_dict(),
+        "trajectories": source, "trajectories_env_id": recorded, "set": note, **corr.to_dict(),
         "true_return_min": float(corr.true.min()), "true_return_max": float(corr.true.max()),
         "returns": {"true": corr.true.tolist(), "learned": corr.learned.tolist()},
     }
@@ -500,6 +555,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--hyperparams", nargs="*", metavar="KEY:VALUE",
                    help="SB3 overrides, e.g. learning_rate:3e-4")
     t.add_argument("--tensorboard-log", default=None, help="SB3's TensorBoard folder")
+    t.add_argument(MISMATCH_FLAG, action="store_true",
+                   help="train on a reward learned on another env (same shapes) on purpose: a transfer")
     t.add_argument("--overwrite", action="store_true", help="replace an existing AGENT.zip and its files")
     t.set_defaults(func=cmd_train)
 
@@ -514,6 +571,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("-o", "--output", default=None,
                    help="folder for the JSON and plot (default RUN/evaluation)")
     e.add_argument("--no-plots", action="store_true")
+    e.add_argument(MISMATCH_FLAG, action="store_true",
+                   help="evaluate on trajectories recorded on another env (same shapes) on purpose")
     e.set_defaults(func=cmd_evaluate)
 
     g = sub.add_parser("degraders", parents=[common], help="list the registered degraders")

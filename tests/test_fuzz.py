@@ -45,6 +45,7 @@ from s3rr_gym.errors import (
     DemoBoundsWarning,
     EnvironmentMismatchError,
     InvalidDemonstrationsError,
+    OutputExistsError,
     S3RRError,
     SpaceMismatchError,
     UnknownDegraderError,
@@ -366,3 +367,147 @@ def test_cli_bad_input_is_one_line_and_exit_1(case, demos, tmp_path, capsys):
     assert "Traceback" not in err
     assert re.search(match, err), err
     assert not (tmp_path / "run" / "reward").exists()
+
+
+# -- the CLI on a run folder: train / evaluate / writers, checked before any training ------
+
+TWIN_ENV = "S3RRFuzzPendulumTwin-v0"  # Pendulum-v1's spaces and bounds under another id
+
+
+class RunCtx(NamedTuple):
+    run: Path  # a real (tiny) run folder on Pendulum-v1
+    root: Path  # holds the shared input files below
+    tmp: Path  # this case's own folder
+
+    @property
+    def agent(self) -> str:
+        return str(self.tmp / "agent.zip")
+
+    @property
+    def tb(self) -> Path:  # SB3 creates it when learn() starts: its absence proves no training ran
+        return self.tmp / "tb"
+
+    def train(self, *flags: str) -> List[str]:
+        return ["train", str(self.run), "--timesteps", "64", "-o", self.agent, "-q",
+                "--tensorboard-log", str(self.tb), *flags]
+
+    def evaluate(self, trajectories: str, *flags: str) -> List[str]:
+        return ["evaluate", str(self.run), "--trajectories", str(self.root / trajectories),
+                "-o", str(self.tmp / "eval"), "--no-plots", "-q", *flags]
+
+
+class CliCase(NamedTuple):
+    id: str
+    argv: Callable[[RunCtx], List[str]]
+    error: Type[Exception]
+    match: str
+
+
+def _existing(path: Path) -> str:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(b"mine")
+    return str(path)
+
+
+CLI_RUN_CASES = [
+    # train: the reward's env against the env it is about to wrap
+    CliCase("train-other-env", lambda c: c.train("--env", TWIN_ENV), EnvironmentMismatchError,
+            rf"learned on 'Pendulum-v1' but the env is '{TWIN_ENV}'; wrap a Pendulum-v1 env, or pass --allow-env-mismatch"),
+    CliCase("train-other-shape-despite-opt-out", lambda c: c.train("--env", "HalfCheetah-v4", "--allow-env-mismatch"),
+            SpaceMismatchError, r"the reward expects observations of shape \(3,\) but the env's observation space has shape \(17,\)"),
+    CliCase("train-unknown-env", lambda c: c.train("--env", "NoSuchEnv-v0"), UnknownEnvironmentError, r"cannot make env 'NoSuchEnv-v0'"),
+    # train: budgets and counts (issue: --n-envs 0 silently used the default, --eval-episodes 0 printed nan)
+    CliCase("train-n-envs-zero", lambda c: c.train("--n-envs", "0"), ConfigError, r"--n-envs must be a positive number of PPO envs, got 0 \(leave it out for rl-zoo's default\)"),
+    CliCase("train-n-envs-negative", lambda c: c.train("--n-envs", "-2"), ConfigError, r"--n-envs must be a positive number of PPO envs, got -2"),
+    CliCase("train-n-envs-with-sac", lambda c: c.train("--algo", "sac", "--n-envs", "4"), ConfigError, r"--n-envs applies to --algo ppo only \(SAC trains on one env\), got 4"),
+    CliCase("train-hyperparams-n-envs-zero", lambda c: c.train("--hyperparams", "n_envs:0"), ConfigError, r"n_envs must be a positive int, got 0"),
+    CliCase("train-eval-episodes-zero", lambda c: c.train("--eval-episodes", "0"), ConfigError, r"--eval-episodes must be positive, got 0"),
+    CliCase("train-eval-episodes-negative", lambda c: c.train("--eval-episodes", "-1"), ConfigError, r"--eval-episodes must be positive, got -1"),
+    CliCase("train-timesteps-zero", lambda c: c.train("--timesteps", "0"), ConfigError, r"--timesteps must be positive, got 0"),
+    # writers refuse existing outputs before any work
+    CliCase("train-output-exists", lambda c: [*c.train(), "-o", _existing(c.tmp / "mine.zip")], OutputExistsError, r"mine.zip already exists; pass --overwrite to replace it"),
+    CliCase("fit-output-exists", lambda c: ["fit", str(c.root / "demos.npz"), "Pendulum-v1", "-o", str(c.run), "-q"], OutputExistsError, r"already holds a run; pass --overwrite to replace it"),
+    CliCase("fit-output-is-a-file", lambda c: ["fit", str(c.root / "demos.npz"), "Pendulum-v1", "-o", _existing(c.tmp / "f"), "--overwrite", "-q"], OutputExistsError, r"exists and is a file; refusing to replace it \(overwrite replaces only run folders\)"),
+    CliCase("demos-output-exists", lambda c: ["demos", "Pendulum-v1", "--target-return=-1e9", "-o", _existing(c.tmp / "d.npz"), "-q"], OutputExistsError, r"d.npz already exists; pass --overwrite"),
+    # evaluate (issue: another env's trajectories gave a Pearson of 0.62 and exit 0)
+    CliCase("evaluate-other-env-trajectories", lambda c: c.evaluate("twin.npz"), EnvironmentMismatchError,
+            rf"were recorded on '{TWIN_ENV}' but the reward was learned on 'Pendulum-v1'; evaluate on Pendulum-v1 trajectories, or pass --allow-env-mismatch"),
+    CliCase("evaluate-other-width-trajectories", lambda c: c.evaluate("cheetah.npz"), SpaceMismatchError, r"has shape \(\d+, 17\), but the reward expects observations of shape \(3,\)"),
+    CliCase("evaluate-other-width-despite-opt-out", lambda c: c.evaluate("cheetah.npz", "--allow-env-mismatch"), SpaceMismatchError, r"but the reward expects observations of shape \(3,\)"),
+    CliCase("evaluate-missing-trajectories", lambda c: c.evaluate("nope.npz"), InvalidDemonstrationsError, r"nope.npz' does not exist"),
+]
+
+
+@pytest.fixture(scope="module")
+def cli_run(tiny_fit, tmp_path_factory) -> Any:
+    """A tiny real run folder (the session's shared fit, saved without plots) and the
+    trajectory files the cases read."""
+    from conftest import random_demos
+
+    from s3rr_gym.demo_io import save_npz
+
+    if TWIN_ENV not in gym.registry:
+        gym.register(id=TWIN_ENV, entry_point="gymnasium.envs.classic_control.pendulum:PendulumEnv",
+                     max_episode_steps=200)
+    root = tmp_path_factory.mktemp("fuzz-cli")
+    run = tiny_fit.result.save(root / "run", report=False)
+    save_npz(root / "demos.npz", tiny_fit.demos)
+    save_npz(root / "twin.npz", random_demos(TWIN_ENV, 4, seed=7, max_steps=20), env_id=np.array(TWIN_ENV))
+    save_npz(root / "cheetah.npz", random_demos("HalfCheetah-v4", 3, seed=7, max_steps=10))
+    return run, root
+
+
+@pytest.mark.parametrize("case", CLI_RUN_CASES, ids=[c.id for c in CLI_RUN_CASES])
+def test_cli_run_folder_bad_input_is_one_line_before_any_work(case: CliCase, cli_run, tmp_path, capsys):
+    from s3rr_gym.cli import main
+
+    run, root = cli_run
+    ctx = RunCtx(run, root, tmp_path)
+    before = sorted(p.name for p in run.iterdir())
+    assert main(case.argv(ctx)) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("s3rr-gym: error: "), err
+    assert "Traceback" not in err
+    assert re.search(case.match, err), err
+    # --debug shows the exception itself: the exact package error class
+    with pytest.raises(case.error) as info:
+        main([*case.argv(RunCtx(run, root, tmp_path / "debug")), "--debug"])
+    assert type(info.value) is case.error, f"{type(info.value).__name__} raised, {case.error.__name__} expected"
+    assert isinstance(info.value, S3RRError) and isinstance(info.value, (ValueError, TypeError))
+    # nothing ran: no SB3 learn() (it creates the TensorBoard folder), no agent, no evaluation
+    for t in (tmp_path, tmp_path / "debug"):
+        assert not (t / "tb").exists() and not (t / "agent.zip").exists() and not (t / "eval").exists()
+    assert sorted(p.name for p in run.iterdir()) == before
+
+
+def test_output_exists_error_is_an_artifact_and_a_file_exists_error(cli_run):
+    from s3rr_gym import OutputExistsError as exported
+    from s3rr_gym.run_folder import check_target
+
+    run, _ = cli_run
+    with pytest.raises(OutputExistsError, match=r"already holds a run; pass overwrite=True") as info:
+        check_target(run, overwrite=False)
+    assert exported is OutputExistsError
+    assert isinstance(info.value, ArtifactError) and isinstance(info.value, FileExistsError)
+    assert isinstance(info.value, ValueError)
+    assert check_target(run, overwrite=True) == run
+
+
+def test_cli_allow_env_mismatch_lets_a_deliberate_transfer_through(cli_run, tmp_path, capsys):
+    import json
+
+    from s3rr_gym.cli import main
+
+    run, root = cli_run
+    ctx = RunCtx(run, root, tmp_path)
+    assert main(ctx.evaluate("twin.npz", "--allow-env-mismatch")) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["n"] == 4 and report["trajectories_env_id"] == TWIN_ENV and report["env_id"] == "Pendulum-v1"
+    # a tiny PPO run on the twin env: the flag reaches the training and the evaluation wrappers
+    code = main(["train", str(run), "--env", TWIN_ENV, "--allow-env-mismatch", "--timesteps", "64",
+                 "--n-envs", "1", "--hyperparams", "n_steps:64", "batch_size:32", "--eval-episodes", "1",
+                 "-o", ctx.agent, "-q"])
+    assert code == 0, capsys.readouterr().err
+    evaluation = json.loads((tmp_path / "agent.eval.json").read_text())
+    assert evaluation["env_id"] == TWIN_ENV and evaluation["reward_env_id"] == "Pendulum-v1"
+    assert evaluation["allow_env_mismatch"] is True and len(evaluation["episodes"]) == 1
