@@ -237,8 +237,9 @@ class S3RRRewardLearner:
                 levels, means = dataset.level_means("reference")
                 curve = fit_sigmoid(levels, means, self.curve)
                 timings["curve_s"] = time.perf_counter() - t
-                log.info("phase 2 done: sigmoid fit r2=%.3g%s", curve.r2,
-                         f" (degenerate: {curve.reason})" if curve.degenerate else "")
+                log.info("phase 2 done: %s curve, r2=%.3g%s", curve.method, curve.r2,
+                         f" (degenerate: {curve.reason})" if curve.degenerate
+                         else f" ({curve.reason})" if curve.reason else "")
 
                 t = time.perf_counter()
                 reward = LearnedReward(

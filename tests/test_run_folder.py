@@ -119,6 +119,20 @@ def test_saved_and_loaded_result_is_the_same(py_fit, folders):
     assert back.diagnostics["env_kwargs"] == ENV_KWARGS
 
 
+def test_diagnostics_name_the_curve_method_and_the_degrader_selection(tiny_fit, tmp_path):
+    result = tiny_fit.result
+    curve, diag = result.curve, result.diagnostics
+    entry = diag["curve"]
+    assert entry["method"] == curve.method and entry["method"] in ("sigmoid", "isotonic", "interpolation", "flat")
+    assert entry["monotone"] is curve.monotone and isinstance(entry["monotone"], bool)
+    assert entry["spearman"] == pytest.approx(curve.spearman, nan_ok=True)
+    assert (entry["degenerate"], entry["reason"], entry["r2"]) == (curve.degenerate, curve.reason, curve.r2)
+    assert "degrader_selection" in diag and diag["degrader_selection"] is None  # the noise degrader: no choice made
+    back = S3RRResult.load(result.save(tmp_path / "run", report=False)).diagnostics  # kept in diagnostics.json
+    assert back["curve"]["method"] == curve.method and back["curve"]["monotone"] == curve.monotone
+    assert "degrader_selection" in back and back["degrader_selection"] is None
+
+
 def test_terminal_flags_survive_save_and_load(tiny_fit, tmp_path):
     items = [dataclasses.replace(d, trajectory=dataclasses.replace(d.trajectory, terminal=i % 2 == 0))
              for i, d in enumerate(tiny_fit.result.dataset)]

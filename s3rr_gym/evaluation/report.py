@@ -70,8 +70,10 @@ def fit_diagnostics(
     configs: Mapping[str, Any],
 ) -> Dict[str, Any]:
     """The ``diagnostics`` of a fit: what ran, how long each phase took, per-level
-    returns, the curve's fit quality, the regression's statistics and the settings
-    (``configs``: phase name -> its config dataclass)."""
+    returns, the curve's fit quality (``curve``: its ``method``, r², RMSE, Spearman ρ of
+    the level means and whether they are monotone), ``degrader_selection`` (what
+    ``degrader="auto"`` decided, else ``None``), the regression's statistics and the
+    settings (``configs``: phase name -> its config dataclass)."""
     return {
         "env_id": env_id,
         "env_kwargs": dict(env_kwargs or {}),
@@ -83,7 +85,12 @@ def fit_diagnostics(
         "shared_airl": dict(output.shared_stats),
         "execution": dict(output.run_info),
         "levels": output.level_diagnostics(degrader.name),
-        "curve": {"degenerate": curve.degenerate, "reason": curve.reason, "rmse": curve.rmse, "r2": curve.r2},
+        "curve": {
+            "method": curve.method, "degenerate": curve.degenerate, "reason": curve.reason,
+            "rmse": curve.rmse, "r2": curve.r2, "spearman": curve.spearman, "monotone": curve.monotone,
+        },
+        # degrader="auto": the candidates' scores and the chosen one (None for other degraders)
+        "degrader_selection": dict(output.shared_stats).get("auto"),
         "regression": {
             "members": list(regression.members), "wall_s": regression.wall_s,
             "gflops_per_s": regression.gflops_per_s,
