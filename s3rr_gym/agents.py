@@ -551,7 +551,7 @@ def train_ppo(
     try:
         model = PPO("MlpPolicy", venv, seed=seed, verbose=0, device="cpu", tensorboard_log=tensorboard_log,
                     **sb3_kwargs(hp))
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, AssertionError) as exc:  # SB3 checks some settings with assert
         venv.close()
         raise ConfigError(f"bad PPO hyperparameters {plain_hyperparams(hp)}: {exc}") from exc
     if eval_seed is None:
@@ -655,7 +655,7 @@ def train_on_reward(
     try:
         model = SAC("MlpPolicy", env, seed=seed, verbose=0, device="cpu", tensorboard_log=tensorboard_log,
                     **sb3_kwargs(hp))
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, AssertionError) as exc:  # SB3 checks some settings with assert
         env.close()
         raise ConfigError(f"bad SAC hyperparameters {plain_hyperparams(hp)}: {exc}") from exc
     callback = None if progress is None else SB3ProgressCallback(progress, timesteps,
@@ -859,11 +859,25 @@ def _read_vecnormalize(path: Path) -> VecNormalize:
     return obj
 
 
+def check_output_folder(path: PathLike) -> Path:
+    """Raise :class:`ConfigError` when the folder that would hold the file ``path``
+    cannot exist because one of its parents is a file (checked before the work, so a
+    long run never ends in ``File exists``); returns ``path``."""
+    out = Path(path)
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ConfigError(f"{out} lies under {parent}, which is a file; choose another path")
+            break
+    return out
+
+
 def check_agent_target(path: PathLike, *, overwrite: bool, hint: str = "pass overwrite=True") -> Path:
     """The ``.zip`` path :func:`save_agent` would write; raises :class:`OutputExistsError`
-    when it (or its statistics / evaluation file) exists and ``overwrite`` is False.
-    Call it before training so a long run never ends in a refusal."""
-    out, stats, evaluation = agent_files(path)
+    when it (or its statistics / evaluation file) exists and ``overwrite`` is False, and
+    :class:`ConfigError` when its folder lies under a file. Call it before training so a
+    long run never ends in a refusal."""
+    out, stats, evaluation = agent_files(check_output_folder(path))
     if not overwrite:
         for p in (out, stats, evaluation):
             if p.exists():

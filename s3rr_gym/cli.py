@@ -176,6 +176,15 @@ def _mismatch_names_the_flag() -> Iterator[None]:
         raise EnvironmentMismatchError(cli) from exc
 
 
+#: SB3 seeds numpy's global generator (< 2**32) with the seed and its envs with seed + i.
+MAX_AGENT_SEED = 2**31 - 1
+
+
+def _check_agent_seed(seed: int) -> None:
+    if not 0 <= seed <= MAX_AGENT_SEED:
+        raise ConfigError(f"--seed must be an int between 0 and 2**31 - 1, got {seed}")
+
+
 def _check_reward_env(reward: Any, env_id: str, env_kwargs: Mapping[str, Any], *, allow: bool) -> None:
     """Compare the reward with the env it is about to wrap, before any training."""
     from s3rr_gym.wrappers import check_reward_matches_env
@@ -201,6 +210,7 @@ def cmd_demos(args: argparse.Namespace) -> int:
         raise ConfigError(
             "give --target-return (train PPO until it reaches it) or --from-checkpoint AGENT.zip"
         )
+    _check_agent_seed(args.seed)
     # refuse existing outputs before training, not after
     check_demos_target(args.output, overwrite=args.overwrite, hint=OVERWRITE_HINT)
     if args.save_agent:
@@ -340,6 +350,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise ConfigError(f"--timesteps must be positive, got {args.timesteps}")
     if args.eval_episodes <= 0:
         raise ConfigError(f"--eval-episodes must be positive, got {args.eval_episodes}")
+    _check_agent_seed(args.seed)
     if args.n_envs is not None:
         if args.n_envs <= 0:
             raise ConfigError(f"--n-envs must be a positive number of PPO envs, got {args.n_envs} "

@@ -31,6 +31,7 @@ from s3rr_gym.agents import (
     TrainedAgent,
     check_agent_spaces,
     check_agent_target,
+    check_output_folder,
     load_agent,
     plain_hyperparams,
     ppo_hyperparams,
@@ -185,8 +186,9 @@ def demos_path(path: Union[str, os.PathLike]) -> Path:
 def check_demos_target(path: Union[str, os.PathLike], *, overwrite: bool,
                        hint: str = "pass overwrite=True") -> Path:
     """The path :func:`save_demos` would write; raises :class:`OutputExistsError` when
-    it exists and ``overwrite`` is False (call it before making the demos)."""
-    out = demos_path(path)
+    it exists and ``overwrite`` is False, :class:`ConfigError` when its folder lies
+    under a file (call it before making the demos)."""
+    out = check_output_folder(demos_path(path))
     if out.exists() and not overwrite:
         raise OutputExistsError(f"{out} already exists; {hint} to replace it, or choose another path")
     return out

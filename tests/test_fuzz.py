@@ -284,6 +284,8 @@ def test_bad_input_raises_a_package_error_naming_the_fix(case: Case, demos, tmp_
 
 def test_case_ids_are_unique():
     ids = [c.id for c in ALL_CASES]
+    cli_ids = [c[0] for c in CLI_CASES] + [c.id for c in CLI_RUN_CASES]
+    assert len(cli_ids) == len(set(cli_ids))
     assert len(ids) == len(set(ids))
 
 
@@ -423,6 +425,12 @@ CLI_RUN_CASES = [
     CliCase("train-hyperparams-n-envs-zero", lambda c: c.train("--hyperparams", "n_envs:0"), ConfigError, r"n_envs must be a positive int, got 0"),
     CliCase("train-eval-episodes-zero", lambda c: c.train("--eval-episodes", "0"), ConfigError, r"--eval-episodes must be positive, got 0"),
     CliCase("train-eval-episodes-negative", lambda c: c.train("--eval-episodes", "-1"), ConfigError, r"--eval-episodes must be positive, got -1"),
+    CliCase("train-seed-negative", lambda c: c.train("--seed", "-1"), ConfigError, r"--seed must be an int between 0 and 2\*\*31 - 1, got -1"),
+    CliCase("train-seed-huge", lambda c: c.train("--seed", str(2**40)), ConfigError, r"--seed must be an int between 0 and 2\*\*31 - 1"),
+    CliCase("train-hyperparams-n-steps-zero", lambda c: c.train("--hyperparams", "n_steps:0"), ConfigError, r"bad PPO hyperparameters .*n_steps \* n_envs. must be greater than 1"),
+    CliCase("train-output-under-a-file", lambda c: c.train("-o", os.path.join(_existing(c.tmp / "f"), "agent.zip")), ConfigError, r"agent.zip lies under .*f, which is a file; choose another path"),
+    CliCase("demos-output-under-a-file", lambda c: ["demos", "Pendulum-v1", "--target-return=-1e9", "-o", os.path.join(_existing(c.tmp / "f"), "d.npz"), "-q"], ConfigError, r"d.npz lies under .*f, which is a file"),
+    CliCase("demos-seed-negative", lambda c: ["demos", "Pendulum-v1", "--target-return=-1e9", "-o", str(c.tmp / "d.npz"), "--seed", "-3", "-q"], ConfigError, r"--seed must be an int between 0 and 2\*\*31 - 1, got -3"),
     CliCase("train-timesteps-zero", lambda c: c.train("--timesteps", "0"), ConfigError, r"--timesteps must be positive, got 0"),
     # writers refuse existing outputs before any work
     CliCase("train-output-exists", lambda c: [*c.train(), "-o", _existing(c.tmp / "mine.zip")], OutputExistsError, r"mine.zip already exists; pass --overwrite to replace it"),
