@@ -43,6 +43,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import signal
 import sys
 from pathlib import Path
 from typing import Any, Dict, Optional, Sequence
@@ -93,6 +94,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         profile = dataclasses.replace(profile, **changes)
     if args.jobs < 1:
         raise SystemExit(f"--jobs must be >= 1, got {args.jobs}")
+    def stop(signum, frame):  # a kill (SIGTERM) leaves results.json / results.md marked partial
+        raise SystemExit(128 + signum)
+
+    if not args.dry_run:
+        signal.signal(signal.SIGTERM, stop)
     return Protocol(profile, args).run()
 
 

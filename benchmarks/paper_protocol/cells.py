@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import inspect
 import math
+import os
+import shutil
 import time
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
@@ -13,18 +15,39 @@ import numpy as np
 from scipy import stats
 
 from benchmarks.paper_protocol.data import load_heldout, load_trajectories
-from benchmarks.paper_protocol.profiles import CELL_TITLES, ENV_SPECS, Profile, env_kwargs_for
+from benchmarks.paper_protocol.profiles import (
+    AUTO_CANDIDATE_CELLS,
+    CELL_TITLES,
+    ENV_SPECS,
+    METHODS,
+    Profile,
+    env_kwargs_for,
+)
 from s3rr_gym import AIRLConfig, PPOConfig, RegressionConfig, RolloutConfig, S3RRRewardLearner
 from s3rr_gym.agents import evaluate_agent, plain_hyperparams, train_on_reward
 from s3rr_gym.degraders import get
 from s3rr_gym.evaluation import reward_correlation
+from s3rr_gym.errors import CheckpointMismatchError
 from s3rr_gym.evaluation.plots import plot_degradation_curve, plot_return_scatter
 from s3rr_gym.run_folder import open_reward
 
 
 # -- stage 2 -----------------------------------------------------------------------------------
 def degrader_for(cell: str, env_id: str, profile: Profile, available: Sequence[str]) -> Tuple[Optional[str], Dict[str, Any], str]:
-    """(registry name, kwargs, reason-if-unavailable) of a cell."""
+    """(registry name, kwargs, reason-if-unavailable) of a cell.
+
+    ``auto``'s kwargs are ``{"candidates": [{"cell", "degrader", "kwargs"}, ...]}``: its
+    candidates built exactly as their own cells (so their phase-1 checkpoints match)."""
+    if cell == "auto":
+        if "auto" not in available:
+            return None, {}, f"degrader 'auto' is not registered (available: {', '.join(available)})"
+        cands = []
+        for c in AUTO_CANDIDATE_CELLS:
+            name, kwargs, why = degrader_for(c, env_id, profile, available)
+            if name is None:
+                return None, {}, f"auto's candidate {c}: {why}"
+            cands.append({"cell": c, "degrader": name, "kwargs": kwargs})
+        return "auto", {"candidates": cands, **profile.degrader_kwargs.get(cell, {})}, ""
     name = "noise" if cell.startswith("noise") else cell
     if name not in available:
         return None, {}, f"degrader {name!r} is not registered (available: {', '.join(available)})"
@@ -42,6 +65,43 @@ def degrader_for(cell: str, env_id: str, profile: Profile, available: Sequence[s
             kwargs["width"] = ENV_SPECS[env_id].model_capacity_width
     kwargs.update(profile.degrader_kwargs.get(cell, {}))
     return name, kwargs, ""
+
+
+def build_degrader(name: str, kwargs: Mapping[str, Any]):
+    """The degrader of a cell from :func:`degrader_for`'s (name, kwargs)."""
+    if name == "auto":
+        kwargs = dict(kwargs)
+        cands = [get(c["degrader"], **c["kwargs"]) for c in kwargs.pop("candidates")]
+        return get("auto", candidates=cands, **kwargs)
+    return get(name, **kwargs)
+
+
+def _auto_checkpoints(root: Path, candidates: Mapping[str, str]) -> None:
+    """A fresh phase-1 folder for ``auto`` whose ``<source>`` entries link to the
+    candidate cells' own checkpoint folders (AutoDegrader runs each candidate in
+    ``checkpoint_dir/<source>``), so a matching fingerprint reuses their runs."""
+    if root.is_symlink() or root.is_file():
+        root.unlink()
+    elif root.exists():
+        shutil.rmtree(root)
+    root.mkdir(parents=True)
+    for source, path in candidates.items():
+        if path and Path(path).is_dir():
+            os.symlink(os.path.abspath(path), root / source, target_is_directory=True)
+
+
+def _candidate_reuse(diag: Mapping[str, Any], linked: Mapping[str, str], note: str) -> Dict[str, Any]:
+    """Per candidate: did ``auto`` reuse the standalone cell's phase-1 units?"""
+    info = ((diag.get("execution") or {}).get("candidates")) or {}
+    out: Dict[str, Any] = {}
+    for source, run in info.items():
+        reused, ran = list(run.get("reused") or []), list(run.get("ran") or [])
+        out[source] = {
+            "linked_to": linked.get(source), "units_reused": len(reused), "units_ran": len(ran),
+            "reused_all": bool(reused) and not ran,
+        }
+    return {"candidates": out, "note": note,
+            "all_reused": bool(out) and all(v["reused_all"] for v in out.values())}
 
 
 def learner_for(profile: Profile, seed: int):
@@ -67,8 +127,27 @@ def stage_cell(task: Mapping[str, Any]) -> Dict[str, Any]:
     started = time.perf_counter()
     demos, _ = load_trajectories(Path(task["demos_path"]))
     held, held_labels = load_heldout(task)
-    degrader = get(task["degrader"], **task["degrader_kwargs"])
-    result = learner_for(profile, seed).fit(demos, env_id, degrader=degrader, env_kwargs=env_kwargs_for(env_id, profile))
+    env_kwargs = env_kwargs_for(env_id, profile)
+    ckpt = task.get("checkpoint_dir")
+    if ckpt and task.get("fresh") and task["degrader"] != "auto" and Path(ckpt).exists():
+        shutil.rmtree(ckpt)  # not --resume: this run's phase 1 starts from nothing
+    reuse = None
+    if task["degrader"] == "auto" and ckpt:
+        linked = dict(task.get("candidate_checkpoints") or {})
+        _auto_checkpoints(Path(ckpt), linked)
+        try:
+            result = learner_for(profile, seed).fit(demos, env_id, degrader=build_degrader(task["degrader"], task["degrader_kwargs"]),
+                                                    env_kwargs=env_kwargs, checkpoint_dir=ckpt)
+            note = "candidates' phase-1 runs taken from their own cells' checkpoints"
+        except CheckpointMismatchError as exc:  # their fingerprints differ: train the candidates afresh
+            _auto_checkpoints(Path(ckpt), {})
+            note = f"could not reuse the candidate cells' runs ({exc}); trained them again"
+            result = learner_for(profile, seed).fit(demos, env_id, degrader=build_degrader(task["degrader"], task["degrader_kwargs"]),
+                                                    env_kwargs=env_kwargs, checkpoint_dir=ckpt)
+        reuse = _candidate_reuse(result.diagnostics, linked, note)
+    else:
+        result = learner_for(profile, seed).fit(demos, env_id, degrader=build_degrader(task["degrader"], task["degrader_kwargs"]),
+                                                env_kwargs=env_kwargs, checkpoint_dir=ckpt)
     run_dir = Path(task["run_dir"])
     result.save(run_dir, overwrite=True)  # the protocol's own folder: a rerun replaces it whole
 
@@ -109,6 +188,8 @@ def stage_cell(task: Mapping[str, Any]) -> Dict[str, Any]:
         },
         "curve": diag.get("curve"), "timings": diag.get("timings"), "regression": diag.get("regression"),
         "shared_airl": diag.get("shared_airl"),
+        "auto": (diag.get("shared_airl") or {}).get("auto"), "auto_reuse": reuse,
+        "phase1_checkpoint": ckpt,
         "run_dir": str(run_dir),
         "figures": {"scatter": str(scatter), "curve": str(curve_png)},
         "wall_s": time.perf_counter() - started,
@@ -155,10 +236,16 @@ def stage_policy(task: Mapping[str, Any]) -> Dict[str, Any]:
 
 
 # -- choosing cells ----------------------------------------------------------------------------
+#: AIRL runs of each cell's phase 1 (noise: one shared run; the others one a level);
+#: ``auto`` reuses its candidates' runs.
+AIRL_RUNS = {"weight_sparsity": 5, "model_capacity": 5, "demo_reduction": 4, "noise_noisy_airl": 1, "noise": 1,
+             "auto": 0}
+
+
 def expected_cost(cell: str) -> float:
     """Rough relative cost (AIRL runs) for longest-first scheduling."""
     return {"weight_sparsity": 5.5, "model_capacity": 5.0, "demo_reduction": 4.2, "noise_noisy_airl": 1.6,
-            "noise": 1.5}.get(cell, 3.0)
+            "noise": 1.5, "auto": 0.5}.get(cell, 3.0)
 
 
 def _stats(values: Sequence[Optional[float]]) -> Tuple[Optional[float], Optional[float], int]:
@@ -168,10 +255,14 @@ def _stats(values: Sequence[Optional[float]]) -> Tuple[Optional[float], Optional
     return float(np.mean(v)), (float(np.std(v, ddof=1)) if len(v) > 1 else None), len(v)
 
 
-def best_cells(env_res: Mapping[str, Any], k: Any) -> List[Tuple[str, int, float]]:
-    """(cell, best seed, its held-out r) for the ``k`` cells of best mean held-out r."""
+def best_cells(env_res: Mapping[str, Any], k: Any, among: Sequence[str] = METHODS) -> List[Tuple[str, int, float]]:
+    """(cell, best seed, its held-out r) for the ``k`` cells of best mean held-out r,
+    among ``among`` (default the five methods: ``auto`` in select mode keeps one of its
+    candidates' data and so, up to the regression's determinism, its reward)."""
     ranked = []
     for cell, seeds in env_res.get("cells", {}).items():
+        if cell not in among:
+            continue
         ok = [(int(s), float(r["correlation"]["held_out"]["pearson"])) for s, r in seeds.items()
               if r.get("status") == "ok" and r["correlation"]["held_out"]["pearson"] is not None
               and math.isfinite(r["correlation"]["held_out"]["pearson"])]

@@ -151,8 +151,21 @@ def stage_heldout(task: Mapping[str, Any]) -> Dict[str, Any]:
                     max_episode_steps=profile.episode_steps)
     trajs += rand
     labels += ["random"] * len(rand)
+    # Table 2's baseline: PPO on the *true* reward at the policy's step count (the
+    # latest snapshot not past it), evaluated as Table 2 evaluates its policies
+    target = int(profile.policy_steps.get(env_id, 0))
+    at = [s for s in run.snapshots if s.timesteps <= target] or run.snapshots[:1]
+    snap = at[-1]
+    cap = {"max_episode_steps": profile.episode_steps} if profile.episode_steps else {}
+    ev = rollouts(run.act(snap, deterministic=True), env_id, profile.policy_eval_episodes, seed=6_000_000,
+                  env_kwargs=kwargs, **cap)
+    ev_returns = [float(np.sum(t.rews)) for t in ev]
+    baseline = {"step": snap.timesteps, "target_steps": target, "returns": ev_returns,
+                "mean": float(np.mean(ev_returns)), "std": float(np.std(ev_returns)),
+                "deterministic": True, "seed": profile.heldout_seed, "eval_seed": 6_000_000}
     save_trajectories(Path(task["heldout_path"]), trajs, labels, {
         "env_id": env_id, "steps": profile.heldout_steps, "checkpoints": ckpts, "curve": curve,
+        "true_reward_ppo_eval": baseline,
         "train_wall_s": run.wall_s, "true_returns": [float(np.sum(t.rews)) for t in trajs], "labels": labels,
     })
     print(f"  [{env_id}] held-out run: {[(c['step'], round(c['true_return'])) for c in curve]}", flush=True)
@@ -176,4 +189,5 @@ def summarise_heldout(paths: Mapping[str, str]) -> Dict[str, Any]:
         "n": len(trajs), "true_return_min": min(returns), "true_return_max": max(returns),
         "groups": {k: {"n": len(v), "min": min(v), "max": max(v), "mean": float(np.mean(v))} for k, v in groups.items()},
         "true_reward_ppo_curve": meta.get("curve"),
+        "true_reward_ppo_eval": meta.get("true_reward_ppo_eval"),
     }

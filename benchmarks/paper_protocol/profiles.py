@@ -11,13 +11,21 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 # --------------------------------------------------------------------------------------
 # The paper's numbers (S3RR, Tables 1 and 2; v3 envs, mean ± std over 5 trials).
 
-CELLS = ("demo_reduction", "model_capacity", "weight_sparsity", "noise_noisy_airl", "noise")
+#: The paper's five methods (Table 1 columns with paper numbers).
+METHODS = ("demo_reduction", "model_capacity", "weight_sparsity", "noise_noisy_airl", "noise")
+#: Every cell: the five methods and ``auto`` (the package's degrader that picks one without
+#: ground truth; no paper numbers). ``auto`` reuses its candidate cells' phase-1 runs.
+CELLS = METHODS + ("auto",)
+#: The cells whose runs ``auto`` chooses between (the names of
+#: ``s3rr_gym.degraders.auto.DEFAULT_CANDIDATES``, each run as its own cell too).
+AUTO_CANDIDATE_CELLS = ("noise", "demo_reduction")
 CELL_TITLES = {
     "demo_reduction": "S3RR demo_reduction",
     "model_capacity": "S3RR model_capacity",
     "weight_sparsity": "S3RR weight_sparsity",
     "noise_noisy_airl": "SSRR noise (Noisy-AIRL)",
     "noise": "SSRR noise (AIRL)",
+    "auto": "auto (no ground truth)",
 }
 PAPER_TABLE1 = {
     "HalfCheetah-v4": {
@@ -119,6 +127,12 @@ class Profile:
     policy_cells: Any
     """An int k: the k cells of best held-out r (best seed each); or "all"."""
     policy_eval_episodes: int
+    # 5. a second pass
+    second_pass_seeds: Tuple[int, ...] = ()
+    """Seeds run, after every ``seeds`` cell of an env, for its best methods."""
+    second_pass_cells: int = 0
+    """How many of the five methods (by mean held-out Pearson) the second pass runs;
+    ``auto`` joins it when all its candidate cells do (it then costs no AIRL run)."""
 
     def to_dict(self) -> Dict[str, Any]:
         return json.loads(json.dumps(dataclasses.asdict(self)))
@@ -172,12 +186,51 @@ PAPER = Profile(
     policy_eval_episodes=10,
 )
 
-PROFILES = {p.name: p for p in (TOY, QUICK, PAPER)}
+# Sized for <= 2.5 h on 2 cores with --jobs 2 once phase 1 runs the fast AIRL round
+# (branch airl-fast: ~4,000 generator steps/s a core on HalfCheetah-v4): `--dry-run` prints
+# the estimate (benchmarks/paper_protocol/estimate.py) from the measured per-step costs.
+STANDARD = Profile(
+    name="standard", envs=("HalfCheetah-v4", "Ant-v4"), seeds=(0,), episode_steps=None,
+    # demos: HalfCheetah stops early (quick: ~50k steps); Ant takes what 300k steps reach
+    n_demos=10, teacher_seed=1000, teacher_max_steps=300_000, teacher_checkpoint_every=10_000,
+    teacher_eval_episodes=3, teacher_stop_factor=1.3,
+    # held-out run as long as Table 2's policies: its last checkpoint is the true-reward
+    # baseline "at the same steps", and it runs past the demos (HalfCheetah ~2,000)
+    heldout_seed=2000, heldout_steps=200_000, heldout_checkpoints=11, heldout_episodes=2, random_episodes=4,
+    backward_steps=50_000, backward_checkpoints=2, backward_episodes=3,
+    # AIRLConfig() defaults (airl-fast: 245,760 steps, where the eta=0 policy reaches the demos)
+    airl=dict(),
+    rollouts_per_level=5,
+    # SSRR's net and loss; one member of 500 iterations (about 0.22 s an iteration)
+    regression=dict(hidden_sizes=(256, 256), ensemble_size=1, iterations=500),
+    noise_levels=None, degrader_kwargs={}, cells=CELLS,
+    policy_algo="ppo", policy_steps={"HalfCheetah-v4": 200_000, "Ant-v4": 200_000}, policy_cells=2,
+    policy_eval_episodes=5,
+    second_pass_seeds=(1,), second_pass_cells=2,
+)
+
+PROFILES = {p.name: p for p in (TOY, QUICK, STANDARD, PAPER)}
 
 
 
 # --------------------------------------------------------------------------------------
 # Small helpers.
+
+
+def resolved_airl(profile: Profile) -> Dict[str, Any]:
+    """The AIRLConfig every fit of ``profile`` uses, as plain data: the profile's
+    overrides on the installed package's defaults (so a profile with ``airl={}`` follows
+    ``AIRLConfig()``, and its budget key changes when those defaults do)."""
+    from s3rr_gym import AIRLConfig, PPOConfig
+
+    airl = dict(profile.airl)
+    cfg = AIRLConfig(ppo=PPOConfig(**airl.pop("ppo", {})), **airl)
+    return json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
+
+
+def profile_record(profile: Profile) -> Dict[str, Any]:
+    """The profile's budgets plus the resolved AIRL settings (what results.json records)."""
+    return {**profile.to_dict(), "airl_resolved": resolved_airl(profile)}
 
 
 def budget_key(obj: Any) -> str:

@@ -21,8 +21,9 @@ from typing import Any, Callable, Dict, List, Mapping, Sequence, Tuple
 from benchmarks.common import jsonable, write_atomic
 from benchmarks.common import machine_info as _common_machine_info
 from benchmarks.paper_protocol.cells import best_cells, degrader_for, expected_cost, stage_cell, stage_policy
+from benchmarks.paper_protocol.estimate import estimate, print_estimate
 from benchmarks.paper_protocol.data import CACHE_VERSION, load_meta, stage_demos, stage_heldout, summarise_heldout
-from benchmarks.paper_protocol.profiles import Profile, budget_key, env_kwargs_for
+from benchmarks.paper_protocol.profiles import METHODS, Profile, budget_key, env_kwargs_for, profile_record
 from benchmarks.paper_protocol.report import _f, render_markdown
 from s3rr_gym.degraders import available
 from s3rr_gym.logs import configure_logging
@@ -75,7 +76,8 @@ class Protocol:
         self.runs = Path(args.runs or ROOT / "runs" / "protocol" / profile.name)
         self.cache = Path(args.cache or ROOT / "runs" / "protocol-cache")
         self.figures = self.out / "figures"
-        self.budget_key = budget_key(profile.to_dict())
+        self.record_budgets = profile_record(profile)
+        self.budget_key = budget_key(self.record_budgets)
         self.started = time.time()
         self.results: Dict[str, Any] = {}
 
@@ -86,7 +88,8 @@ class Protocol:
                          p.teacher_checkpoint_every, p.teacher_eval_episodes, p.teacher_stop_factor,
                          p.backward_steps, p.backward_checkpoints, p.backward_episodes, p.heldout_seed])
         held_key = budget_key([CACHE_VERSION, env_id, env_kwargs_for(env_id, p), p.heldout_seed, p.heldout_steps, p.heldout_checkpoints,
-                         p.heldout_episodes, p.random_episodes])
+                         p.heldout_episodes, p.random_episodes, int(p.policy_steps.get(env_id, 0)),
+                         p.policy_eval_episodes, p.episode_steps])
         d = self.cache / env_id
         return {"demos_path": str(d / f"demos-{demo_key}.npz"), "backward_path": str(d / f"backward-{demo_key}.npz"),
                 "heldout_path": str(d / f"heldout-{held_key}.npz")}
@@ -106,8 +109,9 @@ class Protocol:
         self.results.update({
             "protocol": "S3RR Table 1 / Table 2 (issue 4)", "profile": self.profile.name,
             "command": " ".join(shlex.quote(a) for a in [sys.executable, *sys.argv]),
-            "budgets": self.profile.to_dict(), "budget_key": self.budget_key, "jobs": self.args.jobs,
-            "cells": cells, "skipped": skipped, "machine": machine_info(), "status": "running",
+            "budgets": self.record_budgets, "budget_key": self.budget_key, "jobs": self.args.jobs,
+            "cells": cells, "skipped": skipped, "machine": machine_info(), "status": "partial",
+            "estimate": estimate(self.profile, self.args.jobs, cells),
             "started": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(self.started)),
         })
         for env_id in self.profile.envs:
@@ -115,6 +119,14 @@ class Protocol:
 
     def save(self) -> None:
         self.results["wall_s"] = time.time() - self.started
+        envs = self.results.get("envs", {}).values()
+        self.results["progress"] = {
+            "cells_ok": sum(1 for e in envs for s in e.get("cells", {}).values() for r in s.values()
+                            if r.get("status") == "ok"),
+            "cells_failed": sum(1 for e in envs for s in e.get("cells", {}).values() for r in s.values()
+                                if r.get("status") != "ok"),
+            "policies_ok": sum(1 for e in envs for r in e.get("policy", {}).values() if r.get("status") == "ok"),
+        }
         write_atomic(self.out / "results.json", json.dumps(jsonable(self.results), indent=2))
         write_atomic(self.out / "results.md", render_markdown(jsonable(self.results)))
 
@@ -130,97 +142,174 @@ class Protocol:
                     skipped.append({"cell": cell, "env_id": env_id, "reason": why})
                 else:
                     cells.setdefault(cell, {})[env_id] = {"degrader": name, "kwargs": kwargs}
+        if self.args.dry_run:
+            self.results = {"envs": {}}
+            print_budgets(p, cells, skipped, self)
+            print_estimate(estimate(p, self.args.jobs, cells))
+            return 0
         self.init_results(cells, skipped)
         print_budgets(p, cells, skipped, self)
-        if self.args.dry_run:
-            return 0
+        print_estimate(self.results["estimate"])
         self.save()
-        ctx = mp.get_context("spawn")
-        with cf.ProcessPoolExecutor(max_workers=self.args.jobs, mp_context=ctx, initializer=_worker_init) as pool:
-            running: Dict[cf.Future, Tuple[str, str, float]] = {}
-
-            def submit(fn: str, task: Dict[str, Any], label: str) -> None:
-                task = dict(task, profile=p.to_dict())
-                running[pool.submit(_run, fn, task)] = (fn, label, time.time())
-                print(f"[{self._clock()}] start {label}", flush=True)
-
-            stage1_done: Dict[str, set] = {e: set() for e in p.envs}
-            for env_id in p.envs:
-                paths = self.stage1_paths(env_id)
-                for kind, fn, key in (("heldout", "stage_heldout", "heldout_path"), ("demos", "stage_demos", "demos_path")):
-                    if Path(paths[key]).exists() and (kind == "heldout" or Path(paths["backward_path"]).exists()):
-                        stage1_done[env_id].add(kind)
-                        print(f"[{self._clock()}] cached {kind} for {env_id}: {paths[key]}", flush=True)
-                    else:
-                        submit(fn, {"kind": kind, "env_id": env_id, **paths}, f"{kind} {env_id}")
-            cells_left: Dict[str, int] = {}
-            policy_started: set = set()
-
-            def maybe_start_cells(env_id: str) -> None:
-                if stage1_done[env_id] != {"demos", "heldout"}:
-                    return
-                env_res = self.results["envs"][env_id]
-                env_res["demos"] = load_meta(Path(self.stage1_paths(env_id)["demos_path"]))
-                env_res["held_out"] = summarise_heldout(self.stage1_paths(env_id))
-                order = sorted((c for c in cells if env_id in cells[c]), key=lambda c: -expected_cost(c))
-                n = 0
-                for seed in p.seeds:
-                    for cell in order:
-                        done = env_res["cells"].get(cell, {}).get(str(seed), {})
-                        if done.get("status") == "ok" and Path(done.get("run_dir", "")).exists():
-                            continue
-                        spec = cells[cell][env_id]
-                        task = {"kind": "cell", "env_id": env_id, "cell": cell, "seed": seed,
-                                "degrader": spec["degrader"], "degrader_kwargs": spec["kwargs"],
-                                "run_dir": str(self.runs / env_id / f"{cell}-s{seed}"),
-                                "figures_dir": str(self.figures), **self.stage1_paths(env_id)}
-                        submit("stage_cell", task, f"cell {env_id} {cell} seed {seed}")
-                        n += 1
-                cells_left[env_id] = n
-                if n == 0:
-                    maybe_start_policy(env_id)
-
-            def maybe_start_policy(env_id: str) -> None:
-                if cells_left.get(env_id, 1) > 0 or env_id in policy_started or self.args.no_policy:
-                    return
-                policy_started.add(env_id)
-                env_res = self.results["envs"][env_id]
-                for cell, seed, r in best_cells(env_res, p.policy_cells):
-                    if env_res["policy"].get(cell, {}).get("status") == "ok":
-                        continue
-                    run = env_res["cells"][cell][str(seed)]
-                    task = {"kind": "policy", "env_id": env_id, "cell": cell, "seed": seed, "run_dir": run["run_dir"],
-                            "demos": {"mean": env_res["demos"]["mean"], "best": env_res["demos"]["best"]}}
-                    submit("stage_policy", task, f"policy {env_id} {cell} (seed {seed}, held-out r={r:.3f})")
-
-            for env_id in p.envs:
-                maybe_start_cells(env_id)
-            last_beat = time.time()
-            while running:
-                done, _ = cf.wait(list(running), timeout=60, return_when=cf.FIRST_COMPLETED)
-                if not done or time.time() - last_beat > 120:
-                    last_beat = time.time()
-                    print(f"[{self._clock()}] running: " + "; ".join(
-                        f"{label} ({time.time() - t:.0f} s)" for _, label, t in running.values()), flush=True)
-                for fut in done:
-                    fn, label, t = running.pop(fut)
-                    res = fut.result()
-                    res["label"] = label
-                    self.record(res)
-                    status = res["status"] if res["status"] == "ok" else f"FAILED: {res.get('error')}"
-                    took = f"{res['wall_s']:.0f} s" if "wall_s" in res else f"{time.time() - t:.0f} s with queueing"
-                    print(f"[{self._clock()}] done {label} in {took}: {status}{self._brief(res)}", flush=True)
-                    env_id = res["env_id"]
-                    if res["kind"] in ("demos", "heldout"):
-                        if res["status"] == "ok":
-                            stage1_done[env_id].add(res["kind"])
-                            maybe_start_cells(env_id)
-                    elif res["kind"] == "cell":
-                        cells_left[env_id] -= 1
-                        maybe_start_policy(env_id)
-                    self.save()
+        self._schedule(cells)
         self.finish()
         return 0
+
+    def cell_paths(self, env_id: str, cell: str, seed: int) -> Dict[str, str]:
+        """The run folder of a cell and its phase-1 checkpoint folder (``auto``'s links
+        its candidates' folders by their degrader names)."""
+        return {"run_dir": str(self.runs / env_id / f"{cell}-s{seed}"),
+                "checkpoint_dir": str(self.runs / env_id / "phase1" / f"s{seed}" / cell)}
+
+    def _schedule(self, cells: Mapping[str, Mapping[str, Any]]) -> None:
+        ctx = mp.get_context("spawn")
+        with cf.ProcessPoolExecutor(max_workers=self.args.jobs, mp_context=ctx, initializer=_worker_init) as pool:
+            try:
+                self._drive(pool, cells)
+            except BaseException as exc:  # Ctrl-C, SIGTERM (see protocol.py), a bug: keep what finished
+                self.results["status"] = f"partial (stopped: {type(exc).__name__}{': ' + str(exc) if str(exc) else ''})"
+                self.save()
+                pool.shutdown(wait=False, cancel_futures=True)
+                for child in mp.active_children():  # this run's workers, so the stop is prompt
+                    child.terminate()
+                raise
+
+    def _drive(self, pool: cf.ProcessPoolExecutor, cells: Mapping[str, Mapping[str, Any]]) -> None:
+        p = self.profile
+        running: Dict[cf.Future, Tuple[str, str, float]] = {}
+
+        def submit(fn: str, task: Dict[str, Any], label: str) -> None:
+            task = dict(task, profile=p.to_dict())
+            running[pool.submit(_run, fn, task)] = (fn, label, time.time())
+            print(f"[{self._clock()}] start {label}", flush=True)
+
+        stage1_done: Dict[str, set] = {e: set() for e in p.envs}
+        for env_id in p.envs:
+            paths = self.stage1_paths(env_id)
+            for kind, fn, key in (("heldout", "stage_heldout", "heldout_path"), ("demos", "stage_demos", "demos_path")):
+                if Path(paths[key]).exists() and (kind == "heldout" or Path(paths["backward_path"]).exists()):
+                    stage1_done[env_id].add(kind)
+                    print(f"[{self._clock()}] cached {kind} for {env_id}: {paths[key]}", flush=True)
+                else:
+                    submit(fn, {"kind": kind, "env_id": env_id, **paths}, f"{kind} {env_id}")
+        # per env: the cell tasks planned so far (cell, seed) -> the cells they wait for
+        plan: Dict[str, Dict[Tuple[str, int], Tuple[str, ...]]] = {e: {} for e in p.envs}
+        submitted: Dict[str, set] = {e: set() for e in p.envs}
+        finished: Dict[str, set] = {e: set() for e in p.envs}
+        phase: Dict[str, str] = {}
+        policy_started: set = set()
+
+        def cell_ok(env_id: str, cell: str, seed: int) -> bool:
+            done = self.results["envs"][env_id]["cells"].get(cell, {}).get(str(seed), {})
+            return done.get("status") == "ok" and Path(done.get("run_dir", "")).exists()
+
+        def add_seed(env_id: str, seed: int, chosen: Sequence[str], auto_if_free: bool) -> None:
+            for cell in chosen:
+                plan[env_id][(cell, seed)] = ()
+            spec = cells.get("auto", {}).get(env_id)
+            if spec is None:
+                return
+            cands = tuple(c["cell"] for c in spec["kwargs"]["candidates"])
+            if auto_if_free and not all(c in chosen or cell_ok(env_id, c, seed) for c in cands):
+                return
+            plan[env_id][("auto", seed)] = tuple(c for c in cands if c in cells and env_id in cells[c])
+
+        def pump(env_id: str) -> None:
+            """Submit every planned cell whose dependencies finished; advance the phase."""
+            env_res = self.results["envs"][env_id]
+            order = sorted(plan[env_id], key=lambda cs: (cs[1], -expected_cost(cs[0])))
+            for cell, seed in order:
+                key = (cell, seed)
+                if key in submitted[env_id]:
+                    continue
+                deps = plan[env_id][key]
+                if not all((d, seed) in finished[env_id] or (d, seed) not in plan[env_id] for d in deps):
+                    continue
+                submitted[env_id].add(key)
+                if self.args.resume and cell_ok(env_id, cell, seed):
+                    finished[env_id].add(key)
+                    print(f"[{self._clock()}] resumed: cell {env_id} {cell} seed {seed} (already done)", flush=True)
+                    continue
+                spec = cells[cell][env_id]
+                paths = self.cell_paths(env_id, cell, seed)
+                task = {"kind": "cell", "env_id": env_id, "cell": cell, "seed": seed, "phase": phase[env_id],
+                        "degrader": spec["degrader"], "degrader_kwargs": spec["kwargs"], **paths,
+                        "fresh": not self.args.resume, "figures_dir": str(self.figures), **self.stage1_paths(env_id)}
+                if cell == "auto":
+                    task["candidate_checkpoints"] = {
+                        cells[c][env_id]["degrader"]: self.cell_paths(env_id, c, seed)["checkpoint_dir"]
+                        for c in deps}
+                submit("stage_cell", task, f"cell {env_id} {cell} seed {seed}")
+            if any(k not in finished[env_id] for k in plan[env_id]):
+                return
+            if phase[env_id] == "first" and p.second_pass_seeds and p.second_pass_cells:
+                phase[env_id] = "second"
+                chosen = [c for c, _, _ in best_cells(env_res, p.second_pass_cells, among=METHODS)]
+                env_res["second_pass"] = {"seeds": list(p.second_pass_seeds), "cells": chosen,
+                                          "ranked_by": "mean held-out Pearson over the first pass"}
+                print(f"[{self._clock()}] {env_id}: second pass (seeds {list(p.second_pass_seeds)}) for "
+                      f"{chosen}", flush=True)
+                for seed in p.second_pass_seeds:
+                    add_seed(env_id, seed, chosen, auto_if_free=True)
+                env_res["second_pass"]["auto"] = any(c == "auto" and s in p.second_pass_seeds
+                                                     for c, s in plan[env_id])
+                pump(env_id)
+                return
+            phase[env_id] = "done"
+            maybe_start_policy(env_id)
+
+        def maybe_start_cells(env_id: str) -> None:
+            if stage1_done[env_id] != {"demos", "heldout"}:
+                return
+            env_res = self.results["envs"][env_id]
+            env_res["demos"] = load_meta(Path(self.stage1_paths(env_id)["demos_path"]))
+            env_res["held_out"] = summarise_heldout(self.stage1_paths(env_id))
+            phase[env_id] = "first"
+            methods = [c for c in cells if c != "auto" and env_id in cells[c]]
+            for seed in p.seeds:
+                add_seed(env_id, seed, methods, auto_if_free=False)
+            pump(env_id)
+
+        def maybe_start_policy(env_id: str) -> None:
+            if env_id in policy_started or self.args.no_policy:
+                return
+            policy_started.add(env_id)
+            env_res = self.results["envs"][env_id]
+            for cell, seed, r in best_cells(env_res, p.policy_cells):
+                if env_res["policy"].get(cell, {}).get("status") == "ok":
+                    continue
+                run = env_res["cells"][cell][str(seed)]
+                task = {"kind": "policy", "env_id": env_id, "cell": cell, "seed": seed, "run_dir": run["run_dir"],
+                        "demos": {"mean": env_res["demos"]["mean"], "best": env_res["demos"]["best"]}}
+                submit("stage_policy", task, f"policy {env_id} {cell} (seed {seed}, held-out r={r:.3f})")
+
+        for env_id in p.envs:
+            maybe_start_cells(env_id)
+        self.save()
+        last_beat = time.time()
+        while running:
+            done, _ = cf.wait(list(running), timeout=60, return_when=cf.FIRST_COMPLETED)
+            if not done or time.time() - last_beat > 120:
+                last_beat = time.time()
+                print(f"[{self._clock()}] running: " + "; ".join(
+                    f"{label} ({time.time() - t:.0f} s)" for _, label, t in running.values()), flush=True)
+            for fut in done:
+                fn, label, t = running.pop(fut)
+                res = fut.result()
+                res["label"] = label
+                self.record(res)
+                status = res["status"] if res["status"] == "ok" else f"FAILED: {res.get('error')}"
+                took = f"{res['wall_s']:.0f} s" if "wall_s" in res else f"{time.time() - t:.0f} s with queueing"
+                print(f"[{self._clock()}] done {label} in {took}: {status}{self._brief(res)}", flush=True)
+                env_id = res["env_id"]
+                if res["kind"] in ("demos", "heldout"):
+                    if res["status"] == "ok":
+                        stage1_done[env_id].add(res["kind"])
+                        maybe_start_cells(env_id)
+                elif res["kind"] == "cell":
+                    finished[env_id].add((res["cell"], int(res["seed"])))
+                    pump(env_id)
+                self.save()
 
     def record(self, res: Dict[str, Any]) -> None:
         env_res = self.results["envs"].setdefault(res["env_id"], {"cells": {}, "policy": {}})
@@ -270,6 +359,10 @@ class Protocol:
 def print_budgets(p: Profile, cells: Mapping[str, Any], skipped: Sequence[Mapping[str, str]], proto: Protocol) -> None:
     print(f"S3RR protocol, profile {p.name!r} (budget key {proto.budget_key}); results -> {proto.out}")
     print(json.dumps(p.to_dict(), indent=None, default=str))
+    airl = proto.record_budgets["airl_resolved"]
+    print(f"  AIRL per run (AIRLConfig with the profile's overrides {dict(p.airl) or '{}'}): "
+          f"{airl['total_timesteps']} steps, n_envs {airl['n_envs']}, PPO n_steps {airl['ppo']['n_steps']}, "
+          f"batch {airl['ppo']['batch_size']}, fast round {airl.get('fast_round', 'n/a (not in this package)')}")
     for cell, per_env in cells.items():
         for env_id, spec in per_env.items():
             print(f"  cell {cell:17s} {env_id}: degrader {spec['degrader']!r} kwargs {spec['kwargs']}")
