@@ -26,8 +26,8 @@ from benchmarks.paper_protocol.profiles import (
 from s3rr_gym import AIRLConfig, PPOConfig, RegressionConfig, RolloutConfig, S3RRRewardLearner
 from s3rr_gym.agents import evaluate_agent, plain_hyperparams, train_on_reward
 from s3rr_gym.degraders import get
-from s3rr_gym.evaluation import reward_correlation
 from s3rr_gym.errors import CheckpointMismatchError
+from s3rr_gym.evaluation import reward_correlation
 from s3rr_gym.evaluation.plots import plot_degradation_curve, plot_return_scatter
 from s3rr_gym.run_folder import open_reward
 
@@ -186,7 +186,9 @@ def stage_cell(task: Mapping[str, Any]) -> Dict[str, Any]:
             "spearman_eta_true_return": _spearman(etas, [lv["true_return_mean"] for lv in levels]),
             "spearman_eta_reference_return": _spearman(etas, [lv["reference_return_mean"] for lv in levels]),
         },
-        "curve": diag.get("curve"), "timings": diag.get("timings"), "regression": diag.get("regression"),
+        "curve": {**dict(diag.get("curve") or {}),
+                  **{k: getattr(result.curve, k) for k in ("method", "spearman", "monotone") if hasattr(result.curve, k)}},
+        "timings": diag.get("timings"), "regression": diag.get("regression"),
         "shared_airl": diag.get("shared_airl"),
         "auto": (diag.get("shared_airl") or {}).get("auto"), "auto_reuse": reuse,
         "phase1_checkpoint": ckpt,

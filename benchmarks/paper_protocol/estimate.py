@@ -79,8 +79,8 @@ def task_costs(profile: Profile, costs: Costs = Costs()) -> Dict[str, Any]:
                            "airl_steps_per_s": airl_rate, "regression_s": reg_s, "envs": {}}
     for env_id in profile.envs:
         f = costs.env_factor.get(env_id, 1.0)
-        ppo = lambda steps: f * steps / costs.ppo_steps_per_s  # noqa: E731
-        roll = lambda episodes: f * episodes * ep / costs.rollout_steps_per_s  # noqa: E731
+        ppo = lambda steps, f=f: f * steps / costs.ppo_steps_per_s  # noqa: E731
+        roll = lambda episodes, f=f: f * episodes * ep / costs.rollout_steps_per_s  # noqa: E731
         n_ckpt = profile.teacher_max_steps // profile.teacher_checkpoint_every + 1
         demos = (ppo(profile.teacher_max_steps) + roll(n_ckpt * profile.teacher_eval_episodes + profile.n_demos)
                  + ppo(profile.backward_steps) + roll(profile.backward_checkpoints * profile.backward_episodes))

@@ -153,6 +153,7 @@ TOY = Profile(
     noise_levels=(0.0, 0.33, 0.66, 1.0), degrader_kwargs={}, cells=CELLS,
     policy_algo="ppo", policy_steps={"HalfCheetah-v4": 1024, "Ant-v4": 1024}, policy_cells=2,
     policy_eval_episodes=2,
+    second_pass_seeds=(1,), second_pass_cells=1,  # exercises the standard profile's second pass
 )
 
 QUICK = Profile(

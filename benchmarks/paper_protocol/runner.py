@@ -21,8 +21,8 @@ from typing import Any, Callable, Dict, List, Mapping, Sequence, Tuple
 from benchmarks.common import jsonable, write_atomic
 from benchmarks.common import machine_info as _common_machine_info
 from benchmarks.paper_protocol.cells import best_cells, degrader_for, expected_cost, stage_cell, stage_policy
-from benchmarks.paper_protocol.estimate import estimate, print_estimate
 from benchmarks.paper_protocol.data import CACHE_VERSION, load_meta, stage_demos, stage_heldout, summarise_heldout
+from benchmarks.paper_protocol.estimate import estimate, print_estimate
 from benchmarks.paper_protocol.profiles import METHODS, Profile, budget_key, env_kwargs_for, profile_record
 from benchmarks.paper_protocol.report import _f, render_markdown
 from s3rr_gym.degraders import available

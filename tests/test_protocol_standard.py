@@ -1,0 +1,84 @@
+"""The protocol's standard profile: its schedule estimate, auto's candidates, and the
+report's Table 1 / Table 2 / partial marker (pure functions; nothing is trained)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from benchmarks.paper_protocol.cells import best_cells, build_degrader, degrader_for
+from benchmarks.paper_protocol.estimate import Costs, estimate, simulate
+from benchmarks.paper_protocol.profiles import PROFILES, STANDARD, profile_record
+from benchmarks.paper_protocol.report import render_markdown
+from s3rr_gym.degraders import available
+
+
+def _cell(pearson, g, seed=0, chosen=None):
+    corr = {"held_out": {"pearson": pearson, "spearman": pearson - 0.01},
+            "g_held_out": {"pearson": g, "spearman": g - 0.01},
+            "pool_ssrr": {"pearson": 0.5}, "g_pool_ssrr": {"pearson": 0.4}}
+    return {"kind": "cell", "status": "ok", "seed": seed, "correlation": corr, "run_dir": "/nonexistent",
+            "levels": [{"eta": 0.0, "params": {"demo_indices": list(range(10))}, "true_return_mean": 800.0,
+                        "reference_return_mean": -3.0},
+                       {"eta": 1.0, "params": {"epsilon": 1.0}, "true_return_mean": -300.0,
+                        "reference_return_mean": -9.0}],
+            "monotonic": {"spearman_eta_true_return": -1.0, "spearman_eta_reference_return": -1.0},
+            "curve": {"method": "isotonic", "r2": 0.4, "reason": "r2 below min_r2"},
+            "timings": {"total_s": 120.0}, "auto": {"chosen": chosen, "reason": "scored best"} if chosen else None}
+
+
+def _results(status="partial"):
+    env = {
+        "demos": {"n": 10, "length": [1000], "checkpoint_step": 30000, "target_mean": 803.0, "mean": 800.0,
+                  "best": 1000.0},
+        "held_out": {"n": 3, "true_return_min": -500.0, "true_return_max": 2000.0, "groups": {},
+                     "true_reward_ppo_eval": {"step": 200000, "mean": 2500.0, "std": 10.0, "returns": [2500.0] * 5,
+                                              "seed": 2000}},
+        "cells": {"noise": {"0": _cell(0.95, 0.90)}, "demo_reduction": {"0": _cell(0.70, 0.80)},
+                  "auto": {"0": _cell(0.95, 0.90, chosen="noise")}},
+        "policy": {"noise": {"status": "ok", "seed": 0, "eval_true_return_mean": 1200.0, "eval_true_return_std": 5.0}},
+    }
+    budgets = profile_record(STANDARD)
+    return {"profile": "standard", "status": status, "command": "x", "budgets": budgets, "budget_key": "k",
+            "machine": {"cpu_count": 2, "platform": "p", "python": "3", "packages": {}}, "jobs": 2,
+            "cells": {"noise": {}, "demo_reduction": {}, "auto": {}}, "envs": {"HalfCheetah-v4": env},
+            "progress": {"cells_ok": 3, "policies_ok": 1}}
+
+
+def test_standard_profile_fits_its_budget_with_fast_airl():
+    fast = Costs(airl_stock_steps_per_s=Costs().airl_fast_steps_per_s)  # the fast round's speed either way
+    p = dataclasses.replace(STANDARD, airl={"total_timesteps": 245_760})
+    est = estimate(p, 2, costs=fast)
+    assert est["wall_s"] <= 2.5 * 3600
+    assert 0.5 * est["core_s"] <= est["wall_s"] <= est["core_s"]  # 2 workers: between ideal and serial
+    assert est["rows"][0]["env"] == "HalfCheetah-v4" and {r["env"] for r in est["rows"]} == {"HalfCheetah-v4", "Ant-v4"}
+    # one worker takes the whole core time
+    wall1, _ = simulate(p, 1, fast)
+    assert abs(wall1 - est["core_s"]) < 1.0
+
+
+def test_auto_cell_builds_candidates_like_their_own_cells():
+    avail = available()
+    name, kwargs, why = degrader_for("auto", "HalfCheetah-v4", PROFILES["toy"], avail)
+    assert name == "auto", why
+    auto = build_degrader(name, kwargs)
+    for cand, spec in zip(auto.candidates, kwargs["candidates"]):
+        own_name, own_kwargs, _ = degrader_for(spec["cell"], "HalfCheetah-v4", PROFILES["toy"], avail)
+        assert cand.config() == build_degrader(own_name, own_kwargs).config()  # same phase-1 fingerprint
+
+
+def test_best_cells_ranks_methods_not_auto():
+    env = _results()["envs"]["HalfCheetah-v4"]
+    assert [c for c, _, _ in best_cells(env, 2)] == ["noise", "demo_reduction"]
+
+
+def test_report_states_partial_table1_and_the_table2_ratio():
+    md = render_markdown(_results())
+    assert "PARTIAL" in md and "`--resume`" in md
+    assert "| SSRR noise (AIRL) | 0.917 ± 0.017 | **0.950** | 0.900 | 0.940 | 0.890 | yes (+0.050)" in md
+    assert "no (-0.100)" in md  # demo_reduction does not beat g
+    assert "1.20× the demos' best" in md and "missed** by 0.30×" in md
+    assert "0.48× (of 2500)" in md  # vs PPO on the true reward at the same steps
+    assert "### Per-level tables" in md and "demo_indices: 10 items" in md
+    assert "chose **noise**" in md
+    done = render_markdown(_results("done"))
+    assert "Status: **done**" in done and "PARTIAL" not in done
