@@ -210,6 +210,7 @@ def estimate(profile: Profile, jobs: int, cells: Optional[Mapping[str, Any]] = N
                         **{k: v for k, v in costs.__dict__.items() if k != "env_factor"},
                         "env_factor": dict(costs.env_factor)},
         "note": "upper bound: demo runs at their full step budget, the dearest second pass",
+        "target_wall_s": profile.target_wall_s,
     }
 
 
@@ -225,3 +226,9 @@ def print_estimate(est: Mapping[str, Any]) -> None:
         print(f"  {r['env']:15s} {r['stage']:95s} {r['tasks']:5d} {r['core_s'] / 60:9.1f}")
     print(f"  total {est['core_s'] / 60:.1f} core-min = {est['core_s'] / 3600:.2f} core-h; simulated schedule on "
           f"{est['jobs']} worker(s): {est['wall_s'] / 60:.1f} min wall ({est['wall_s'] / 3600:.2f} h)", flush=True)
+    target = est.get("target_wall_s")
+    if target:
+        verdict = "within" if est["wall_s"] <= target else "WARNING: over"
+        print(f"  {verdict} the profile's target of {target / 3600:.2f} h"
+              + ("" if a["fast_round"] else " (this package runs imitation's stock AIRL round; the profile is sized "
+                 "for the fast round and its AIRLConfig defaults)"), flush=True)

@@ -133,6 +133,8 @@ class Profile:
     second_pass_cells: int = 0
     """How many of the five methods (by mean held-out Pearson) the second pass runs;
     ``auto`` joins it when all its candidate cells do (it then costs no AIRL run)."""
+    target_wall_s: Optional[float] = None
+    """The wall time the profile is sized for (``--dry-run`` warns when the estimate exceeds it)."""
 
     def to_dict(self) -> Dict[str, Any]:
         return json.loads(json.dumps(dataclasses.asdict(self)))
@@ -207,7 +209,7 @@ STANDARD = Profile(
     noise_levels=None, degrader_kwargs={}, cells=CELLS,
     policy_algo="ppo", policy_steps={"HalfCheetah-v4": 200_000, "Ant-v4": 200_000}, policy_cells=2,
     policy_eval_episodes=5,
-    second_pass_seeds=(1,), second_pass_cells=2,
+    second_pass_seeds=(1,), second_pass_cells=2, target_wall_s=2.5 * 3600,
 )
 
 PROFILES = {p.name: p for p in (TOY, QUICK, STANDARD, PAPER)}
