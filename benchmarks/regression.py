@@ -9,18 +9,27 @@ its validation loss, and the Pearson / Spearman of learned vs true return on the
 held-out set (AIRL's own g beside it). Stages:
 
 * ``denormal``: where subnormal floats arise -- a census of parameters, gradients,
-  Adam's moments and activations every 100 iterations of today's phase 3 -- and the
-  rate with and without ``torch.set_flush_denormal``;
-* ``formulation``: today's phase 3 (``gather``, no flush) against the flushed gather
-  and the prefix-sum formulation at several ``trajectories_per_batch``;
-* ``demos``: the demos as an extra level (``use_demos``) against leaving them out;
-* ``loss``: regression vs ranking vs both.
+  Adam's moments and activations every 100 iterations of today's phase 3 (wall-clock
+  rate; the machine was shared);
+* ``formulation``: SSRR's gather (with the fix) and the prefix-sum formulation at 1, 2
+  and 4 trajectories a step; ``noflush``: prefix at 2 without the fix, 3,000 iterations
+  (the collapse in CPU time, and weights with subnormals for the numpy predictor's
+  check); ``collapsed``: one gather step through those weights vs the same weights
+  flushed (with the noflush run's onset this estimates today's full 3,000 iterations,
+  which would take ~50 CPU-minutes to run);
+* ``demos``: the demos as an extra level at ``demo_margin`` 0 and 0.5; ``extra``: margin
+  1, ranking without L2, both with demos at 0.5; ``loss``: ranking / both, with and
+  without demos; ``default``: the new default phase 3 (3 members).
 
-Results go to ``--out`` (default ``benchmarks/results/regression.json``), rewritten
-after every run::
+Timings are CPU seconds of the process (one torch thread), which a shared machine
+disturbs far less than wall time; both are recorded. Results go to ``--out`` (default
+``benchmarks/results/regression.json``), rewritten after every run (with a partial
+record every 250 iterations), plus a ``summary``. The committed JSON came from::
 
     nice -n 5 python benchmarks/phase3_data.py                 # once, ~10 min
-    nice -n 5 python benchmarks/regression.py --stages denormal formulation demos loss
+    nice -n 5 python benchmarks/regression.py --stages denormal --census-iterations 1500
+    nice -n 5 python benchmarks/regression.py --stages formulation noflush demos loss
+    nice -n 5 python benchmarks/regression.py --stages collapsed extra default
 """
 
 from __future__ import annotations
@@ -402,11 +411,9 @@ def main(argv: Optional[List[str]] = None) -> int:
           f"{bench.results['data']['airl_g_heldout']}", flush=True)
     for stage in a.stages:
         if stage == "denormal":
-            for fix in (False, True):
-                key = "census_fixed" if fix else "census"
-                if key not in bench.results:
-                    bench.results[key] = census(bench, a.census_iterations, every=100, fix=fix)
-                    bench.save()
+            if "census" not in bench.results:
+                bench.results["census"] = census(bench, a.census_iterations, every=100)
+                bench.save()
         elif stage == "formulation":
             # today's code (gather, no flush) collapses after ~1,400 iterations (see the
             # census); the flushed gather computes the same function at its full rate, so
