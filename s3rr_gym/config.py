@@ -105,8 +105,28 @@ class AIRLConfig:
     """The PPO generator's settings."""
     device: str = "cpu"
     """Torch device of the generator and the discriminator."""
+    fast_round: bool = True
+    """Run AIRL with ``s3rr_gym.phase1.airl_round.FastAIRL`` (generator rewards labelled
+    in one batched pass per rollout, tensor-built discriminator batches); ``False``
+    runs imitation's stock ``AIRL`` round (per-step reward wrapper, DataLoader)."""
+    round_order: str = "imitation"
+    """``"imitation"``: each round trains the generator on the previous discriminator's
+    reward, then the discriminator on that rollout (imitation 1.0.1). ``"algorithm1"``:
+    collect a rollout, train the discriminator on it, then update the generator with the
+    fresh reward (AIRL's Algorithm 1, imitation PR #731). Needs ``fast_round=True``."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.fast_round, bool):
+            raise ConfigError(f"fast_round must be a bool, got {self.fast_round!r}")
+        if self.round_order not in ("imitation", "algorithm1"):
+            raise ConfigError(
+                f"round_order must be 'imitation' or 'algorithm1', got {self.round_order!r}"
+            )
+        if self.round_order != "imitation" and not self.fast_round:
+            raise ConfigError(
+                f"round_order={self.round_order!r} needs fast_round=True (imitation's stock "
+                "AIRL only runs its own order)"
+            )
         for name in ("total_timesteps", "n_envs", "demo_batch_size", "n_disc_updates_per_round"):
             _int_positive(name, getattr(self, name))
         _positive("disc_learning_rate", self.disc_learning_rate)

@@ -1,0 +1,243 @@
+"""Stock imitation AIRL vs the fast AIRL round, side by side: throughput and quality.
+
+Usage (one torch thread; results under ``benchmarks/results/airl.json``)::
+
+    nice -n 5 python benchmarks/airl.py quality --variants stock --seeds 0 1 2 --steps 500000
+    nice -n 5 python benchmarks/airl.py quality --variants ours --seeds 0 1 2 --steps 1000000
+    nice -n 5 python benchmarks/airl.py throughput --variants stock ours --rounds 6
+
+``quality`` trains each (variant, seed) on HalfCheetah-v4 with 10 demos from a short PPO
+run (``benchmarks.common.ppo_demos``, cached) and evaluates the generator's true return
+(stochastic policy, 5 episodes) every ``--eval-every`` steps and at the first round
+boundary at or after 100k, 200k, 300k, 500k and 1M steps. Evaluation time is not counted
+in the training wall time, and evaluation neither consumes the training's torch RNG nor
+changes the policy's train/eval mode, so a run learns the same whatever the schedule.
+The JSON is rewritten after every evaluation; finished (variant, seed) runs are kept
+and skipped when the script is run again with the same ``--out`` (``--fresh`` restarts).
+
+``throughput`` times ``--rounds`` AIRL rounds of each variant in turn (after one warm-up
+round), alternating variants so that both see the same machine load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any, Dict, List, Optional
+
+import numpy as np
+import torch as th
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from benchmarks.common import RESULTS, jsonable, machine_info, ppo_demos, write_atomic  # noqa: E402
+from s3rr_gym.airl import make_env_fn, train_airl  # noqa: E402
+from s3rr_gym.config import AIRLConfig, PPOConfig  # noqa: E402
+from s3rr_gym.phase1.airl_round import train_fast_airl  # noqa: E402
+from s3rr_gym.rollouts import collect_episodes, policy_action_fn  # noqa: E402
+
+MILESTONES = (100_000, 200_000, 300_000, 500_000, 1_000_000)
+
+#: imitation's tuned seals-HalfCheetah settings (the package's AIRL defaults before the
+#: fast round), spelled out so that "stock" does not move when the defaults do.
+STOCK_PPO = dict(
+    learning_rate=4.7248619386801587e-4, n_steps=1024, batch_size=64, n_epochs=5, gamma=0.95,
+    gae_lambda=0.95, clip_range=0.1, ent_coef=0.0005544771755195421, vf_coef=0.11483689492120866,
+    max_grad_norm=0.8, net_arch=(32, 32),
+)
+STOCK_AIRL = dict(
+    n_envs=8, demo_batch_size=2048, gen_replay_buffer_capacity=None, n_disc_updates_per_round=16,
+    disc_learning_rate=1e-3, reward_hid_sizes=(32,), potential_hid_sizes=(32, 32), normalize_reward=True,
+)
+
+#: name -> (AIRLConfig changes on top of STOCK_AIRL, PPOConfig changes on top of STOCK_PPO).
+#: "ours" is the package's AIRLConfig() defaults.
+VARIANTS: Dict[str, Any] = {
+    "stock": (dict(fast_round=False, round_order="imitation"), {}),
+    "fast_imitation": (dict(fast_round=True, round_order="imitation"), {}),
+    "fast_algorithm1": (dict(fast_round=True, round_order="algorithm1"), {}),
+    "ours": None,
+}
+
+
+def variant_config(name: str, total_timesteps: int, extra: Dict[str, Any]) -> AIRLConfig:
+    if name not in VARIANTS:
+        raise SystemExit(f"unknown variant {name!r}; known: {sorted(VARIANTS)}")
+    if VARIANTS[name] is None:
+        base = AIRLConfig(total_timesteps=total_timesteps)
+    else:
+        airl, ppo = VARIANTS[name]
+        base = AIRLConfig(total_timesteps=total_timesteps, ppo=PPOConfig(**{**STOCK_PPO, **ppo}), **{**STOCK_AIRL, **airl})
+    ppo_extra = {k[4:]: v for k, v in extra.items() if k.startswith("ppo.")}
+    airl_extra = {k: v for k, v in extra.items() if not k.startswith("ppo.")}
+    if ppo_extra:
+        airl_extra["ppo"] = dataclasses.replace(base.ppo, **ppo_extra)
+    return base.replace(**airl_extra) if airl_extra else base
+
+
+def evaluate(policy, env_id: str, n_episodes: int, seed: int) -> List[float]:
+    """True returns of ``n_episodes`` stochastic episodes; leaves RNG and mode alone."""
+    rng_state = th.get_rng_state()
+    training = policy.policy.training
+    try:
+        trajs = collect_episodes(policy_action_fn(policy), make_env_fn(env_id, {}), n_episodes, seed=seed)
+    finally:
+        th.set_rng_state(rng_state)
+        policy.policy.set_training_mode(training)
+    return [float(np.sum(t.rews)) for t in trajs]
+
+
+def eval_steps(total: int, round_steps: int, every: int) -> List[int]:
+    """Round boundaries at which to evaluate."""
+    n_rounds = total // round_steps
+    marks = set()
+    for m in MILESTONES:
+        r = -(-m // round_steps)
+        if r <= n_rounds:
+            marks.add(r)
+    k = max(1, every // round_steps)
+    marks.update(range(k, n_rounds + 1, k))
+    marks.add(n_rounds)
+    return sorted(r * round_steps for r in marks)
+
+
+def run_quality(args, demos, meta, out: Dict[str, Any], path: Path) -> None:
+    runs = out.setdefault("runs", {})
+    for name in args.variants:
+        for seed in args.seeds:
+            key = f"{name}/seed{seed}"
+            if runs.get(key, {}).get("done"):
+                print(f"{key}: done, skipped", flush=True)
+                continue
+            extra = dict(kv.split("=", 1) for kv in args.set)
+            extra = {k: json.loads(v) for k, v in extra.items()}
+            config = variant_config(name, args.steps, extra)
+            record: Dict[str, Any] = {
+                "variant": name, "seed": seed, "config": dataclasses.asdict(config),
+                "curve": [], "done": False, "env_id": args.env,
+            }
+            runs[key] = record
+            marks = set(eval_steps(config.total_timesteps, config.round_timesteps, args.eval_every))
+            holder: Dict[str, Any] = {}
+            clock = {"eval_s": 0.0, "start": time.perf_counter()}
+
+            def hook(learner):
+                holder["learner"] = learner
+
+            def on_round(done: int, n_rounds: int) -> None:
+                steps = done * config.round_timesteps
+                if steps not in marks:
+                    return
+                t0 = time.perf_counter()
+                train_s = t0 - clock["start"] - clock["eval_s"]
+                rets = evaluate(holder["learner"], args.env, args.episodes, seed=20_000)
+                clock["eval_s"] += time.perf_counter() - t0
+                record["curve"].append({
+                    "steps": steps, "train_wall_s": train_s, "mean_return": float(np.mean(rets)),
+                    "returns": rets,
+                })
+                print(f"{key}: {steps:>8d} steps {train_s:7.1f} s  return {np.mean(rets):8.1f}", flush=True)
+                summarise(out, meta)
+                write_atomic(path, json.dumps(jsonable(out), indent=1))
+
+            train = train_airl if not config.fast_round else train_fast_airl
+            th.set_num_threads(1)
+            run = train(demos, args.env, config, seed=seed, learner_hook=hook, round_callback=on_round)
+            record.update(done=True, stats=run.stats, eval_wall_s=clock["eval_s"])
+            summarise(out, meta)
+            write_atomic(path, json.dumps(jsonable(out), indent=1))
+
+
+def summarise(out: Dict[str, Any], meta: Dict[str, Any]) -> None:
+    """Per variant: return at the milestones per seed, and train time to the demos' mean."""
+    target = meta["mean_return"]
+    table: Dict[str, Any] = {}
+    for key, rec in out.get("runs", {}).items():
+        name = rec["variant"]
+        row = table.setdefault(name, {"seeds": {}})
+        curve = rec["curve"]
+        at = {}
+        for m in MILESTONES:
+            pts = [p for p in curve if p["steps"] >= m]
+            if pts:
+                at[str(m)] = round(pts[0]["mean_return"], 1)
+        hit = next((p for p in curve if p["mean_return"] >= target), None)
+        last = curve[-1] if curve else None
+        row["seeds"][str(rec["seed"])] = {
+            "return_at": at,
+            "first_at_demo_mean": None if hit is None else {"steps": hit["steps"], "train_wall_s": round(hit["train_wall_s"], 1)},
+            "train_steps_per_s": None if not last else round(last["steps"] / last["train_wall_s"], 1),
+            "done": rec["done"],
+        }
+    out["summary"] = {"demo_mean_return": target, "variants": table}
+
+
+def run_throughput(args, demos, meta, out: Dict[str, Any], path: Path) -> None:
+    """Alternate variants, timing ``--rounds`` rounds each after a warm-up round."""
+    th.set_num_threads(1)
+    res = out.setdefault("throughput", {"rounds": args.rounds, "repeats": args.repeats, "variants": {}})
+    for rep in range(args.repeats):
+        for name in args.variants:
+            config = variant_config(name, (args.rounds + 1) * 8192, {})
+            config = config.replace(total_timesteps=(args.rounds + 1) * config.round_timesteps)
+            times: List[float] = []
+            last = {"t": None}
+
+            def on_round(done: int, n_rounds: int) -> None:
+                now = time.perf_counter()
+                if last["t"] is not None:
+                    times.append(now - last["t"])
+                last["t"] = now
+
+            train = train_airl if not config.fast_round else train_fast_airl
+            train(demos, args.env, config, seed=100 + rep, round_callback=on_round)
+            sps = config.round_timesteps * len(times) / sum(times)
+            res["variants"].setdefault(name, []).append(sps)
+            print(f"throughput {name} rep {rep}: {sps:.0f} generator steps/s", flush=True)
+            res["median_steps_per_s"] = {k: float(np.median(v)) for k, v in res["variants"].items()}
+            if "stock" in res["median_steps_per_s"]:
+                res["speedup_vs_stock"] = {
+                    k: v / res["median_steps_per_s"]["stock"] for k, v in res["median_steps_per_s"].items()
+                }
+            write_atomic(path, json.dumps(jsonable(out), indent=1))
+
+
+def main(argv: Optional[List[str]] = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("part", choices=["quality", "throughput"])
+    p.add_argument("--variants", nargs="+", default=["stock", "ours"])
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("--steps", type=int, default=1_000_000)
+    p.add_argument("--eval-every", type=int, default=49_152)
+    p.add_argument("--episodes", type=int, default=5)
+    p.add_argument("--env", default="HalfCheetah-v4")
+    p.add_argument("--demo-env", default=None, help="env of the demo PPO run (default: --env)")
+    p.add_argument("--demo-timesteps", type=int, default=30_000)
+    p.add_argument("--set", nargs="*", default=[], help="config overrides key=json, ppo.key=json")
+    p.add_argument("--rounds", type=int, default=6)
+    p.add_argument("--repeats", type=int, default=2)
+    p.add_argument("--out", default=str(RESULTS / "airl.json"))
+    p.add_argument("--fresh", action="store_true")
+    args = p.parse_args(argv)
+    th.set_num_threads(1)
+    demos, meta = ppo_demos(args.env, timesteps=args.demo_timesteps, n_episodes=10, seed=0)
+    path = Path(args.out)
+    out: Dict[str, Any] = {}
+    if path.is_file() and not args.fresh:
+        out = json.loads(path.read_text())
+    out.setdefault("commands", []).append(" ".join(["python", "benchmarks/airl.py", *(argv or sys.argv[1:])]))
+    out["machine"] = machine_info()
+    out["demos"] = {k: meta[k] for k in ("env_id", "ppo_timesteps", "n_episodes", "returns", "mean_return", "best_return")}
+    if args.part == "quality":
+        run_quality(args, demos, meta, out, path)
+    else:
+        run_throughput(args, demos, meta, out, path)
+    write_atomic(path, json.dumps(jsonable(out), indent=1))
+
+
+if __name__ == "__main__":
+    main()

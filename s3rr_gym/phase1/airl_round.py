@@ -1,0 +1,542 @@
+"""A fast AIRL round: ``imitation``'s AIRL with batched reward labelling.
+
+:class:`FastAIRL` is ``imitation``'s :class:`~imitation.algorithms.adversarial.airl.AIRL`
+(its reward nets, its logit ``g(s) + γh(s') − h(s) − log π(a|s)`` and its binary
+cross-entropy loss) driven through public methods only, with the per-step overheads
+of the stock round removed:
+
+* **Generator rewards in one batched pass.** Stock AIRL steps the generator through
+  ``RewardVecEnvWrapper``, which calls the reward net once per env step (batch
+  ``n_envs``). Here the generator steps a thin :class:`RolloutRecorder` that stores the
+  transitions and hands PPO a zero reward; when the rollout is finished (SB3's
+  ``on_rollout_end`` callback) the whole rollout is labelled in one call and PPO's
+  returns and advantages are recomputed (``RolloutBuffer.compute_returns_and_advantage``).
+  The timeout bootstrap SB3 adds to the buffer (γ·V(terminal obs)) is kept, because
+  the learned reward is *added* to the buffer's rewards. With a normalised reward net
+  the running output normalisation is applied as imitation's per-step wrapper does it
+  (every step normalised with the statistics of the steps before it, then the
+  statistics updated), from prefix sums, so both give the same rewards
+  (``tests/test_airl_round.py``).
+* **Expert batches from tensors.** The demos are flattened once into tensors; each
+  discriminator update draws epochs of shuffled indices (``drop_last``, like
+  imitation's ``DataLoader``) from an explicit ``np.random.Generator`` instead of
+  collating ``demo_batch_size`` samples one at a time.
+* **Discriminator batches without copies.** The ``[expert; generator]`` batch is
+  gathered with ``index_select(..., out=...)`` straight into preallocated tensors;
+  the generator replay buffer is a tensor ring filled from the recorder.
+* **Round order.** ``round_order="imitation"`` is imitation 1.0.1's round (the
+  generator learns from the reward of the previous round's discriminator, then the
+  discriminator trains on that rollout). ``"algorithm1"`` is AIRL's Algorithm 1 (and
+  imitation's PR #731): collect a rollout, train the discriminator on it, label the
+  rollout with the updated reward, then update PPO.
+
+Example:
+    >>> # trainer = FastAIRL(demonstrations=demos, demo_batch_size=2048, venv=venv,
+    >>> #     gen_algo=ppo, reward_net=net, n_disc_updates_per_round=16,
+    >>> #     round_order="algorithm1", sample_seed=0)
+    >>> # trainer.train(300_000)
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, List, Mapping, Optional, Sequence
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from imitation.algorithms.adversarial.airl import AIRL
+from imitation.algorithms.adversarial.common import compute_train_stats
+from imitation.data import rollout as imit_rollout
+from imitation.data import types
+from imitation.rewards import reward_nets
+from imitation.util import networks
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+
+from s3rr_gym.errors import ConfigError
+
+#: The round orders :class:`FastAIRL` knows.
+ROUND_ORDERS = ("imitation", "algorithm1")
+
+
+class RolloutRecorder(VecEnvWrapper):
+    """Records every transition the generator takes and hands it a zero reward.
+
+    Each step stores ``(obs, action, next_obs, done, true reward)``; ``next_obs`` is the
+    terminal observation where an episode ended (the vec env has already reset). The
+    action is the one passed to the env (SB3 clips it to the action box), as in
+    imitation's buffering wrapper. The learned reward is added after the rollout by
+    :class:`FastAIRL`, so PPO's buffer holds only SB3's own timeout bootstrap until then.
+    """
+
+    def __init__(self, venv: VecEnv):
+        super().__init__(venv)
+        self._last_obs: Optional[np.ndarray] = None
+        self._actions: Optional[np.ndarray] = None
+        self._rows: Dict[str, List[np.ndarray]] = {k: [] for k in ("obs", "acts", "next_obs", "dones", "rews")}
+
+    def reset(self, **kwargs: Any) -> np.ndarray:
+        obs = self.venv.reset(**kwargs)
+        self._last_obs = np.array(obs, copy=True)
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.array(actions, dtype=np.float32, copy=True)
+        self.venv.step_async(actions)
+
+    def step_wait(self):
+        obs, rews, dones, infos = self.venv.step_wait()
+        next_obs = np.array(obs, copy=True)
+        for i in np.flatnonzero(dones):
+            next_obs[i] = infos[i]["terminal_observation"]
+        rows = self._rows
+        rows["obs"].append(self._last_obs)
+        rows["acts"].append(self._actions)
+        rows["next_obs"].append(next_obs)
+        rows["dones"].append(np.asarray(dones, dtype=bool))
+        rows["rews"].append(np.asarray(rews, dtype=np.float64))
+        self._last_obs = np.array(obs, copy=True)
+        return obs, np.zeros_like(rews, dtype=np.float32), dones, infos
+
+    def pending(self) -> int:
+        """Steps (of ``num_envs`` transitions each) recorded since the last :meth:`pop`."""
+        return len(self._rows["obs"])
+
+    def pop(self) -> Dict[str, np.ndarray]:
+        """The recorded steps as arrays of shape ``(steps, num_envs, ...)``; clears them."""
+        if not self._rows["obs"]:
+            raise RuntimeError("RolloutRecorder.pop: no transitions recorded since the last pop")
+        out = {k: np.stack(v) for k, v in self._rows.items()}
+        for v in self._rows.values():
+            v.clear()
+        return out
+
+
+class _RolloutEndCallback(BaseCallback):
+    """Hands the finished rollout to the trainer (SB3's public callback hook)."""
+
+    def __init__(self, trainer: "FastAIRL"):
+        super().__init__()
+        self.trainer = trainer
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self.trainer.finish_rollout(self.model.rollout_buffer, self.locals["values"], self.locals["dones"])
+
+
+def progressive_normalize(
+    raw: np.ndarray, n_envs: int, *, mean: np.ndarray, var: np.ndarray, count: int, eps: float
+) -> tuple:
+    """Normalise rewards step by step as imitation's per-step reward wrapper does.
+
+    ``raw`` holds ``steps * n_envs`` rewards in step-major order. Step ``t`` is
+    normalised with the running statistics of ``(count, mean, var)`` merged with steps
+    ``0 … t−1`` (Chan et al.'s merge, as ``RunningNorm.update_stats``); computed from
+    prefix sums in float64 instead of a loop.
+
+    Returns:
+        ``(normalised rewards, shape (steps * n_envs,))`` and the statistics after the
+        last step as ``(mean, var, count)``.
+    """
+    x = np.asarray(raw, np.float64).reshape(-1, n_envs)
+    steps = len(x)
+    m0, v0, c0 = float(np.asarray(mean).reshape(-1)[0]), float(np.asarray(var).reshape(-1)[0]), int(count)
+    shift = m0 if c0 else float(x[0].mean())  # centre the sums for numerical stability
+    xs = x - shift
+    s1 = np.concatenate([[0.0], np.cumsum(xs.sum(axis=1))])[:steps]
+    s2 = np.concatenate([[0.0], np.cumsum((xs * xs).sum(axis=1))])[:steps]
+    n = c0 + n_envs * np.arange(steps, dtype=np.float64)
+    d0 = m0 - shift
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mu = (c0 * d0 + s1) / n
+        ex2 = (c0 * (v0 + d0 * d0) + s2) / n
+    var_t = np.maximum(ex2 - mu * mu, 0.0)
+    if c0 == 0:  # before any update RunningNorm is the identity (mean 0, var 1)
+        mu[0], var_t[0] = d0, v0
+    out = (x - (mu + shift)[:, None]) / np.sqrt(var_t + eps)[:, None]
+    tot = c0 + n_envs * steps
+    s1_all, s2_all = xs.sum(), (xs * xs).sum()
+    mu_all = (c0 * d0 + s1_all) / tot
+    var_all = max((c0 * (v0 + d0 * d0) + s2_all) / tot - mu_all * mu_all, 0.0)
+    return out.reshape(-1), (mu_all + shift, var_all, tot)
+
+
+class FastAIRL(AIRL):
+    """imitation's AIRL with batched generator rewards and tensor-built batches.
+
+    Args:
+        round_order: ``"imitation"`` (generator, then discriminator) or
+            ``"algorithm1"`` (rollout, discriminator on it, generator on the fresh
+            reward), see the module docstring.
+        sample_seed: seeds the expert and generator sampling of the discriminator.
+        demonstrations, demo_batch_size, venv, gen_algo, reward_net: as for
+            imitation's ``AIRL``. ``demonstrations`` must be a sequence of
+            trajectories or a ``Transitions`` object (it is flattened into tensors).
+        disc_opt_cls, disc_opt_kwargs: the discriminator's optimiser (imitation's
+            defaults: Adam, its default learning rate).
+        gen_replay_buffer_capacity: generator transitions kept for the discriminator
+            (default: one round).
+        **kwargs: passed to imitation's ``AIRL`` (e.g. ``n_disc_updates_per_round``,
+            ``custom_logger``). ``demo_minibatch_size`` is not supported (each update
+            is one batch).
+
+    Example:
+        >>> # see the module docstring
+    """
+
+    def __init__(
+        self,
+        *,
+        demonstrations: Any,
+        demo_batch_size: int,
+        venv: VecEnv,
+        gen_algo: Any,
+        reward_net: reward_nets.RewardNet,
+        round_order: str = "imitation",
+        sample_seed: int = 0,
+        disc_opt_cls: type = th.optim.Adam,
+        disc_opt_kwargs: Optional[Mapping[str, Any]] = None,
+        gen_replay_buffer_capacity: Optional[int] = None,
+        **kwargs: Any,
+    ):
+        if round_order not in ROUND_ORDERS:
+            raise ConfigError(f"round_order must be one of {ROUND_ORDERS}, got {round_order!r}")
+        if kwargs.get("demo_minibatch_size") not in (None, demo_batch_size):
+            raise ConfigError(
+                f"FastAIRL updates the discriminator on whole batches; demo_minibatch_size="
+                f"{kwargs['demo_minibatch_size']!r} must be None or demo_batch_size ({demo_batch_size})"
+            )
+        self.round_order = round_order
+        self.sample_rng = np.random.default_rng(sample_seed)
+        self._expert: Optional[Dict[str, th.Tensor]] = None  # set by set_demonstrations
+        super().__init__(
+            demonstrations=demonstrations, demo_batch_size=demo_batch_size, venv=venv,
+            gen_algo=gen_algo, reward_net=reward_net, disc_opt_cls=disc_opt_cls,
+            disc_opt_kwargs=disc_opt_kwargs, gen_replay_buffer_capacity=gen_replay_buffer_capacity,
+            **kwargs,
+        )
+        # The generator steps the recorder, not imitation's per-step reward wrapper.
+        self.recorder = RolloutRecorder(self.venv)
+        self.venv_train = self.recorder
+        self.gen_algo.set_env(self.recorder)
+        # Our own optimiser over the same parameters, with the same class and settings
+        # (imitation's is a private attribute; it is never stepped here).
+        self.disc_optimizer = disc_opt_cls(self.reward_train.parameters(), **dict(disc_opt_kwargs or {}))
+        self.gen_capacity = int(gen_replay_buffer_capacity or self.gen_train_timesteps)
+        self._gen: Optional[Dict[str, th.Tensor]] = None
+        self._gen_next = 0
+        self._gen_size = 0
+        self._expert_order = np.empty(0, dtype=np.int64)
+        self._batch: Optional[Dict[str, th.Tensor]] = None
+        self.last_disc_stats: List[Mapping[str, float]] = []
+        self.rollout_stats: Dict[str, float] = {}
+        self._callback = _RolloutEndCallback(self)
+
+    # -- data ---------------------------------------------------------------------
+    def set_demonstrations(self, demonstrations: Any) -> None:
+        """Keep imitation's loader (for callers that use it) and flatten the demos
+        once into tensors for :meth:`train_disc`."""
+        super().set_demonstrations(demonstrations)
+        if isinstance(demonstrations, types.TransitionsMinimal):
+            flat = demonstrations
+        elif isinstance(demonstrations, Sequence) and demonstrations and isinstance(demonstrations[0], types.Trajectory):
+            flat = imit_rollout.flatten_trajectories(list(demonstrations))
+        else:
+            raise ConfigError(
+                "FastAIRL needs demonstrations as a sequence of Trajectory or a Transitions "
+                f"object, got {type(demonstrations).__name__}"
+            )
+        if not isinstance(flat, types.Transitions):
+            raise ConfigError("FastAIRL needs next observations and dones: pass trajectories or Transitions")
+        if len(flat) < self.demo_batch_size:
+            raise ConfigError(
+                f"demo_batch_size={self.demo_batch_size} exceeds the {len(flat)} demo transitions"
+            )
+        self._expert = {
+            "obs": th.tensor(np.asarray(flat.obs), dtype=th.float32),
+            "acts": th.tensor(np.asarray(flat.acts), dtype=th.float32),
+            "next_obs": th.tensor(np.asarray(flat.next_obs), dtype=th.float32),
+            "dones": th.tensor(np.asarray(flat.dones), dtype=th.float32),
+        }
+
+    def _expert_indices(self) -> th.Tensor:
+        n, b = len(self._expert["obs"]), self.demo_batch_size
+        if len(self._expert_order) < b:  # a new epoch (the tail is dropped, like drop_last)
+            self._expert_order = self.sample_rng.permutation(n)
+        idx, self._expert_order = self._expert_order[:b], self._expert_order[b:]
+        return th.from_numpy(np.ascontiguousarray(idx))
+
+    def store_generator_samples(self, data: Mapping[str, np.ndarray]) -> None:
+        """Put flattened generator transitions into the tensor replay ring."""
+        n = len(data["obs"])
+        if self._gen is None:
+            self._gen = {
+                k: th.zeros((self.gen_capacity,) + tuple(np.shape(data[k])[1:]), dtype=th.float32)
+                for k in ("obs", "acts", "next_obs", "dones")
+            }
+        pos = (self._gen_next + np.arange(n)) % self.gen_capacity
+        if n > self.gen_capacity:  # only the newest rows fit
+            pos, sel = pos[-self.gen_capacity:], slice(n - self.gen_capacity, n)
+        else:
+            sel = slice(0, n)
+        pos_t = th.from_numpy(pos)
+        for k, t in self._gen.items():
+            t.index_copy_(0, pos_t, th.as_tensor(np.asarray(data[k][sel], dtype=np.float32)))
+        self._gen_next = int((self._gen_next + n) % self.gen_capacity)
+        self._gen_size = min(self._gen_size + n, self.gen_capacity)
+
+    # -- rewards ------------------------------------------------------------------
+    def label_rewards(
+        self, obs: np.ndarray, acts: np.ndarray, next_obs: np.ndarray, dones: np.ndarray, *, n_envs: int
+    ) -> np.ndarray:
+        """The generator's rewards for a finished rollout, in one batched pass.
+
+        Same values as imitation's per-step ``RewardVecEnvWrapper`` with
+        ``reward_train.predict_processed``: for a ``NormalizedRewardNet`` with a
+        ``RunningNorm`` output layer, each step is normalised with the statistics of
+        the steps before it and the statistics are updated to include the rollout.
+
+        Args:
+            obs, acts, next_obs, dones: the rollout flattened step-major
+                (``steps * n_envs`` rows).
+            n_envs: transitions per step.
+        """
+        net = self.reward_train
+        if isinstance(net, reward_nets.NormalizedRewardNet) and isinstance(
+            net.normalize_output_layer, networks.RunningNorm
+        ):
+            raw = net.base.predict_processed(obs, acts, next_obs, dones)
+            norm = net.normalize_output_layer
+            rew, _ = progressive_normalize(
+                raw, n_envs, mean=norm.running_mean.numpy(), var=norm.running_var.numpy(),
+                count=int(norm.count), eps=norm.eps,
+            )
+            with th.no_grad():
+                norm.update_stats(th.as_tensor(raw, dtype=norm.running_mean.dtype))
+            return rew
+        return np.asarray(net.predict_processed(obs, acts, next_obs, dones), dtype=np.float64)
+
+    def finish_rollout(self, rollout_buffer: RolloutBuffer, last_values: th.Tensor, dones: np.ndarray) -> None:
+        """Called at SB3's rollout end: store the rollout for the discriminator,
+        (``algorithm1``: train the discriminator on it), label it, and recompute PPO's
+        returns and advantages."""
+        data = self.recorder.pop()
+        steps, n_envs = data["dones"].shape
+        if (steps, n_envs) != rollout_buffer.rewards.shape:
+            raise RuntimeError(
+                f"recorded rollout {(steps, n_envs)} does not match PPO's buffer {rollout_buffer.rewards.shape}"
+            )
+        flat = {k: v.reshape((steps * n_envs,) + v.shape[2:]) for k, v in data.items()}
+        self.store_generator_samples(flat)
+        if self.round_order == "algorithm1":
+            self.last_disc_stats = self._disc_updates()
+        rew = self.label_rewards(flat["obs"], flat["acts"], flat["next_obs"], flat["dones"], n_envs=n_envs)
+        rollout_buffer.rewards += rew.reshape(steps, n_envs).astype(np.float32)
+        rollout_buffer.compute_returns_and_advantage(last_values=last_values, dones=dones)
+        self.rollout_stats = {
+            "true_reward_per_step": float(data["rews"].mean()),
+            "learned_reward_mean": float(rew.mean()),
+        }
+
+    # -- the round ------------------------------------------------------------------
+    def train_gen(self, total_timesteps: Optional[int] = None, learn_kwargs: Optional[Mapping] = None) -> None:
+        """PPO on the recorder; every finished rollout is labelled in one pass."""
+        total_timesteps = self.gen_train_timesteps if total_timesteps is None else total_timesteps
+        kwargs = dict(learn_kwargs or {})
+        extra = kwargs.pop("callback", None)
+        callback = self._callback if extra is None else CallbackList([self._callback, extra])
+        with self.logger.accumulate_means("gen"):
+            self.gen_algo.learn(total_timesteps=total_timesteps, reset_num_timesteps=False, callback=callback, **kwargs)
+
+    def train_disc(
+        self, *, expert_samples: Optional[Mapping] = None, gen_samples: Optional[Mapping] = None
+    ) -> Mapping[str, float]:
+        """One discriminator update on ``[expert; generator]`` rows (imitation's loss).
+
+        Without arguments, ``demo_batch_size`` expert rows come from the demo tensors
+        and as many generator rows (uniform, with replacement, like imitation's replay
+        buffer) from the generator ring; given samples (mappings of arrays or tensors)
+        are used as they are.
+        """
+        b = self.demo_batch_size
+        batch = self._batch_buffers()
+        with th.no_grad():
+            self._fill(batch, 0, expert_samples, self._expert, self._expert_indices if expert_samples is None else None)
+            if gen_samples is None and self._gen_size == 0:
+                raise RuntimeError("No generator samples for training. Call `train_gen()` first.")
+            gen_idx = None
+            if gen_samples is None:
+                gen_idx = lambda: th.from_numpy(self.sample_rng.integers(0, self._gen_size, size=b))  # noqa: E731
+            self._fill(batch, b, gen_samples, self._gen, gen_idx)
+            _, log_prob, _ = self.policy.evaluate_actions(batch["obs"], batch["acts"])
+            log_prob = log_prob.reshape(-1)
+        state, action, next_state, done = self.reward_train.preprocess(
+            batch["obs"], batch["acts"], batch["next_obs"], batch["dones"]
+        )
+        logits = self.logits_expert_is_high(state, action, next_state, done, log_prob)
+        loss = F.binary_cross_entropy_with_logits(logits, batch["labels"])
+        self.disc_optimizer.zero_grad()
+        loss.backward()
+        self.disc_optimizer.step()
+        with th.no_grad():
+            stats = compute_train_stats(logits.detach(), batch["labels"], loss.detach())
+        for k, v in stats.items():
+            self.logger.record(f"disc/{k}", v)
+        return stats
+
+    def _batch_buffers(self) -> Dict[str, th.Tensor]:
+        if self._batch is None:
+            b, e = self.demo_batch_size, self._expert
+            self._batch = {k: th.empty((2 * b,) + tuple(e[k].shape[1:]), dtype=th.float32) for k in e}
+            self._batch["labels"] = th.cat([th.ones(b), th.zeros(b)])
+        return self._batch
+
+    def _fill(self, batch, start, given, store, draw) -> None:
+        b = self.demo_batch_size
+        if given is not None:
+            if len(given["obs"]) != b:
+                raise ValueError(f"need exactly demo_batch_size={b} samples, got {len(given['obs'])}")
+            for k in ("obs", "acts", "next_obs", "dones"):
+                rows = batch[k][start:start + b]
+                value = given[k] if th.is_tensor(given[k]) else np.asarray(given[k])
+                rows.copy_(th.as_tensor(value).reshape(rows.shape))
+            return
+        idx = draw()
+        for k in ("obs", "acts", "next_obs", "dones"):
+            th.index_select(store[k], 0, idx, out=batch[k][start:start + b])
+
+    def _disc_updates(self) -> List[Mapping[str, float]]:
+        stats = []
+        with networks.training(self.reward_train):
+            for _ in range(self.n_disc_updates_per_round):
+                stats.append(self.train_disc())
+        return stats
+
+    def train_round(self) -> List[Mapping[str, float]]:
+        """One AIRL round of ``gen_train_timesteps`` generator steps in ``round_order``;
+        returns the discriminator statistics of its updates."""
+        self.train_gen(self.gen_train_timesteps)
+        if self.round_order == "imitation":
+            self.last_disc_stats = self._disc_updates()
+        self.logger.dump(self.gen_algo.num_timesteps)
+        return self.last_disc_stats
+
+    def train(self, total_timesteps: int, callback: Optional[Any] = None) -> None:
+        """Rounds until another would exceed ``total_timesteps``; ``callback(round)``
+        after each (as imitation's ``train``)."""
+        n_rounds = total_timesteps // self.gen_train_timesteps
+        if n_rounds < 1:
+            raise ConfigError(
+                f"total_timesteps={total_timesteps} is less than one round ({self.gen_train_timesteps})"
+            )
+        for r in range(n_rounds):
+            self.train_round()
+            if callback is not None:
+                callback(r)
+
+
+def train_fast_airl(
+    demos: Sequence[types.Trajectory],
+    env_id: str,
+    config: Any,
+    *,
+    seed: int,
+    env_kwargs: Optional[Mapping[str, Any]] = None,
+    policy_net_arch: Optional[Sequence[int]] = None,
+    reward_hid_sizes: Optional[Sequence[int]] = None,
+    potential_hid_sizes: Optional[Sequence[int]] = None,
+    policy_kwargs: Optional[Mapping[str, Any]] = None,
+    trainer_cls: type = None,  # type: ignore[assignment]
+    trainer_kwargs: Optional[Mapping[str, Any]] = None,
+    venv_post_wrappers: Sequence[Any] = (),
+    round_callback: Optional[Any] = None,
+    log_dir: Optional[str] = None,
+    learner_hook: Optional[Any] = None,
+):
+    """One AIRL run with :class:`FastAIRL` rounds; arguments as ``train_airl``.
+
+    ``trainer_cls`` defaults to :class:`FastAIRL` (a subclass of it may be given);
+    ``config.round_order`` picks the round order. Returns an ``AIRLRun``.
+    """
+    import tempfile
+    import time
+
+    from imitation.data.wrappers import RolloutInfoWrapper
+    from imitation.policies.base import NormalizeFeaturesExtractor
+    from imitation.util import logger as imit_logger
+    from imitation.util.util import make_vec_env
+    from stable_baselines3 import PPO
+
+    from s3rr_gym.airl import AIRLRun, ReferenceReward, base_reward_term, build_reward_net, reward_net_spec
+
+    trainer_cls = trainer_cls or FastAIRL
+    if not (isinstance(trainer_cls, type) and issubclass(trainer_cls, FastAIRL)):
+        raise ConfigError(f"trainer_cls must be FastAIRL or a subclass of it, got {trainer_cls!r}")
+    started = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    th.manual_seed(seed)
+    post = [lambda env, _: RolloutInfoWrapper(env), *venv_post_wrappers]
+    make_kwargs = dict(env_kwargs or {})
+    max_steps = make_kwargs.pop("max_episode_steps", None)
+    venv = make_vec_env(
+        env_id, rng=rng, n_envs=config.n_envs, post_wrappers=post,
+        env_make_kwargs=make_kwargs, max_episode_steps=max_steps,
+    )
+    n_transitions = sum(len(t) for t in demos)
+    demo_batch = min(config.demo_batch_size, n_transitions)
+    ppo = config.ppo
+    pk: Dict[str, Any] = dict(
+        net_arch=list(policy_net_arch or ppo.net_arch),
+        features_extractor_class=NormalizeFeaturesExtractor,
+        features_extractor_kwargs=dict(normalize_class=networks.RunningNorm),
+    )
+    pk.update(policy_kwargs or {})
+    learner = PPO(
+        "MlpPolicy", venv, policy_kwargs=pk, seed=seed, device=config.device, verbose=0,
+        learning_rate=ppo.learning_rate, n_steps=ppo.n_steps, batch_size=ppo.batch_size,
+        n_epochs=ppo.n_epochs, gamma=ppo.gamma, gae_lambda=ppo.gae_lambda,
+        clip_range=ppo.clip_range, ent_coef=ppo.ent_coef, vf_coef=ppo.vf_coef,
+        max_grad_norm=ppo.max_grad_norm,
+    )
+    if learner_hook is not None:
+        learner_hook(learner)
+    reward_net = build_reward_net(
+        venv.observation_space, venv.action_space, config,
+        reward_hid_sizes=reward_hid_sizes, potential_hid_sizes=potential_hid_sizes,
+    ).to(config.device)
+    capacity = config.gen_replay_buffer_capacity or max(config.round_timesteps, demo_batch)
+    with tempfile.TemporaryDirectory(prefix="s3rr-airl-") as tmp:
+        folder = log_dir or tmp
+        trainer = trainer_cls(
+            demonstrations=list(demos), demo_batch_size=demo_batch,
+            gen_replay_buffer_capacity=capacity,
+            n_disc_updates_per_round=config.n_disc_updates_per_round,
+            venv=venv, gen_algo=learner, reward_net=reward_net,
+            disc_opt_kwargs=dict(lr=config.disc_learning_rate),
+            custom_logger=imit_logger.configure(folder, format_strs=[]), log_dir=folder,
+            allow_variable_horizon=True, round_order=getattr(config, "round_order", "imitation"),
+            sample_seed=seed, **dict(trainer_kwargs or {}),
+        )
+        n_rounds = config.total_timesteps // config.round_timesteps
+        disc_stats: List[Mapping[str, float]] = []
+        for r in range(n_rounds):
+            disc_stats = trainer.train_round()
+            if round_callback is not None:
+                round_callback(r + 1, n_rounds)
+    venv.close()
+    last = {k: float(np.mean([s[k] for s in disc_stats])) for k in disc_stats[0]} if disc_stats else {}
+    stats = {
+        "timesteps": n_rounds * config.round_timesteps, "rounds": n_rounds,
+        "demo_batch_size": demo_batch, "demo_transitions": n_transitions, "n_demos": len(demos),
+        "wall_s": time.perf_counter() - started,
+        "final_disc": {k: v for k, v in last.items() if k in ("disc_loss", "disc_acc", "disc_acc_expert", "disc_acc_gen")},
+    }
+    learner.policy.set_training_mode(False)
+    return AIRLRun(
+        policy=learner, reward_net=reward_net, reference_reward=ReferenceReward(base_reward_term(reward_net)),
+        stats=stats,
+        reward_net_spec=reward_net_spec(config, reward_hid_sizes=reward_hid_sizes, potential_hid_sizes=potential_hid_sizes),
+    )
