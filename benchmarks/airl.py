@@ -109,7 +109,8 @@ def run_quality(args, demos, meta, out: Dict[str, Any], path: Path) -> None:
     runs = out.setdefault("runs", {})
     for name in args.variants:
         for seed in args.seeds:
-            key = f"{name}/seed{seed}"
+            label = name + args.tag
+            key = f"{label}/seed{seed}"
             if runs.get(key, {}).get("done"):
                 print(f"{key}: done, skipped", flush=True)
                 continue
@@ -117,7 +118,8 @@ def run_quality(args, demos, meta, out: Dict[str, Any], path: Path) -> None:
             extra = {k: json.loads(v) for k, v in extra.items()}
             config = variant_config(name, args.steps, extra)
             record: Dict[str, Any] = {
-                "variant": name, "seed": seed, "config": dataclasses.asdict(config),
+                "variant": label, "base_variant": name, "overrides": args.set, "seed": seed,
+                "config": dataclasses.asdict(config),
                 "curve": [], "done": False, "env_id": args.env,
             }
             runs[key] = record
@@ -218,6 +220,7 @@ def main(argv: Optional[List[str]] = None) -> None:
     p.add_argument("--demo-env", default=None, help="env of the demo PPO run (default: --env)")
     p.add_argument("--demo-timesteps", type=int, default=30_000)
     p.add_argument("--set", nargs="*", default=[], help="config overrides key=json, ppo.key=json")
+    p.add_argument("--tag", default="", help="suffix of the run names (for --set variants)")
     p.add_argument("--rounds", type=int, default=6)
     p.add_argument("--repeats", type=int, default=2)
     p.add_argument("--out", default=str(RESULTS / "airl.json"))
