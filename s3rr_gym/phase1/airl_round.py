@@ -164,6 +164,46 @@ def progressive_normalize(
     return out.reshape(-1), (mu_all + shift, var_all, tot)
 
 
+def label_rollout_rewards(
+    net: reward_nets.RewardNet,
+    obs: np.ndarray,
+    acts: np.ndarray,
+    next_obs: np.ndarray,
+    dones: np.ndarray,
+    *,
+    n_envs: int,
+) -> np.ndarray:
+    """The generator's rewards for a finished rollout, in one batched pass.
+
+    Same values as imitation's per-step ``RewardVecEnvWrapper`` with
+    ``net.predict_processed``: for a ``NormalizedRewardNet`` with a ``RunningNorm``
+    output layer each step is normalised with the statistics of the steps before it
+    (:func:`progressive_normalize`), and the layer's statistics are then updated with the
+    whole rollout (one ``update_stats`` call, which equals the per-step updates up to
+    float rounding). Any other reward net is called once on the whole rollout.
+
+    Args:
+        net: the reward net (imitation's ``reward_train``).
+        obs, acts, next_obs, dones: the rollout flattened step-major
+            (``steps * n_envs`` rows).
+        n_envs: transitions per step.
+
+    Returns:
+        The rewards, shape ``(steps * n_envs,)``, float64.
+    """
+    if isinstance(net, reward_nets.NormalizedRewardNet) and isinstance(net.normalize_output_layer, networks.RunningNorm):
+        raw = net.base.predict_processed(obs, acts, next_obs, dones)
+        norm = net.normalize_output_layer
+        rew, _ = progressive_normalize(
+            raw, n_envs, mean=norm.running_mean.numpy(), var=norm.running_var.numpy(),
+            count=int(norm.count), eps=norm.eps,
+        )
+        with th.no_grad():
+            norm.update_stats(th.as_tensor(raw, dtype=norm.running_mean.dtype))
+        return rew
+    return np.asarray(net.predict_processed(obs, acts, next_obs, dones), dtype=np.float64)
+
+
 class FastAIRL(AIRL):
     """imitation's AIRL with batched generator rewards and tensor-built batches.
 
@@ -232,6 +272,8 @@ class FastAIRL(AIRL):
         self._expert_order = np.empty(0, dtype=np.int64)
         self._batch: Optional[Dict[str, th.Tensor]] = None
         self.last_disc_stats: List[Mapping[str, float]] = []
+        #: The latest rollout, flattened step-major: obs, acts, next_obs, dones, rews (true).
+        self.last_rollout: Dict[str, np.ndarray] = {}
         self.rollout_stats: Dict[str, float] = {}
         self._callback = _RolloutEndCallback(self)
 
@@ -292,32 +334,9 @@ class FastAIRL(AIRL):
     def label_rewards(
         self, obs: np.ndarray, acts: np.ndarray, next_obs: np.ndarray, dones: np.ndarray, *, n_envs: int
     ) -> np.ndarray:
-        """The generator's rewards for a finished rollout, in one batched pass.
-
-        Same values as imitation's per-step ``RewardVecEnvWrapper`` with
-        ``reward_train.predict_processed``: for a ``NormalizedRewardNet`` with a
-        ``RunningNorm`` output layer, each step is normalised with the statistics of
-        the steps before it and the statistics are updated to include the rollout.
-
-        Args:
-            obs, acts, next_obs, dones: the rollout flattened step-major
-                (``steps * n_envs`` rows).
-            n_envs: transitions per step.
-        """
-        net = self.reward_train
-        if isinstance(net, reward_nets.NormalizedRewardNet) and isinstance(
-            net.normalize_output_layer, networks.RunningNorm
-        ):
-            raw = net.base.predict_processed(obs, acts, next_obs, dones)
-            norm = net.normalize_output_layer
-            rew, _ = progressive_normalize(
-                raw, n_envs, mean=norm.running_mean.numpy(), var=norm.running_var.numpy(),
-                count=int(norm.count), eps=norm.eps,
-            )
-            with th.no_grad():
-                norm.update_stats(th.as_tensor(raw, dtype=norm.running_mean.dtype))
-            return rew
-        return np.asarray(net.predict_processed(obs, acts, next_obs, dones), dtype=np.float64)
+        """The generator's rewards for a finished rollout (:func:`label_rollout_rewards`
+        with ``reward_train``)."""
+        return label_rollout_rewards(self.reward_train, obs, acts, next_obs, dones, n_envs=n_envs)
 
     def finish_rollout(self, rollout_buffer: RolloutBuffer, last_values: th.Tensor, dones: np.ndarray) -> None:
         """Called at SB3's rollout end: store the rollout for the discriminator,
@@ -330,6 +349,7 @@ class FastAIRL(AIRL):
                 f"recorded rollout {(steps, n_envs)} does not match PPO's buffer {rollout_buffer.rewards.shape}"
             )
         flat = {k: v.reshape((steps * n_envs,) + v.shape[2:]) for k, v in data.items()}
+        self.last_rollout = flat
         self.store_generator_samples(flat)
         if self.round_order == "algorithm1":
             self.last_disc_stats = self._disc_updates()
