@@ -62,6 +62,9 @@ class PPOConfig:
     """Gradient clipping norm."""
     net_arch: Tuple[int, ...] = (32, 32)
     """Hidden layer widths of the policy and value MLPs."""
+    log_std_init: float = 0.0
+    """Initial log standard deviation of the Gaussian policy (SB3's ``log_std_init``;
+    0 is SB3's default, std 1). Used by the fast AIRL round."""
 
     def __post_init__(self) -> None:
         for name in ("learning_rate", "clip_range", "max_grad_norm"):
@@ -75,6 +78,9 @@ class PPOConfig:
             if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
                 raise ConfigError(f"{name} must be in (0, 1], got {v!r}")
         object.__setattr__(self, "net_arch", _sizes("net_arch", self.net_arch))
+        v = self.log_std_init
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not -20.0 <= v <= 5.0:
+            raise ConfigError(f"log_std_init must be a number in [-20, 5], got {v!r}")
 
 
 @dataclass(frozen=True, kw_only=True)

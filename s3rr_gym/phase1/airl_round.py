@@ -39,6 +39,7 @@ Example:
 
 from __future__ import annotations
 
+import time
 from typing import Any, Dict, List, Mapping, Optional, Sequence
 
 import numpy as np
@@ -123,7 +124,12 @@ class _RolloutEndCallback(BaseCallback):
     def _on_step(self) -> bool:
         return True
 
+    def _on_rollout_start(self) -> None:
+        self.trainer.timings["rollout_started"] = time.perf_counter()
+
     def _on_rollout_end(self) -> None:
+        timings = self.trainer.timings
+        timings["collect_s"] += time.perf_counter() - timings["rollout_started"]
         self.trainer.finish_rollout(self.model.rollout_buffer, self.locals["values"], self.locals["dones"])
 
 
@@ -276,6 +282,10 @@ class FastAIRL(AIRL):
         self.last_rollout: Dict[str, np.ndarray] = {}
         self.rollout_stats: Dict[str, float] = {}
         self._callback = _RolloutEndCallback(self)
+        #: Cumulative seconds: env + policy stepping (``collect_s``), batched labelling and
+        #: PPO's return/advantage recomputation (``label_s``), discriminator updates
+        #: (``disc_s``), whole rounds (``round_s``); PPO's update is the rest.
+        self.timings: Dict[str, float] = {"collect_s": 0.0, "label_s": 0.0, "disc_s": 0.0, "round_s": 0.0}
 
     # -- data ---------------------------------------------------------------------
     def set_demonstrations(self, demonstrations: Any) -> None:
@@ -353,9 +363,11 @@ class FastAIRL(AIRL):
         self.store_generator_samples(flat)
         if self.round_order == "algorithm1":
             self.last_disc_stats = self._disc_updates()
+        t0 = time.perf_counter()
         rew = self.label_rewards(flat["obs"], flat["acts"], flat["next_obs"], flat["dones"], n_envs=n_envs)
         rollout_buffer.rewards += rew.reshape(steps, n_envs).astype(np.float32)
         rollout_buffer.compute_returns_and_advantage(last_values=last_values, dones=dones)
+        self.timings["label_s"] += time.perf_counter() - t0
         self.rollout_stats = {
             "true_reward_per_step": float(data["rews"].mean()),
             "learned_reward_mean": float(rew.mean()),
@@ -429,18 +441,22 @@ class FastAIRL(AIRL):
             th.index_select(store[k], 0, idx, out=batch[k][start:start + b])
 
     def _disc_updates(self) -> List[Mapping[str, float]]:
+        t0 = time.perf_counter()
         stats = []
         with networks.training(self.reward_train):
             for _ in range(self.n_disc_updates_per_round):
                 stats.append(self.train_disc())
+        self.timings["disc_s"] += time.perf_counter() - t0
         return stats
 
     def train_round(self) -> List[Mapping[str, float]]:
         """One AIRL round of ``gen_train_timesteps`` generator steps in ``round_order``;
         returns the discriminator statistics of its updates."""
+        t0 = time.perf_counter()
         self.train_gen(self.gen_train_timesteps)
         if self.round_order == "imitation":
             self.last_disc_stats = self._disc_updates()
+        self.timings["round_s"] += time.perf_counter() - t0
         self.logger.dump(self.gen_algo.num_timesteps)
         return self.last_disc_stats
 
@@ -484,7 +500,6 @@ def train_fast_airl(
     import tempfile
     import time
 
-    from imitation.data.wrappers import RolloutInfoWrapper
     from imitation.policies.base import NormalizeFeaturesExtractor
     from imitation.util import logger as imit_logger
     from imitation.util.util import make_vec_env
@@ -498,7 +513,9 @@ def train_fast_airl(
     started = time.perf_counter()
     rng = np.random.default_rng(seed)
     th.manual_seed(seed)
-    post = [lambda env, _: RolloutInfoWrapper(env), *venv_post_wrappers]
+    # No RolloutInfoWrapper: FastAIRL records its own transitions (the wrapper's per-step
+    # copies and its end-of-episode trajectories, deep-copied by DummyVecEnv, are unused).
+    post = list(venv_post_wrappers)
     make_kwargs = dict(env_kwargs or {})
     max_steps = make_kwargs.pop("max_episode_steps", None)
     venv = make_vec_env(
@@ -512,6 +529,7 @@ def train_fast_airl(
         net_arch=list(policy_net_arch or ppo.net_arch),
         features_extractor_class=NormalizeFeaturesExtractor,
         features_extractor_kwargs=dict(normalize_class=networks.RunningNorm),
+        log_std_init=float(getattr(ppo, "log_std_init", 0.0)),
     )
     pk.update(policy_kwargs or {})
     learner = PPO(
@@ -553,6 +571,7 @@ def train_fast_airl(
         "demo_batch_size": demo_batch, "demo_transitions": n_transitions, "n_demos": len(demos),
         "wall_s": time.perf_counter() - started,
         "final_disc": {k: v for k, v in last.items() if k in ("disc_loss", "disc_acc", "disc_acc_expert", "disc_acc_gen")},
+        "round_timings_s": {k: v for k, v in trainer.timings.items() if k.endswith("_s")},
     }
     learner.policy.set_training_mode(False)
     return AIRLRun(
