@@ -35,10 +35,9 @@ import torch as th
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.common import RESULTS, jsonable, machine_info, ppo_demos, write_atomic  # noqa: E402
-from s3rr_gym.airl import make_env_fn, train_airl  # noqa: E402
+from s3rr_gym.phase1.airl import make_env_fn, train_airl  # noqa: E402
 from s3rr_gym.config import AIRLConfig, PPOConfig  # noqa: E402
-from s3rr_gym.phase1.airl_round import train_fast_airl  # noqa: E402
-from s3rr_gym.rollouts import collect_episodes, policy_action_fn  # noqa: E402
+from s3rr_gym.phase1.rollouts import collect_episodes, policy_action_fn  # noqa: E402
 
 MILESTONES = (100_000, 200_000, 300_000, 500_000, 1_000_000)
 
@@ -146,9 +145,8 @@ def run_quality(args, demos, meta, out: Dict[str, Any], path: Path) -> None:
                 summarise(out, meta)
                 write_atomic(path, json.dumps(jsonable(out), indent=1))
 
-            train = train_airl if not config.fast_round else train_fast_airl
             th.set_num_threads(1)
-            run = train(demos, args.env, config, seed=seed, learner_hook=hook, round_callback=on_round)
+            run = train_airl(demos, args.env, config, seed=seed, learner_hook=hook, round_callback=on_round)
             record.update(done=True, stats=run.stats, eval_wall_s=clock["eval_s"])
             summarise(out, meta)
             write_atomic(path, json.dumps(jsonable(out), indent=1))
@@ -195,8 +193,7 @@ def run_throughput(args, demos, meta, out: Dict[str, Any], path: Path) -> None:
                     times.append(now - last["t"])
                 last["t"] = now
 
-            train = train_airl if not config.fast_round else train_fast_airl
-            train(demos, args.env, config, seed=100 + rep, round_callback=on_round)
+            train_airl(demos, args.env, config, seed=100 + rep, round_callback=on_round)
             sps = config.round_timesteps * len(times) / sum(times)
             res["variants"].setdefault(name, []).append(sps)
             print(f"throughput {name} rep {rep}: {sps:.0f} generator steps/s", flush=True)

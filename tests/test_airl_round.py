@@ -14,7 +14,7 @@ from imitation.rewards.reward_wrapper import RewardVecEnvWrapper
 from imitation.util import networks
 from imitation.util.util import make_vec_env
 
-from s3rr_gym.airl import build_reward_net
+from s3rr_gym.phase1.airl import build_reward_net, train_airl
 from s3rr_gym.config import AIRLConfig, PPOConfig
 from s3rr_gym.errors import ConfigError
 from s3rr_gym.phase1.airl_round import (
@@ -22,7 +22,7 @@ from s3rr_gym.phase1.airl_round import (
     RolloutRecorder,
     label_rollout_rewards,
     progressive_normalize,
-    train_fast_airl,
+    fast_trainer_cls,
 )
 
 ENV = "HalfCheetah-v4"
@@ -129,8 +129,8 @@ def _params(run):
 def test_short_run_is_deterministic_and_learns(order):
     demos = make_demos([60, 70, 80])
     config = _tiny_config(round_order=order)
-    runs = [train_fast_airl(demos, "Pendulum-v1", config, seed=5) for _ in range(2)]
-    other = train_fast_airl(demos, "Pendulum-v1", config, seed=6)
+    runs = [train_airl(demos, "Pendulum-v1", config, seed=5) for _ in range(2)]
+    other = train_airl(demos, "Pendulum-v1", config, seed=6)
     a, b, c = (_params(r) for r in (*runs, other))
     assert all(th.equal(x, y) for x, y in zip(a, b))
     assert not all(th.equal(x, y) for x, y in zip(a, c))
@@ -154,7 +154,7 @@ def test_ppo_buffer_holds_the_batched_rewards():
             holder["rewards"] = rollout_buffer.rewards.copy()
             trainer_box["t"] = self
 
-    train_fast_airl(demos, "Pendulum-v1", config, seed=0, trainer_cls=Spy)
+    train_airl(demos, "Pendulum-v1", config, seed=0, trainer_cls=Spy)
     roll = trainer_box["t"].last_rollout
     assert len(roll["obs"]) == 128 and not roll["dones"].any()
     expected = label_rollout_rewards(holder["net"], roll["obs"], roll["acts"], roll["next_obs"], roll["dones"], n_envs=2)
@@ -166,3 +166,17 @@ def test_bad_round_order_is_refused():
         AIRLConfig(round_order="gen_first")
     with pytest.raises(ConfigError, match="fast_round"):
         AIRLConfig(round_order="algorithm1", fast_round=False)
+
+
+def test_fast_trainer_cls_keeps_subclass_overrides():
+    from imitation.algorithms.adversarial.airl import AIRL
+
+    from s3rr_gym.phase1.noisy_airl import NoisyAIRL
+
+    assert fast_trainer_cls(AIRL) is FastAIRL
+    fast_noisy = fast_trainer_cls(NoisyAIRL)
+    assert issubclass(fast_noisy, NoisyAIRL) and issubclass(fast_noisy, FastAIRL)
+    assert fast_noisy.train_disc is NoisyAIRL.train_disc
+    assert fast_trainer_cls(fast_noisy) is fast_noisy
+    with pytest.raises(ConfigError, match="AIRL"):
+        fast_trainer_cls(dict)

@@ -3,7 +3,9 @@
 Only public hooks are used: ``AIRL.train_gen`` / ``AIRL.train_disc`` drive the rounds
 (so progress and logging are ours), SB3's ``policy_kwargs`` carries any optimiser
 change, and the reference reward is the state-only base term g(s) of imitation's
-shaped reward net.
+shaped reward net. By default (``AIRLConfig.fast_round``) the rounds run through
+:class:`~s3rr_gym.phase1.airl_round.FastAIRL` (imitation's AIRL with batched reward
+labelling); ``fast_round=False`` runs imitation's stock round.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 
 from s3rr_gym.config import AIRLConfig
 from s3rr_gym.logs import current_metrics
+from s3rr_gym.phase1.airl_round import fast_trainer_cls
 
 RoundCallback = Callable[[int, int], None]
 """Called as ``callback(round_done, n_rounds)`` after every AIRL round."""
@@ -185,7 +188,9 @@ def train_airl(
         reward_hid_sizes, potential_hid_sizes: override the discriminator's widths.
         policy_kwargs: extra SB3 ``policy_kwargs`` (e.g. an ``optimizer_class``).
         trainer_cls, trainer_kwargs: an AIRL subclass and its extra arguments
-            (Noisy-AIRL).
+            (Noisy-AIRL). With ``config.fast_round`` the class runs with
+            :class:`~s3rr_gym.phase1.airl_round.FastAIRL`'s round
+            (:func:`~s3rr_gym.phase1.airl_round.fast_trainer_cls`).
         venv_post_wrappers: extra per-env wrappers of the generator env.
         round_callback: progress hook, ``callback(round_done, n_rounds)``.
         log_dir: folder for imitation's logs (a temporary one when ``None``).
@@ -195,7 +200,12 @@ def train_airl(
     started = time.perf_counter()
     rng = np.random.default_rng(seed)
     th.manual_seed(seed)
-    post = [lambda env, _: RolloutInfoWrapper(env), *venv_post_wrappers]
+    fast = config.fast_round
+    if fast:
+        trainer_cls = fast_trainer_cls(trainer_cls)
+    # The fast round records its own transitions; imitation's stock round needs
+    # RolloutInfoWrapper's trajectories.
+    post = list(venv_post_wrappers) if fast else [lambda env, _: RolloutInfoWrapper(env), *venv_post_wrappers]
     make_kwargs = dict(env_kwargs or {})
     # imitation's make_vec_env passes max_episode_steps to gym.make itself
     max_steps = make_kwargs.pop("max_episode_steps", None)
@@ -210,6 +220,7 @@ def train_airl(
         net_arch=list(policy_net_arch or ppo.net_arch),
         features_extractor_class=NormalizeFeaturesExtractor,
         features_extractor_kwargs=dict(normalize_class=networks.RunningNorm),
+        log_std_init=float(ppo.log_std_init),
     )
     pk.update(policy_kwargs or {})
     learner = PPO(
@@ -243,16 +254,20 @@ def train_airl(
             custom_logger=imit_logger.configure(folder, format_strs=formats),
             log_dir=folder,
             allow_variable_horizon=True,
+            **(dict(round_order=config.round_order, sample_seed=seed) if fast else {}),
             **dict(trainer_kwargs or {}),
         )
         n_rounds = config.total_timesteps // config.round_timesteps
         disc_stats: List[Mapping[str, float]] = []
         for r in range(n_rounds):
-            trainer.train_gen(config.round_timesteps)
-            disc_stats = []
-            for _ in range(config.n_disc_updates_per_round):
-                with networks.training(trainer.reward_train):
-                    disc_stats.append(trainer.train_disc())
+            if fast:
+                disc_stats = list(trainer.train_round())
+            else:
+                trainer.train_gen(config.round_timesteps)
+                disc_stats = []
+                for _ in range(config.n_disc_updates_per_round):
+                    with networks.training(trainer.reward_train):
+                        disc_stats.append(trainer.train_disc())
             if round_callback is not None:
                 round_callback(r + 1, n_rounds)
     venv.close()
@@ -265,7 +280,11 @@ def train_airl(
         "n_demos": len(demos),
         "wall_s": time.perf_counter() - started,
         "final_disc": {k: v for k, v in last.items() if k in ("disc_loss", "disc_acc", "disc_acc_expert", "disc_acc_gen")},
+        "fast_round": fast,
+        "round_order": config.round_order,
     }
+    if fast:
+        stats["round_timings_s"] = {k: v for k, v in trainer.timings.items() if k.endswith("_s")}
     learner.policy.set_training_mode(False)
     return AIRLRun(
         policy=learner,

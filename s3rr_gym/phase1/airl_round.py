@@ -39,6 +39,7 @@ Example:
 
 from __future__ import annotations
 
+import functools
 import time
 from typing import Any, Dict, List, Mapping, Optional, Sequence
 
@@ -474,108 +475,26 @@ class FastAIRL(AIRL):
                 callback(r)
 
 
-def train_fast_airl(
-    demos: Sequence[types.Trajectory],
-    env_id: str,
-    config: Any,
-    *,
-    seed: int,
-    env_kwargs: Optional[Mapping[str, Any]] = None,
-    policy_net_arch: Optional[Sequence[int]] = None,
-    reward_hid_sizes: Optional[Sequence[int]] = None,
-    potential_hid_sizes: Optional[Sequence[int]] = None,
-    policy_kwargs: Optional[Mapping[str, Any]] = None,
-    trainer_cls: type = None,  # type: ignore[assignment]
-    trainer_kwargs: Optional[Mapping[str, Any]] = None,
-    venv_post_wrappers: Sequence[Any] = (),
-    round_callback: Optional[Any] = None,
-    log_dir: Optional[str] = None,
-    learner_hook: Optional[Any] = None,
-):
-    """One AIRL run with :class:`FastAIRL` rounds; arguments as ``train_airl``.
 
-    ``trainer_cls`` defaults to :class:`FastAIRL` (a subclass of it may be given);
-    ``config.round_order`` picks the round order. Returns an ``AIRLRun``.
+@functools.lru_cache(maxsize=None)
+def fast_trainer_cls(trainer_cls: type) -> type:
+    """The class that runs ``trainer_cls``'s AIRL with :class:`FastAIRL`'s round.
+
+    ``AIRL`` itself maps to :class:`FastAIRL`; a :class:`FastAIRL` subclass is returned
+    as it is; any other ``AIRL`` subclass (e.g. Noisy-AIRL, which overrides the public
+    ``train_disc`` / ``logits_expert_is_high``) is combined with it as
+    ``class Fast<Name>(trainer_cls, FastAIRL)``, so its overrides run on top of the fast
+    round.
+
+    Raises:
+        ConfigError: ``trainer_cls`` is not an ``AIRL`` subclass.
     """
-    import tempfile
-    import time
-
-    from imitation.policies.base import NormalizeFeaturesExtractor
-    from imitation.util import logger as imit_logger
-    from imitation.util.util import make_vec_env
-    from stable_baselines3 import PPO
-
-    from s3rr_gym.airl import AIRLRun, ReferenceReward, base_reward_term, build_reward_net, reward_net_spec
-
-    trainer_cls = trainer_cls or FastAIRL
-    if not (isinstance(trainer_cls, type) and issubclass(trainer_cls, FastAIRL)):
-        raise ConfigError(f"trainer_cls must be FastAIRL or a subclass of it, got {trainer_cls!r}")
-    started = time.perf_counter()
-    rng = np.random.default_rng(seed)
-    th.manual_seed(seed)
-    # No RolloutInfoWrapper: FastAIRL records its own transitions (the wrapper's per-step
-    # copies and its end-of-episode trajectories, deep-copied by DummyVecEnv, are unused).
-    post = list(venv_post_wrappers)
-    make_kwargs = dict(env_kwargs or {})
-    max_steps = make_kwargs.pop("max_episode_steps", None)
-    venv = make_vec_env(
-        env_id, rng=rng, n_envs=config.n_envs, post_wrappers=post,
-        env_make_kwargs=make_kwargs, max_episode_steps=max_steps,
-    )
-    n_transitions = sum(len(t) for t in demos)
-    demo_batch = min(config.demo_batch_size, n_transitions)
-    ppo = config.ppo
-    pk: Dict[str, Any] = dict(
-        net_arch=list(policy_net_arch or ppo.net_arch),
-        features_extractor_class=NormalizeFeaturesExtractor,
-        features_extractor_kwargs=dict(normalize_class=networks.RunningNorm),
-        log_std_init=float(getattr(ppo, "log_std_init", 0.0)),
-    )
-    pk.update(policy_kwargs or {})
-    learner = PPO(
-        "MlpPolicy", venv, policy_kwargs=pk, seed=seed, device=config.device, verbose=0,
-        learning_rate=ppo.learning_rate, n_steps=ppo.n_steps, batch_size=ppo.batch_size,
-        n_epochs=ppo.n_epochs, gamma=ppo.gamma, gae_lambda=ppo.gae_lambda,
-        clip_range=ppo.clip_range, ent_coef=ppo.ent_coef, vf_coef=ppo.vf_coef,
-        max_grad_norm=ppo.max_grad_norm,
-    )
-    if learner_hook is not None:
-        learner_hook(learner)
-    reward_net = build_reward_net(
-        venv.observation_space, venv.action_space, config,
-        reward_hid_sizes=reward_hid_sizes, potential_hid_sizes=potential_hid_sizes,
-    ).to(config.device)
-    capacity = config.gen_replay_buffer_capacity or max(config.round_timesteps, demo_batch)
-    with tempfile.TemporaryDirectory(prefix="s3rr-airl-") as tmp:
-        folder = log_dir or tmp
-        trainer = trainer_cls(
-            demonstrations=list(demos), demo_batch_size=demo_batch,
-            gen_replay_buffer_capacity=capacity,
-            n_disc_updates_per_round=config.n_disc_updates_per_round,
-            venv=venv, gen_algo=learner, reward_net=reward_net,
-            disc_opt_kwargs=dict(lr=config.disc_learning_rate),
-            custom_logger=imit_logger.configure(folder, format_strs=[]), log_dir=folder,
-            allow_variable_horizon=True, round_order=getattr(config, "round_order", "imitation"),
-            sample_seed=seed, **dict(trainer_kwargs or {}),
+    if not (isinstance(trainer_cls, type) and issubclass(trainer_cls, AIRL)):
+        raise ConfigError(
+            f"trainer_cls must be imitation's AIRL or a subclass of it, got {trainer_cls!r}"
         )
-        n_rounds = config.total_timesteps // config.round_timesteps
-        disc_stats: List[Mapping[str, float]] = []
-        for r in range(n_rounds):
-            disc_stats = trainer.train_round()
-            if round_callback is not None:
-                round_callback(r + 1, n_rounds)
-    venv.close()
-    last = {k: float(np.mean([s[k] for s in disc_stats])) for k in disc_stats[0]} if disc_stats else {}
-    stats = {
-        "timesteps": n_rounds * config.round_timesteps, "rounds": n_rounds,
-        "demo_batch_size": demo_batch, "demo_transitions": n_transitions, "n_demos": len(demos),
-        "wall_s": time.perf_counter() - started,
-        "final_disc": {k: v for k, v in last.items() if k in ("disc_loss", "disc_acc", "disc_acc_expert", "disc_acc_gen")},
-        "round_timings_s": {k: v for k, v in trainer.timings.items() if k.endswith("_s")},
-    }
-    learner.policy.set_training_mode(False)
-    return AIRLRun(
-        policy=learner, reward_net=reward_net, reference_reward=ReferenceReward(base_reward_term(reward_net)),
-        stats=stats,
-        reward_net_spec=reward_net_spec(config, reward_hid_sizes=reward_hid_sizes, potential_hid_sizes=potential_hid_sizes),
-    )
+    if issubclass(trainer_cls, FastAIRL):
+        return trainer_cls
+    if trainer_cls is AIRL:
+        return FastAIRL
+    return type(f"Fast{trainer_cls.__name__}", (trainer_cls, FastAIRL), {"__module__": trainer_cls.__module__})
