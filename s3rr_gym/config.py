@@ -38,14 +38,24 @@ def _sizes(name: str, value: Any) -> Tuple[int, ...]:
 
 @dataclass(frozen=True, kw_only=True)
 class PPOConfig:
-    """The PPO generator of AIRL (imitation's tuned seals-HalfCheetah values)."""
+    """The PPO generator of AIRL.
+
+    imitation's tuned seals-HalfCheetah values, except ``n_steps`` (1024 -> 512),
+    ``batch_size`` (64 -> 256) and ``log_std_init`` (0 -> -2), chosen from
+    ``benchmarks/results/airl_tuning.json`` (see ``benchmarks/airl.py``).
+    """
 
     learning_rate: float = 4.7248619386801587e-4
     """Adam learning rate of the policy and value function."""
-    n_steps: int = 1024
-    """Steps per env per PPO rollout; one AIRL round is ``n_steps * n_envs`` steps."""
-    batch_size: int = 64
-    """PPO minibatch size."""
+    n_steps: int = 512
+    """Steps per env per PPO rollout; one AIRL round is ``n_steps * n_envs`` steps.
+    512 (rounds of 4,096 steps with 8 envs; imitation's tuned value is 1024): twice
+    as many generator/discriminator rounds per step, the largest gain measured on
+    HalfCheetah-v4 (return 1,023 vs 743 at 303k steps, seed 0)."""
+    batch_size: int = 256
+    """PPO minibatch size. 256 (imitation's tuned value is 64): a quarter of the PPO
+    gradient steps, the main cost of a generator step, with no loss of return
+    measured at ``log_std_init=-2``."""
     n_epochs: int = 5
     """PPO epochs per rollout."""
     gamma: float = 0.95
@@ -62,9 +72,11 @@ class PPOConfig:
     """Gradient clipping norm."""
     net_arch: Tuple[int, ...] = (32, 32)
     """Hidden layer widths of the policy and value MLPs."""
-    log_std_init: float = 0.0
-    """Initial log standard deviation of the Gaussian policy (SB3's ``log_std_init``;
-    0 is SB3's default, std 1). Used by the fast AIRL round."""
+    log_std_init: float = -2.0
+    """Initial log standard deviation of the Gaussian policy (SB3's ``log_std_init``).
+    -2 (std 0.14, as rl-zoo's HalfCheetah PPO; SB3's default is 0, std 1): with std 1
+    the generator's actions are mostly noise and AIRL stayed below a true return of 0
+    for 300k HalfCheetah-v4 steps; with -2 it passed the demos' mean."""
 
     def __post_init__(self) -> None:
         for name in ("learning_rate", "clip_range", "max_grad_norm"):
@@ -115,11 +127,14 @@ class AIRLConfig:
     """Run AIRL with ``s3rr_gym.phase1.airl_round.FastAIRL`` (generator rewards labelled
     in one batched pass per rollout, tensor-built discriminator batches); ``False``
     runs imitation's stock ``AIRL`` round (per-step reward wrapper, DataLoader)."""
-    round_order: str = "imitation"
-    """``"imitation"``: each round trains the generator on the previous discriminator's
-    reward, then the discriminator on that rollout (imitation 1.0.1). ``"algorithm1"``:
-    collect a rollout, train the discriminator on it, then update the generator with the
-    fresh reward (AIRL's Algorithm 1, imitation PR #731). Needs ``fast_round=True``."""
+    round_order: str = "algorithm1"
+    """``"algorithm1"``: collect a rollout, train the discriminator on it, then update
+    the generator with the fresh reward (AIRL's Algorithm 1, imitation PR #731).
+    ``"imitation"``: each round trains the generator on the
+    previous discriminator's reward, then the discriminator on that rollout (imitation
+    1.0.1). Measured on HalfCheetah-v4: return 743 vs 663 at 303k steps (seed 0).
+    With ``fast_round=False`` imitation's stock round runs its own order and this
+    setting is ignored."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.fast_round, bool):
@@ -127,11 +142,6 @@ class AIRLConfig:
         if self.round_order not in ("imitation", "algorithm1"):
             raise ConfigError(
                 f"round_order must be 'imitation' or 'algorithm1', got {self.round_order!r}"
-            )
-        if self.round_order != "imitation" and not self.fast_round:
-            raise ConfigError(
-                f"round_order={self.round_order!r} needs fast_round=True (imitation's stock "
-                "AIRL only runs its own order)"
             )
         for name in ("total_timesteps", "n_envs", "demo_batch_size", "n_disc_updates_per_round"):
             _int_positive(name, getattr(self, name))

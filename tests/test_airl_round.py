@@ -165,7 +165,7 @@ def test_bad_round_order_is_refused():
     with pytest.raises(ConfigError, match="round_order"):
         AIRLConfig(round_order="gen_first")
     with pytest.raises(ConfigError, match="fast_round"):
-        AIRLConfig(round_order="algorithm1", fast_round=False)
+        AIRLConfig(fast_round=1)
 
 
 def test_fast_trainer_cls_keeps_subclass_overrides():

@@ -281,7 +281,7 @@ def train_airl(
         "wall_s": time.perf_counter() - started,
         "final_disc": {k: v for k, v in last.items() if k in ("disc_loss", "disc_acc", "disc_acc_expert", "disc_acc_gen")},
         "fast_round": fast,
-        "round_order": config.round_order,
+        "round_order": config.round_order if fast else "imitation",
     }
     if fast:
         stats["round_timings_s"] = {k: v for k, v in trainer.timings.items() if k.endswith("_s")}
