@@ -16,7 +16,9 @@ The JSON is rewritten after every evaluation; finished (variant, seed) runs are 
 and skipped when the script is run again with the same ``--out`` (``--fresh`` restarts).
 
 ``throughput`` times ``--rounds`` AIRL rounds of each variant in turn (after one warm-up
-round), alternating variants so that both see the same machine load.
+round), alternating variants so that both see the same machine load. ``profile`` runs
+``--rounds`` rounds of each variant under cProfile and reports the main costs in
+microseconds per generator step.
 """
 
 from __future__ import annotations
@@ -205,9 +207,62 @@ def run_throughput(args, demos, meta, out: Dict[str, Any], path: Path) -> None:
             write_atomic(path, json.dumps(jsonable(out), indent=1))
 
 
+#: Functions whose cumulative time ``profile`` reports, per generator step.
+PROFILED = {
+    "ppo_update": ("stable_baselines3/ppo/ppo.py", "train"),
+    "collect_rollouts": ("stable_baselines3/common/on_policy_algorithm.py", "collect_rollouts"),
+    "env_step (DummyVecEnv.step_wait)": ("stable_baselines3/common/vec_env/dummy_vec_env.py", "step_wait"),
+    "mujoco step (HalfCheetah.step)": ("gymnasium/envs/mujoco/half_cheetah_v4.py", "step"),
+    "policy forward (ActorCriticPolicy.forward)": ("stable_baselines3/common/policies.py", "forward"),
+    "reward net calls (predict_processed)": ("imitation/rewards/reward_nets.py", "predict_processed"),
+    "batched labelling (FastAIRL.finish_rollout)": ("s3rr_gym/phase1/airl_round.py", "finish_rollout"),
+    "discriminator updates (train_disc)": (None, "train_disc"),
+    "DummyVecEnv info deepcopy": ("copy.py", "deepcopy"),
+    "Adam steps (PPO + discriminator)": ("torch/optim/adam.py", "step"),
+    "backward passes": ("torch/_tensor.py", "backward"),
+}
+
+
+def run_profile(args, demos, meta, out: Dict[str, Any], path: Path) -> None:
+    """cProfile ``--rounds`` rounds of each variant; per-step microseconds of the main
+    costs (profiler overhead inflates Python-heavy parts; compare within a variant)."""
+    import cProfile
+    import pstats
+
+    th.set_num_threads(1)
+    res = out.setdefault("profile", {})
+    for name in args.variants:
+        config = variant_config(name, 8192, {})
+        config = config.replace(total_timesteps=args.rounds * config.round_timesteps)
+        prof = cProfile.Profile()
+        prof.enable()
+        train_airl(demos, args.env, config, seed=200)
+        prof.disable()
+        stats = pstats.Stats(prof).stats
+        total = {}
+        for label, (file_end, func) in PROFILED.items():
+            best = 0.0
+            for (file, _, fname), (_, _, _, cum, _) in stats.items():
+                if fname == func and (file_end is None or file.endswith(file_end)):
+                    best = max(best, cum) if file_end is not None else best + cum
+            total[label] = best
+        if total["discriminator updates (train_disc)"]:
+            # train_disc of a subclass calls the parent's: keep the outermost only
+            total["discriminator updates (train_disc)"] = max(
+                cum for (file, _, fname), (_, _, _, cum, _) in stats.items() if fname == "train_disc"
+            )
+        n = config.total_timesteps
+        res[name] = {
+            "rounds": args.rounds, "steps": n,
+            "us_per_step": {k: round(v / n * 1e6, 1) for k, v in total.items()},
+        }
+        print(name, json.dumps(res[name]["us_per_step"]), flush=True)
+        write_atomic(path, json.dumps(jsonable(out), indent=1))
+
+
 def main(argv: Optional[List[str]] = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("part", choices=["quality", "throughput"])
+    p.add_argument("part", choices=["quality", "throughput", "profile"])
     p.add_argument("--variants", nargs="+", default=["stock", "ours"])
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     p.add_argument("--steps", type=int, default=1_000_000)
@@ -234,8 +289,10 @@ def main(argv: Optional[List[str]] = None) -> None:
     out["demos"] = {k: meta[k] for k in ("env_id", "ppo_timesteps", "n_episodes", "returns", "mean_return", "best_return")}
     if args.part == "quality":
         run_quality(args, demos, meta, out, path)
-    else:
+    elif args.part == "throughput":
         run_throughput(args, demos, meta, out, path)
+    else:
+        run_profile(args, demos, meta, out, path)
     write_atomic(path, json.dumps(jsonable(out), indent=1))
 
 
