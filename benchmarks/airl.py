@@ -37,8 +37,8 @@ import torch as th
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.common import RESULTS, jsonable, machine_info, ppo_demos, write_atomic  # noqa: E402
-from s3rr_gym.phase1.airl import make_env_fn, train_airl  # noqa: E402
 from s3rr_gym.config import AIRLConfig, PPOConfig  # noqa: E402
+from s3rr_gym.phase1.airl import make_env_fn, train_airl  # noqa: E402
 from s3rr_gym.phase1.rollouts import collect_episodes, policy_action_fn  # noqa: E402
 
 MILESTONES = (100_000, 200_000, 300_000, 500_000, 1_000_000)
@@ -108,57 +108,59 @@ def eval_steps(total: int, round_steps: int, every: int) -> List[int]:
 
 def run_quality(args, demos, meta, out: Dict[str, Any], path: Path) -> None:
     runs = out.setdefault("runs", {})
+    extra = {k: json.loads(v) for k, v in (kv.split("=", 1) for kv in args.set)}
     for name in args.variants:
         for seed in args.seeds:
-            label = name + args.tag
-            key = f"{label}/seed{seed}"
+            key = f"{name + args.tag}/seed{seed}"
             if runs.get(key, {}).get("done"):
                 print(f"{key}: done, skipped", flush=True)
                 continue
-            extra = dict(kv.split("=", 1) for kv in args.set)
-            extra = {k: json.loads(v) for k, v in extra.items()}
-            config = variant_config(name, args.steps, extra)
-            record: Dict[str, Any] = {
-                "variant": label, "base_variant": name, "overrides": args.set, "seed": seed,
-                "config": dataclasses.asdict(config),
-                "curve": [], "done": False, "env_id": args.env,
-            }
-            runs[key] = record
-            marks = set(eval_steps(config.total_timesteps, config.round_timesteps, args.eval_every))
-            holder: Dict[str, Any] = {}
-            clock = {"eval_s": 0.0, "start": time.perf_counter()}
+            quality_run(args, demos, meta, out, path, name, seed, variant_config(name, args.steps, extra))
 
-            def hook(learner):
-                holder["learner"] = learner
 
-            def on_round(done: int, n_rounds: int) -> None:
-                steps = done * config.round_timesteps
-                if steps not in marks:
-                    return
-                t0 = time.perf_counter()
-                train_s = t0 - clock["start"] - clock["eval_s"]
-                rets = evaluate(holder["learner"], args.env, args.episodes, seed=20_000)
-                clock["eval_s"] += time.perf_counter() - t0
-                record["curve"].append({
-                    "steps": steps, "train_wall_s": train_s, "mean_return": float(np.mean(rets)),
-                    "returns": rets,
-                })
-                print(f"{key}: {steps:>8d} steps {train_s:7.1f} s  return {np.mean(rets):8.1f}", flush=True)
-                summarise(out, meta)
-                write_atomic(path, json.dumps(jsonable(out), indent=1))
+def quality_run(args, demos, meta, out, path: Path, name: str, seed: int, config: AIRLConfig) -> None:
+    """One (variant, seed) run, evaluated at the schedule's round boundaries."""
+    label = name + args.tag
+    key = f"{label}/seed{seed}"
+    record: Dict[str, Any] = {
+        "variant": label, "base_variant": name, "overrides": args.set, "seed": seed,
+        "config": dataclasses.asdict(config), "curve": [], "done": False, "env_id": args.env,
+    }
+    out["runs"][key] = record
+    marks = set(eval_steps(config.total_timesteps, config.round_timesteps, args.eval_every))
+    holder: Dict[str, Any] = {}
+    clock = {"eval_s": 0.0, "start": time.perf_counter()}
 
-            th.set_num_threads(1)
-            run = train_airl(demos, args.env, config, seed=seed, learner_hook=hook, round_callback=on_round)
-            record.update(done=True, stats=run.stats, eval_wall_s=clock["eval_s"])
-            summarise(out, meta)
-            write_atomic(path, json.dumps(jsonable(out), indent=1))
+    def hook(learner):
+        holder["learner"] = learner
+
+    def on_round(done: int, n_rounds: int) -> None:
+        steps = done * config.round_timesteps
+        if steps not in marks:
+            return
+        t0 = time.perf_counter()
+        train_s = t0 - clock["start"] - clock["eval_s"]
+        rets = evaluate(holder["learner"], args.env, args.episodes, seed=20_000)
+        clock["eval_s"] += time.perf_counter() - t0
+        record["curve"].append({
+            "steps": steps, "train_wall_s": train_s, "mean_return": float(np.mean(rets)), "returns": rets,
+        })
+        print(f"{key}: {steps:>8d} steps {train_s:7.1f} s  return {np.mean(rets):8.1f}", flush=True)
+        summarise(out, meta)
+        write_atomic(path, json.dumps(jsonable(out), indent=1))
+
+    th.set_num_threads(1)
+    run = train_airl(demos, args.env, config, seed=seed, learner_hook=hook, round_callback=on_round)
+    record.update(done=True, stats=run.stats, eval_wall_s=clock["eval_s"])
+    summarise(out, meta)
+    write_atomic(path, json.dumps(jsonable(out), indent=1))
 
 
 def summarise(out: Dict[str, Any], meta: Dict[str, Any]) -> None:
     """Per variant: return at the milestones per seed, and train time to the demos' mean."""
     target = meta["mean_return"]
     table: Dict[str, Any] = {}
-    for key, rec in out.get("runs", {}).items():
+    for rec in out.get("runs", {}).values():
         name = rec["variant"]
         row = table.setdefault(name, {"seeds": {}})
         curve = rec["curve"]
@@ -184,19 +186,9 @@ def run_throughput(args, demos, meta, out: Dict[str, Any], path: Path) -> None:
     res = out.setdefault("throughput", {"rounds": args.rounds, "repeats": args.repeats, "variants": {}})
     for rep in range(args.repeats):
         for name in args.variants:
-            config = variant_config(name, (args.rounds + 1) * 8192, {})
+            config = variant_config(name, 8192, {})
             config = config.replace(total_timesteps=(args.rounds + 1) * config.round_timesteps)
-            times: List[float] = []
-            last = {"t": None}
-
-            def on_round(done: int, n_rounds: int) -> None:
-                now = time.perf_counter()
-                if last["t"] is not None:
-                    times.append(now - last["t"])
-                last["t"] = now
-
-            train_airl(demos, args.env, config, seed=100 + rep, round_callback=on_round)
-            sps = config.round_timesteps * len(times) / sum(times)
+            sps = timed_rounds(demos, args.env, config, seed=100 + rep)
             res["variants"].setdefault(name, []).append(sps)
             print(f"throughput {name} rep {rep}: {sps:.0f} generator steps/s", flush=True)
             res["median_steps_per_s"] = {k: float(np.median(v)) for k, v in res["variants"].items()}
@@ -205,6 +197,21 @@ def run_throughput(args, demos, meta, out: Dict[str, Any], path: Path) -> None:
                     k: v / res["median_steps_per_s"]["stock"] for k, v in res["median_steps_per_s"].items()
                 }
             write_atomic(path, json.dumps(jsonable(out), indent=1))
+
+
+def timed_rounds(demos, env_id: str, config: AIRLConfig, *, seed: int) -> float:
+    """Generator steps per second over all rounds but the first (setup and warm-up)."""
+    times: List[float] = []
+    last: Dict[str, Optional[float]] = {"t": None}
+
+    def on_round(done: int, n_rounds: int) -> None:
+        now = time.perf_counter()
+        if last["t"] is not None:
+            times.append(now - last["t"])
+        last["t"] = now
+
+    train_airl(demos, env_id, config, seed=seed, round_callback=on_round)
+    return config.round_timesteps * len(times) / sum(times)
 
 
 #: Functions whose cumulative time ``profile`` reports, per generator step.

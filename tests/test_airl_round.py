@@ -14,15 +14,15 @@ from imitation.rewards.reward_wrapper import RewardVecEnvWrapper
 from imitation.util import networks
 from imitation.util.util import make_vec_env
 
-from s3rr_gym.phase1.airl import build_reward_net, train_airl
 from s3rr_gym.config import AIRLConfig, PPOConfig
 from s3rr_gym.errors import ConfigError
+from s3rr_gym.phase1.airl import build_reward_net, train_airl
 from s3rr_gym.phase1.airl_round import (
     FastAIRL,
     RolloutRecorder,
+    fast_trainer_cls,
     label_rollout_rewards,
     progressive_normalize,
-    fast_trainer_cls,
 )
 
 ENV = "HalfCheetah-v4"

@@ -122,13 +122,13 @@ class _RolloutEndCallback(BaseCallback):
         super().__init__()
         self.trainer = trainer
 
-    def _on_step(self) -> bool:
+    def _on_step(self) -> bool:  # SB3's abstract per-step hook: nothing to do per step
         return True
 
-    def _on_rollout_start(self) -> None:
+    def on_rollout_start(self) -> None:
         self.trainer.timings["rollout_started"] = time.perf_counter()
 
-    def _on_rollout_end(self) -> None:
+    def on_rollout_end(self) -> None:
         timings = self.trainer.timings
         timings["collect_s"] += time.perf_counter() - timings["rollout_started"]
         self.trainer.finish_rollout(self.model.rollout_buffer, self.locals["values"], self.locals["dones"])
