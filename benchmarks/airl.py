@@ -166,7 +166,7 @@ def summarise(out: Dict[str, Any], meta: Dict[str, Any]) -> None:
         curve = rec["curve"]
         at = {}
         for m in MILESTONES:
-            pts = [p for p in curve if p["steps"] >= m]
+            pts = [p for p in curve if p["steps"] >= 0.99 * m]  # 1M = 244 rounds of 4,096 = 999,424
             if pts:
                 at[str(m)] = round(pts[0]["mean_return"], 1)
         hit = next((p for p in curve if p["mean_return"] >= target), None)
