@@ -48,7 +48,7 @@ MILESTONES = (100_000, 200_000, 300_000, 500_000, 1_000_000)
 STOCK_PPO = dict(
     learning_rate=4.7248619386801587e-4, n_steps=1024, batch_size=64, n_epochs=5, gamma=0.95,
     gae_lambda=0.95, clip_range=0.1, ent_coef=0.0005544771755195421, vf_coef=0.11483689492120866,
-    max_grad_norm=0.8, net_arch=(32, 32),
+    max_grad_norm=0.8, net_arch=(32, 32), log_std_init=0.0,
 )
 STOCK_AIRL = dict(
     n_envs=8, demo_batch_size=2048, gen_replay_buffer_capacity=None, n_disc_updates_per_round=16,

@@ -99,8 +99,12 @@ class PPOConfig:
 class AIRLConfig:
     """One AIRL run through ``imitation`` with an SB3 PPO generator."""
 
-    total_timesteps: int = 1_000_000
-    """Generator env steps (DESIGN: 1M steps reach a true return of about 1,080)."""
+    total_timesteps: int = 245_760
+    """Generator env steps (60 rounds of 4,096 at the defaults). Measured on
+    HalfCheetah-v4 with 10 demos of mean return 882 (benchmarks/results/airl.json): the
+    generator's true return passed the demos' mean at 196,608 steps in each of 3 seeds
+    and was 963-1,089 at 245,760 (imitation's stock round and settings: below 0 at
+    300k). Raise it for harder envs."""
     n_envs: int = 8
     """Parallel generator envs (a ``DummyVecEnv``)."""
     demo_batch_size: int = 2048
