@@ -139,23 +139,29 @@ def test_short_run_is_deterministic_and_learns(order):
     assert np.isfinite(runs[0].reference_reward(demos[0].obs[:5])).all()
 
 
-def test_ppo_buffer_holds_the_batched_rewards():
+@pytest.mark.parametrize("order", ["imitation", "algorithm1"])
+def test_ppo_buffer_holds_the_batched_rewards(order):
     """After a round the PPO buffer's rewards are exactly the rollout's learned rewards
-    (no timeouts inside this rollout, so no bootstrap term)."""
+    from the discriminator of that moment (in ``algorithm1`` order, the one just
+    trained on the rollout); no timeouts inside this rollout, so no bootstrap term."""
     demos = make_demos([60, 70, 80])
-    config = _tiny_config(total_timesteps=128)
+    config = _tiny_config(total_timesteps=128, round_order=order)
     holder = {}
-    trainer_box = {}
 
     class Spy(FastAIRL):
-        def finish_rollout(self, rollout_buffer, last_values, dones):
+        def label_rewards(self, obs, acts, next_obs, dones, *, n_envs):
             holder["net"] = copy.deepcopy(self.reward_train)
+            holder["disc_updates_before"] = len(self.last_disc_stats)
+            return super().label_rewards(obs, acts, next_obs, dones, n_envs=n_envs)
+
+        def finish_rollout(self, rollout_buffer, last_values, dones):
             super().finish_rollout(rollout_buffer, last_values, dones)
             holder["rewards"] = rollout_buffer.rewards.copy()
-            trainer_box["t"] = self
+            holder["trainer"] = self
 
     train_airl(demos, "Pendulum-v1", config, seed=0, trainer_cls=Spy)
-    roll = trainer_box["t"].last_rollout
+    assert holder["disc_updates_before"] == (2 if order == "algorithm1" else 0)
+    roll = holder["trainer"].last_rollout
     assert len(roll["obs"]) == 128 and not roll["dones"].any()
     expected = label_rollout_rewards(holder["net"], roll["obs"], roll["acts"], roll["next_obs"], roll["dones"], n_envs=2)
     np.testing.assert_allclose(holder["rewards"].reshape(-1), expected, rtol=1e-5, atol=1e-6)
