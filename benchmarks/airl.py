@@ -18,7 +18,10 @@ and skipped when the script is run again with the same ``--out`` (``--fresh`` re
 ``throughput`` times ``--rounds`` AIRL rounds of each variant in turn (after one warm-up
 round), alternating variants so that both see the same machine load. ``profile`` runs
 ``--rounds`` rounds of each variant under cProfile and reports the main costs in
-microseconds per generator step.
+microseconds per generator step. ``ppo_update`` times SB3's PPO update alone on one
+fixed rollout, with implementation-only changes (Adam ``foreach`` / ``fused``, no
+``torch.distributions`` validation; each must leave the parameters unchanged) and with
+a larger minibatch.
 """
 
 from __future__ import annotations
@@ -267,9 +270,74 @@ def run_profile(args, demos, meta, out: Dict[str, Any], path: Path) -> None:
         write_atomic(path, json.dumps(jsonable(out), indent=1))
 
 
+def run_ppo_update(args, demos, meta, out: Dict[str, Any], path: Path) -> None:
+    """PPO's update alone, on one fixed rollout: time per generator step of SB3's
+    ``PPO.train`` with implementation-only changes (which must leave the parameters
+    unchanged) and with a larger minibatch (which changes the learning)."""
+    import copy
+
+    from imitation.policies.base import NormalizeFeaturesExtractor
+    from imitation.util import networks
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.logger import configure
+
+    th.set_num_threads(1)
+    venv = make_vec_env(args.env, n_envs=8, seed=0)
+    ppo = dict(STOCK_PPO)
+    arch = list(ppo.pop("net_arch"))
+    log_std = ppo.pop("log_std_init")
+
+    def make(batch_size: int, optimizer_kwargs: Optional[Dict[str, Any]]) -> Any:
+        pk = dict(net_arch=arch, features_extractor_class=NormalizeFeaturesExtractor, log_std_init=log_std,
+                  features_extractor_kwargs=dict(normalize_class=networks.RunningNorm), optimizer_kwargs=optimizer_kwargs)
+        kw = {**ppo, "batch_size": batch_size}
+        model = PPO("MlpPolicy", venv, policy_kwargs=pk, seed=0, device="cpu", verbose=0, **kw)
+        model.set_logger(configure(None, []))
+        return model
+
+    source = make(64, None)
+    source.learn(8192)  # one rollout to update on
+    state = copy.deepcopy(source.policy.state_dict())
+    eps = {"eps": 1e-5}  # SB3's Adam eps when optimizer_kwargs is None
+    cases = {
+        "sb3 default (batch 64)": (64, None, True),
+        "Adam foreach=True": (64, {**eps, "foreach": True}, True),
+        "Adam fused=True": (64, {**eps, "fused": True}, True),
+        "torch.distributions validation off": (64, None, False),
+        "batch 256 (changes the learning)": (256, None, True),
+    }
+    res = out.setdefault("ppo_update", {"steps_per_update": 8192, "repeats": args.repeats, "cases": {}})
+    ref = None
+    validate = th.distributions.Distribution._validate_args
+    for label, (batch, opt_kwargs, validation) in cases.items():
+        model = make(batch, opt_kwargs)
+        model.rollout_buffer = source.rollout_buffer
+        times = []
+        for _ in range(args.repeats):
+            model.policy.load_state_dict(state)
+            model.policy.optimizer = model.policy.optimizer_class(model.policy.parameters(), lr=ppo["learning_rate"], **model.policy.optimizer_kwargs)
+            th.manual_seed(0)
+            th.distributions.Distribution.set_default_validate_args(validation)
+            try:
+                t0 = time.perf_counter()
+                model.train()
+                times.append(time.perf_counter() - t0)
+            finally:
+                th.distributions.Distribution.set_default_validate_args(validate)
+        params = [p.detach().clone() for p in model.policy.parameters()]
+        if ref is None:
+            ref = params
+        diff = max(float((a - b).abs().max()) for a, b in zip(params, ref))
+        res["cases"][label] = {"us_per_step": round(float(np.median(times)) / 8192 * 1e6, 1), "max_param_diff_vs_default": diff}
+        print(label, res["cases"][label], flush=True)
+        write_atomic(path, json.dumps(jsonable(out), indent=1))
+    venv.close()
+
+
 def main(argv: Optional[List[str]] = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("part", choices=["quality", "throughput", "profile"])
+    p.add_argument("part", choices=["quality", "throughput", "profile", "ppo_update"])
     p.add_argument("--variants", nargs="+", default=["stock", "ours"])
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     p.add_argument("--steps", type=int, default=1_000_000)
@@ -298,8 +366,10 @@ def main(argv: Optional[List[str]] = None) -> None:
         run_quality(args, demos, meta, out, path)
     elif args.part == "throughput":
         run_throughput(args, demos, meta, out, path)
-    else:
+    elif args.part == "profile":
         run_profile(args, demos, meta, out, path)
+    else:
+        run_ppo_update(args, demos, meta, out, path)
     write_atomic(path, json.dumps(jsonable(out), indent=1))
 
 
