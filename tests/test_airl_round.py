@@ -19,6 +19,7 @@ from s3rr_gym.errors import ConfigError
 from s3rr_gym.phase1.airl import build_reward_net, train_airl
 from s3rr_gym.phase1.airl_round import (
     FastAIRL,
+    LeanVecEnv,
     RolloutRecorder,
     fast_trainer_cls,
     label_rollout_rewards,
@@ -186,3 +187,27 @@ def test_fast_trainer_cls_keeps_subclass_overrides():
     assert fast_trainer_cls(fast_noisy) is fast_noisy
     with pytest.raises(ConfigError, match="AIRL"):
         fast_trainer_cls(dict)
+
+
+def test_lean_vec_env_steps_like_dummy_vec_env():
+    dummy, lean_src = _venv(4), _venv(4)
+    lean = LeanVecEnv(lean_src.envs)
+    dummy.seed(11)
+    lean.seed(11)
+    np.testing.assert_array_equal(dummy.reset(), lean.reset())
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(16, 3, 6)).astype(np.float32)
+    ends = 0
+    for a in actions:
+        d_obs, d_rew, d_done, d_info = dummy.step(a)
+        l_obs, l_rew, l_done, l_info = lean.step(a)
+        np.testing.assert_array_equal(d_obs, l_obs)
+        np.testing.assert_array_equal(d_rew, l_rew)
+        np.testing.assert_array_equal(d_done, l_done)
+        assert d_obs.dtype == l_obs.dtype and d_rew.dtype == l_rew.dtype
+        for di, li in zip(d_info, l_info):
+            assert di["TimeLimit.truncated"] == li["TimeLimit.truncated"]
+            if "terminal_observation" in di:
+                ends += 1
+                np.testing.assert_array_equal(di["terminal_observation"], li["terminal_observation"])
+    assert ends >= 3
+    assert lean.get_attr("spec")[0].id == ENV and lean.env_is_wrapped(RolloutInfoWrapper) == [True] * 3

@@ -28,10 +28,11 @@ from imitation.util import networks
 from imitation.util.util import make_vec_env
 from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.vec_env import DummyVecEnv
 
 from s3rr_gym.config import AIRLConfig
 from s3rr_gym.logs import current_metrics
-from s3rr_gym.phase1.airl_round import fast_trainer_cls
+from s3rr_gym.phase1.airl_round import LeanVecEnv, fast_trainer_cls
 
 RoundCallback = Callable[[int, int], None]
 """Called as ``callback(round_done, n_rounds)`` after every AIRL round."""
@@ -213,6 +214,8 @@ def train_airl(
         env_id, rng=rng, n_envs=config.n_envs, post_wrappers=post,
         env_make_kwargs=make_kwargs, max_episode_steps=max_steps,
     )
+    if fast and isinstance(venv, DummyVecEnv) and isinstance(venv.observation_space, gym.spaces.Box):
+        venv = LeanVecEnv(venv.envs)  # the same envs, stepped without deep-copying infos
     n_transitions = sum(len(t) for t in demos)
     demo_batch = min(config.demo_batch_size, n_transitions)
     ppo = config.ppo

@@ -43,6 +43,7 @@ import functools
 import time
 from typing import Any, Dict, List, Mapping, Optional, Sequence
 
+import gymnasium as gym
 import numpy as np
 import torch as th
 import torch.nn.functional as F
@@ -54,12 +55,108 @@ from imitation.rewards import reward_nets
 from imitation.util import networks
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.env_util import is_wrapped
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from s3rr_gym.errors import ConfigError
 
 #: The round orders :class:`FastAIRL` knows.
 ROUND_ORDERS = ("imitation", "algorithm1")
+
+
+class LeanVecEnv(VecEnv):
+    """Steps its envs one after another in this process, like SB3's ``DummyVecEnv``
+    (same auto-reset, ``terminal_observation`` and ``TimeLimit.truncated`` infos, same
+    dtypes, seeds from :meth:`seed` applied at the next reset), but hands out each
+    step's info dicts as the envs returned them instead of deep-copying them (the
+    deep copy was ~10 % of a fast AIRL step). Built from already-made envs, e.g. the
+    ``envs`` of the ``DummyVecEnv`` imitation's ``make_vec_env`` returns.
+
+    Args:
+        envs: Gymnasium envs with one ``Box`` observation space.
+    """
+
+    def __init__(self, envs: Sequence[Any]):
+        self.envs = list(envs)
+        if not self.envs:
+            raise ConfigError("LeanVecEnv needs at least one env")
+        space = self.envs[0].observation_space
+        if not isinstance(space, gym.spaces.Box):
+            raise ConfigError(f"LeanVecEnv needs a Box observation space, got {space}")
+        n = len(self.envs)
+        self._next_seeds: List[Optional[int]] = [None] * n
+        self._next_options: List[Dict[str, Any]] = [{} for _ in range(n)]
+        self._actions: Optional[np.ndarray] = None
+        super().__init__(n, space, self.envs[0].action_space)
+
+    def seed(self, seed: Optional[int] = None) -> List[Optional[int]]:
+        """Env ``i`` is reset with ``seed + i`` at the next :meth:`reset` (``None``:
+        unseeded)."""
+        self._next_seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
+        return list(self._next_seeds)
+
+    def set_options(self, options: Any = None) -> None:
+        """Options for the next :meth:`reset` (one dict for all envs, or one each)."""
+        if options is None:
+            options = {}
+        self._next_options = list(options) if isinstance(options, (list, tuple)) else [dict(options) for _ in self.envs]
+
+    def reset(self) -> np.ndarray:
+        obs = np.empty((self.num_envs,) + self.observation_space.shape, self.observation_space.dtype)
+        for i, env in enumerate(self.envs):
+            kwargs: Dict[str, Any] = {}
+            if self._next_seeds[i] is not None:
+                kwargs["seed"] = self._next_seeds[i]
+            if self._next_options[i]:
+                kwargs["options"] = self._next_options[i]
+            obs[i], self.reset_infos[i] = env.reset(**kwargs)
+        self._next_seeds = [None] * self.num_envs
+        self._next_options = [{} for _ in self.envs]
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        n = self.num_envs
+        obs = np.empty((n,) + self.observation_space.shape, self.observation_space.dtype)
+        rews = np.zeros(n, dtype=np.float32)
+        dones = np.zeros(n, dtype=bool)
+        infos = []
+        for i, env in enumerate(self.envs):
+            o, r, terminated, truncated, info = env.step(self._actions[i])
+            done = bool(terminated or truncated)
+            info["TimeLimit.truncated"] = bool(truncated and not terminated)
+            if done:
+                info["terminal_observation"] = o
+                o, self.reset_infos[i] = env.reset()
+            obs[i], rews[i], dones[i] = o, r, done
+            infos.append(info)
+        return obs, rews, dones, infos
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+    def _targets(self, indices: Any) -> List[Any]:
+        if indices is None:
+            return list(self.envs)
+        if isinstance(indices, int):
+            return [self.envs[indices]]
+        return [self.envs[i] for i in indices]
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> List[Any]:
+        return [getattr(env, attr_name) for env in self._targets(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        for env in self._targets(indices):
+            setattr(env, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> List[Any]:
+        return [getattr(env, method_name)(*method_args, **method_kwargs) for env in self._targets(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> List[bool]:
+        return [is_wrapped(env, wrapper_class) for env in self._targets(indices)]
 
 
 class RolloutRecorder(VecEnvWrapper):
