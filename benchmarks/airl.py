@@ -65,6 +65,12 @@ VARIANTS: Dict[str, Any] = {
     "fast_imitation": (dict(fast_round=True, round_order="imitation"), {}),
     "fast_algorithm1": (dict(fast_round=True, round_order="algorithm1"), {}),
     "ours": None,
+    "ours_16envs": None,
+}
+#: Variants on top of the package's AIRLConfig() defaults (same overrides syntax as --set).
+DEFAULT_VARIANTS: Dict[str, Dict[str, Any]] = {
+    "ours": {},
+    "ours_16envs": {"n_envs": 16, "ppo.n_steps": 256},  # same round size, policy batch 16
 }
 
 
@@ -73,6 +79,7 @@ def variant_config(name: str, total_timesteps: int, extra: Dict[str, Any]) -> AI
         raise SystemExit(f"unknown variant {name!r}; known: {sorted(VARIANTS)}")
     if VARIANTS[name] is None:
         base = AIRLConfig(total_timesteps=total_timesteps)
+        extra = {**DEFAULT_VARIANTS[name], **extra}
     else:
         airl, ppo = VARIANTS[name]
         base = AIRLConfig(total_timesteps=total_timesteps, ppo=PPOConfig(**{**STOCK_PPO, **ppo}), **{**STOCK_AIRL, **airl})
@@ -186,7 +193,7 @@ def summarise(out: Dict[str, Any], meta: Dict[str, Any]) -> None:
 def run_throughput(args, demos, meta, out: Dict[str, Any], path: Path) -> None:
     """Alternate variants, timing ``--rounds`` rounds each after a warm-up round."""
     th.set_num_threads(1)
-    res = out.setdefault("throughput", {"rounds": args.rounds, "repeats": args.repeats, "variants": {}})
+    res = out.setdefault("throughput" + args.tag, {"rounds": args.rounds, "repeats": args.repeats, "variants": {}})
     for rep in range(args.repeats):
         for name in args.variants:
             config = variant_config(name, 8192, {})
