@@ -24,11 +24,18 @@ of the stock round removed:
 * **Discriminator batches without copies.** The ``[expert; generator]`` batch is
   gathered with ``index_select(..., out=...)`` straight into preallocated tensors;
   the generator replay buffer is a tensor ring filled from the recorder.
+* **No per-step deep copies.** :class:`LeanVecEnv` steps the same envs as SB3's
+  ``DummyVecEnv`` without deep-copying each step's infos; ``RolloutInfoWrapper`` is
+  left out (its trajectories are unused here). Both leave the learning bit-identical.
 * **Round order.** ``round_order="imitation"`` is imitation 1.0.1's round (the
   generator learns from the reward of the previous round's discriminator, then the
   discriminator trains on that rollout). ``"algorithm1"`` is AIRL's Algorithm 1 (and
   imitation's PR #731): collect a rollout, train the discriminator on it, label the
   rollout with the updated reward, then update PPO.
+
+``s3rr_gym.phase1.airl.train_airl`` runs every AIRL of the package this way unless
+``AIRLConfig(fast_round=False)``; AIRL subclasses (Noisy-AIRL) are combined with
+:class:`FastAIRL` by :func:`fast_trainer_cls`.
 
 Example:
     >>> # trainer = FastAIRL(demonstrations=demos, demo_batch_size=2048, venv=venv,
