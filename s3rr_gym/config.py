@@ -54,8 +54,9 @@ class PPOConfig:
     HalfCheetah-v4 (return 1,023 vs 743 at 303k steps, seed 0)."""
     batch_size: int = 256
     """PPO minibatch size. 256 (imitation's tuned value is 64): a quarter of the PPO
-    gradient steps, the main cost of a generator step, with no loss of return
-    measured at ``log_std_init=-2``."""
+    gradient steps (PPO's update, about 4x cheaper, was the largest cost of a generator
+    step). It costs steps but saves wall time: on HalfCheetah-v4 (seed 0) 64 reached
+    the demos' mean at 147k steps, 256 at 197k, at about half the time per step."""
     n_epochs: int = 5
     """PPO epochs per rollout."""
     gamma: float = 0.95
