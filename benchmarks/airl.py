@@ -66,11 +66,16 @@ VARIANTS: Dict[str, Any] = {
     "fast_algorithm1": (dict(fast_round=True, round_order="algorithm1"), {}),
     "ours": None,
     "ours_16envs": None,
+    "ours_8envs": None,
 }
 #: Variants on top of the package's AIRLConfig() defaults (same overrides syntax as --set).
+#: "ours" is AIRLConfig() itself. The runs named "ours" in results/airl.json were made
+#: when the defaults had n_envs=8, n_steps=512 (commit 97b9e76); "ours_16envs" is
+#: today's defaults; "ours_8envs" names the earlier ones.
 DEFAULT_VARIANTS: Dict[str, Dict[str, Any]] = {
     "ours": {},
     "ours_16envs": {"n_envs": 16, "ppo.n_steps": 256},  # same round size, policy batch 16
+    "ours_8envs": {"n_envs": 8, "ppo.n_steps": 512},
 }
 
 

@@ -40,18 +40,19 @@ def _sizes(name: str, value: Any) -> Tuple[int, ...]:
 class PPOConfig:
     """The PPO generator of AIRL.
 
-    imitation's tuned seals-HalfCheetah values, except ``n_steps`` (1024 -> 512),
-    ``batch_size`` (64 -> 256) and ``log_std_init`` (0 -> -2), chosen from
-    ``benchmarks/results/airl_tuning.json`` (see ``benchmarks/airl.py``).
+    imitation's tuned seals-HalfCheetah values, except ``n_steps`` (1024 -> 256, with
+    ``AIRLConfig.n_envs`` 8 -> 16), ``batch_size`` (64 -> 256) and ``log_std_init``
+    (0 -> -2), chosen from ``benchmarks/results/airl_tuning.json`` and ``airl.json``
+    (see ``benchmarks/airl.py``).
     """
 
     learning_rate: float = 4.7248619386801587e-4
     """Adam learning rate of the policy and value function."""
-    n_steps: int = 512
+    n_steps: int = 256
     """Steps per env per PPO rollout; one AIRL round is ``n_steps * n_envs`` steps.
-    512 (rounds of 4,096 steps with 8 envs; imitation's tuned value is 1024): twice
-    as many generator/discriminator rounds per step, the largest gain measured on
-    HalfCheetah-v4 (return 1,023 vs 743 at 303k steps, seed 0)."""
+    256 with 16 envs: rounds of 4,096 steps (imitation's tuned rounds are 1024 x 8 =
+    8,192). Halving the round was the largest gain measured on HalfCheetah-v4 (return
+    1,023 vs 743 at 303k steps, seed 0)."""
     batch_size: int = 256
     """PPO minibatch size. 256 (imitation's tuned value is 64): a quarter of the PPO
     gradient steps (PPO's update, about 4x cheaper, was the largest cost of a generator
@@ -103,11 +104,14 @@ class AIRLConfig:
     total_timesteps: int = 245_760
     """Generator env steps (60 rounds of 4,096 at the defaults). Measured on
     HalfCheetah-v4 with 10 demos of mean return 882 (benchmarks/results/airl.json): the
-    generator's true return passed the demos' mean at 196,608 steps in each of 3 seeds
-    and was 963-1,089 at 245,760 (imitation's stock round and settings: below 0 at
-    300k). Raise it for harder envs."""
-    n_envs: int = 8
-    """Parallel generator envs (a ``DummyVecEnv``)."""
+    generator's true return passed the demos' mean by 196,608 steps in each of 3 seeds
+    and was 982-1,046 at 245,760 (imitation's stock round at its tuned settings: below
+    0 at 303k steps). Raise it for harder envs."""
+    n_envs: int = 16
+    """Parallel generator envs, stepped in turn in this process. 16 (imitation's tuned
+    value is 8): the policy's per-step forward pass is batched over twice the envs, for
+    2.80x stock imitation's generator steps/s instead of 2.36x at 8, with the same
+    returns (HalfCheetah-v4, 3 seeds: 917-1,072 at 196,608 steps)."""
     demo_batch_size: int = 2048
     """Expert samples per discriminator update; clamped to the number of demo
     transitions when there are fewer (recorded in the diagnostics)."""

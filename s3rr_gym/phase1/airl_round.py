@@ -383,6 +383,8 @@ class FastAIRL(AIRL):
         self._expert_order = np.empty(0, dtype=np.int64)
         self._batch: Optional[Dict[str, th.Tensor]] = None
         self.last_disc_stats: List[Mapping[str, float]] = []
+        #: Discriminator updates done so far (the step of its log records).
+        self.disc_steps = 0
         #: The latest rollout, flattened step-major: obs, acts, next_obs, dones, rews (true).
         self.last_rollout: Dict[str, np.ndarray] = {}
         self.rollout_stats: Dict[str, float] = {}
@@ -485,7 +487,10 @@ class FastAIRL(AIRL):
         kwargs = dict(learn_kwargs or {})
         extra = kwargs.pop("callback", None)
         callback = self._callback if extra is None else CallbackList([self._callback, extra])
-        with self.logger.accumulate_means("gen"):
+        if self.round_order == "imitation":
+            with self.logger.accumulate_means("gen"):
+                self.gen_algo.learn(total_timesteps=total_timesteps, reset_num_timesteps=False, callback=callback, **kwargs)
+        else:  # the discriminator trains (and logs under "disc") inside the rollout
             self.gen_algo.learn(total_timesteps=total_timesteps, reset_num_timesteps=False, callback=callback, **kwargs)
 
     def train_disc(
@@ -520,8 +525,11 @@ class FastAIRL(AIRL):
         self.disc_optimizer.step()
         with th.no_grad():
             stats = compute_train_stats(logits.detach(), batch["labels"], loss.detach())
-        for k, v in stats.items():
-            self.logger.record(f"disc/{k}", v)
+        self.disc_steps += 1
+        with self.logger.accumulate_means("disc"):  # the same log layout as imitation's
+            for k, v in stats.items():
+                self.logger.record(k, v)
+            self.logger.dump(self.disc_steps)
         return stats
 
     def _batch_buffers(self) -> Dict[str, th.Tensor]:
