@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import warnings
 from dataclasses import dataclass
 from typing import Any, Iterator, List, Sequence, Tuple, overload
 
@@ -16,11 +17,17 @@ import numpy as np
 from imitation.data.types import Trajectory, TrajectoryWithRew
 
 from s3rr_gym.demo_io import DemoLike, load_demos, trajectories_from_items
-from s3rr_gym.errors import InvalidDemonstrationsError, SpaceMismatchError, UnsupportedSpaceError
+from s3rr_gym.errors import (
+    ConfigError,
+    DemoBoundsWarning,
+    InvalidDemonstrationsError,
+    SpaceMismatchError,
+    UnsupportedSpaceError,
+)
 
 __all__ = [
     "DemoLike", "DegradationDataset", "DegradedTrajectory", "as_trajectories", "check_box_space",
-    "validate_demos",
+    "check_demo_bounds", "validate_demos",
 ]
 
 
@@ -62,20 +69,98 @@ def as_trajectories(demos: Any) -> List[Trajectory]:
     return trajectories_from_items(demos)
 
 
+BOUNDS_CHOICES = ("warn", "error", "ignore")
+
+
+def _outside(arr: np.ndarray, space: gym.spaces.Box) -> Tuple[int, float]:
+    """(values outside the space's bounds, largest distance outside)."""
+    low = np.broadcast_to(np.asarray(space.low, dtype=np.float64), arr.shape[1:])
+    high = np.broadcast_to(np.asarray(space.high, dtype=np.float64), arr.shape[1:])
+    a = arr.astype(np.float64, copy=False)
+    excess = np.maximum(low - a, 0.0) + np.maximum(a - high, 0.0)
+    return int(np.count_nonzero(excess)), float(excess.max(initial=0.0))
+
+
+def check_demo_bounds(
+    demos: Sequence[Trajectory],
+    observation_space: gym.spaces.Box,
+    action_space: gym.spaces.Box,
+    *,
+    bounds: str = "warn",
+    env_id: str = "the env",
+) -> None:
+    """Compare the demos' observations and actions with the env's ``Box`` bounds.
+
+    Demos outside the bounds are **warned about**, not refused, by default: bounds of
+    real envs are loose promises (MuJoCo observation spaces are unbounded; demos from
+    Gaussian policies or other pipelines often keep unclipped actions slightly outside
+    [-1, 1], which the env clips), so refusing them would reject good data. Values far
+    outside usually mean another env or other units, so the warning gives, per array,
+    the fraction of values outside and the largest distance outside. Pass
+    ``bounds="error"`` to refuse such demos, ``"ignore"`` to skip the check.
+
+    Raises:
+        InvalidDemonstrationsError: with ``bounds="error"``, any value outside.
+        ConfigError: ``bounds`` is not one of ``"warn"``, ``"error"``, ``"ignore"``.
+
+    Example:
+        >>> import numpy as np, gymnasium as gym
+        >>> box = gym.spaces.Box(-1, 1, (2,))
+        >>> check_demo_bounds(as_trajectories([{"obs": np.zeros((3, 2)), "acts": np.zeros((2, 2))}]), box, box)
+    """
+    if bounds not in BOUNDS_CHOICES:
+        raise ConfigError(
+            f"the demo bounds option (bounds= / fit's demo_bounds=) must be one of "
+            f"{', '.join(map(repr, BOUNDS_CHOICES))}, got {bounds!r}"
+        )
+    if bounds == "ignore" or not demos:
+        return
+    problems = []
+    for name, space, key in (("observations", observation_space, "obs"), ("actions", action_space, "acts")):
+        if not np.any(np.isfinite(space.low)) and not np.any(np.isfinite(space.high)):
+            continue  # unbounded (e.g. MuJoCo observations): nothing to compare
+        arr = np.concatenate([np.asarray(getattr(t, key)) for t in demos])
+        n_out, worst = _outside(arr, space)
+        if n_out:
+            problems.append(
+                f"{n_out / arr.size:.1%} of the demo {name} ({n_out:,} of {arr.size:,} values) "
+                f"lie outside {env_id}'s {name[:-1]} bounds [{np.min(space.low):g}, "
+                f"{np.max(space.high):g}], by up to {worst:.3g}"
+            )
+    if not problems:
+        return
+    msg = "; ".join(problems) + (
+        ". Check that the demos were recorded on this env (and its env_kwargs) in the same units"
+    )
+    if bounds == "error":
+        raise InvalidDemonstrationsError(msg)
+    warnings.warn(msg + " (bounds='ignore' silences this check)", DemoBoundsWarning, stacklevel=3)
+
+
 def validate_demos(
     demos: Sequence[Trajectory],
     observation_space: gym.Space,
     action_space: gym.Space,
+    *,
+    bounds: str = "warn",
+    env_id: str = "the env",
 ) -> None:
-    """Check that demos match the env's spaces and hold only finite numbers.
+    """Check that demos match the env's spaces and hold only finite numbers, and
+    compare them with the env's bounds (:func:`check_demo_bounds`; a warning by default).
 
     Raises:
         UnsupportedSpaceError: the env has a non-Box space.
         SpaceMismatchError: an observation or action has the wrong shape.
-        InvalidDemonstrationsError: NaN or inf in the demos.
+        InvalidDemonstrationsError: NaN or inf in the demos (or, with
+            ``bounds="error"``, values outside the env's bounds).
     """
     obs_space = check_box_space(observation_space, "observation")
     act_space = check_box_space(action_space, "action")
+    if bounds not in BOUNDS_CHOICES:
+        raise ConfigError(
+            f"the demo bounds option (bounds= / fit's demo_bounds=) must be one of "
+            f"{', '.join(map(repr, BOUNDS_CHOICES))}, got {bounds!r}"
+        )
     for i, traj in enumerate(demos):
         obs, acts = np.asarray(traj.obs), np.asarray(traj.acts)
         if obs.shape[1:] != obs_space.shape:
@@ -97,6 +182,7 @@ def validate_demos(
         rews = getattr(traj, "rews", None)
         if rews is not None and not np.all(np.isfinite(rews)):
             raise InvalidDemonstrationsError(f"demo {i}: rews holds NaN/inf value(s)")
+    check_demo_bounds(demos, obs_space, act_space, bounds=bounds, env_id=env_id)
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import json
+import inspect
 import os
 import time
 from dataclasses import dataclass, field
@@ -13,20 +13,31 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 
-from s3rr_gym._util import jsonable, preserved_global_rng
-from s3rr_gym.config import AIRLConfig, CurveConfig, RegressionConfig, RolloutConfig, config_to_dict
+from s3rr_gym._util import preserved_global_rng
+from s3rr_gym.config import (
+    AIRLConfig,
+    CurveConfig,
+    RegressionConfig,
+    RolloutConfig,
+    check_device_available,
+    check_env_kwargs,
+    check_folder_path,
+    check_seed,
+    config_to_dict,
+)
 from s3rr_gym.curve import SigmoidCurve, fit_sigmoid
 from s3rr_gym.data import DegradationDataset, as_trajectories, validate_demos
 from s3rr_gym.degraders.base import DegradationContext, Degrader
 from s3rr_gym.degraders.registry import resolve
 from s3rr_gym.errors import ConfigError, UnknownEnvironmentError
-from s3rr_gym.evaluation.report import fit_diagnostics, write_report
+from s3rr_gym.evaluation.report import fit_diagnostics
 from s3rr_gym.logs import get_logger, open_metrics
 from s3rr_gym.phase1.airl import ReferenceReward
 from s3rr_gym.phase1.executors import make_executor
 from s3rr_gym.progress import Progress as _Progress
 from s3rr_gym.regression import regress
 from s3rr_gym.reward import LearnedReward
+from s3rr_gym.run_folder import read_run, save_run
 
 
 @dataclass(frozen=True)
@@ -53,29 +64,32 @@ class S3RRResult:
     """The reference reward g(s) that scored the degradation data (AIRL's state-only
     term; for evaluation, e.g. as a baseline). Not saved by :meth:`save`."""
 
-    def save(self, path: Union[str, os.PathLike], *, report: bool = True) -> Path:
-        """Write the reward (``reward/``), the curve and the diagnostics (JSON), and the
-        dataset (``dataset.npz``: per-trajectory arrays, η, returns) into ``path``;
-        with ``report``, also ``report.json`` and ``plots/`` (see :mod:`s3rr_gym.evaluation.report`)."""
-        folder = Path(path)
-        folder.mkdir(parents=True, exist_ok=True)
-        self.reward_net.save(folder / "reward")
-        (folder / "curve.json").write_text(json.dumps(self.curve.to_dict(), indent=2))
-        (folder / "diagnostics.json").write_text(json.dumps(jsonable(self.diagnostics), indent=2))
-        arrays: Dict[str, np.ndarray] = {
-            "eta": np.array([d.eta for d in self.dataset]),
-            "reference_return": np.array([d.reference_return for d in self.dataset]),
-            "true_return": np.array([d.true_return for d in self.dataset]),
-            "source": np.array([d.source for d in self.dataset]),
-        }
-        for i, d in enumerate(self.dataset):
-            arrays[f"obs_{i}"] = d.trajectory.obs
-            arrays[f"acts_{i}"] = d.trajectory.acts
-            arrays[f"rews_{i}"] = d.trajectory.rews
-        np.savez_compressed(folder / "dataset.npz", **arrays)
-        if report:
-            write_report(self, folder)
-        return folder
+    def save(self, path: Union[str, os.PathLike], *, report: bool = True, overwrite: bool = False) -> Path:
+        """Write the run folder (:mod:`s3rr_gym.run_folder`): ``reward/``,
+        ``dataset.npz`` (per-trajectory arrays with terminal flags, η, returns),
+        ``curve.json``, ``diagnostics.json``, ``config.json`` (with the env kwargs)
+        and, with ``report``, ``report.json`` and ``plots/`` (see :mod:`s3rr_gym.evaluation.report`).
+
+        The folder is written beside ``path`` and renamed into place in one step, so
+        an interrupted save never leaves a half-written run.
+
+        Raises:
+            ArtifactError: ``path`` already holds a run and ``overwrite`` is False, or
+                it is something else that is never replaced (a file, another folder).
+        """
+        return save_run(self, path, report=report, overwrite=overwrite)
+
+    @classmethod
+    def load(cls, path: Union[str, os.PathLike]) -> "S3RRResult":
+        """Read a run folder written by :meth:`save` or ``s3rr-gym fit`` back (the
+        reference reward is not saved: ``reference_reward`` is ``None``).
+
+        Raises:
+            ArtifactError: no run folder there, or an incomplete one.
+        """
+        run = read_run(path)
+        return cls(reward_net=run.reward(), dataset=run.dataset(), curve=run.curve(),
+                   diagnostics=run.diagnostics())
 
 
 log = get_logger("learner")
@@ -132,9 +146,11 @@ class S3RRRewardLearner:
         ray_address: Optional[str] = None,
         torch_threads: Optional[int] = 1,
     ):
-        if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
-            raise ConfigError(f"seed must be an int, got {seed!r}")
-        self.seed = int(seed)
+        self.seed = check_seed(seed)
+        for name, value, cls in (("airl", airl, AIRLConfig), ("rollout", rollout, RolloutConfig),
+                                 ("curve", curve, CurveConfig), ("regression", regression, RegressionConfig)):
+            if value is not None and not isinstance(value, cls):
+                raise ConfigError(f"{name} must be an {cls.__name__} or None, got {type(value).__name__}")
         airl = airl or AIRLConfig()
         if airl_timesteps is not None:
             airl = airl.replace(total_timesteps=airl_timesteps)
@@ -145,7 +161,12 @@ class S3RRRewardLearner:
         if regression_iterations is not None:
             regression = RegressionConfig(**{**config_to_dict(regression), "iterations": regression_iterations})
         self.airl, self.rollout, self.curve, self.regression = airl, rollout, curve or CurveConfig(), regression
+        check_device_available(self.airl.device, "airl.device")
+        if not isinstance(progress, (bool, np.bool_)):
+            raise ConfigError(f"progress must be True or False, got {progress!r}")
         self.progress = bool(progress)
+        if tensorboard_log is not None:
+            check_folder_path(tensorboard_log, "tensorboard_log")
         self.tensorboard_log = None if tensorboard_log is None else str(tensorboard_log)
         self.executor = make_executor(executor, n_jobs=n_jobs, torch_threads=torch_threads, ray_address=ray_address)
 
@@ -157,6 +178,7 @@ class S3RRRewardLearner:
         *,
         env_kwargs: Optional[Mapping[str, Any]] = None,
         checkpoint_dir: Optional[Union[str, os.PathLike]] = None,
+        demo_bounds: str = "warn",
     ) -> S3RRResult:
         """Run phases 1–3 and return the learned reward.
 
@@ -172,16 +194,22 @@ class S3RRRewardLearner:
                 settings, seed or package version is refused
                 (:class:`~s3rr_gym.errors.CheckpointMismatchError`). Curve and
                 regression settings may change between runs.
+            demo_bounds: demos outside the env's observation / action bounds:
+                ``"warn"`` (a :class:`~s3rr_gym.errors.DemoBoundsWarning` with the
+                fraction outside), ``"error"`` or ``"ignore"``
+                (see :func:`s3rr_gym.data.check_demo_bounds`).
 
         Raises:
             InvalidDemonstrationsError, SpaceMismatchError, UnsupportedSpaceError,
             UnknownEnvironmentError, UnknownDegraderError: on bad input, before any work.
         """
         started = time.perf_counter()
+        env_kwargs = check_env_kwargs(env_kwargs)
+        if checkpoint_dir is not None:
+            check_folder_path(checkpoint_dir, "checkpoint_dir")
         trajs = as_trajectories(demos)
-        env_kwargs = dict(env_kwargs or {})
         obs_space, act_space = _probe_spaces(env_id, env_kwargs)
-        validate_demos(trajs, obs_space, act_space)
+        validate_demos(trajs, obs_space, act_space, bounds=demo_bounds, env_id=env_id)
         deg = resolve(degrader)
         deg.levels(trajs)  # schedule errors (e.g. too few demos) surface before any work
         progress = _Progress(self.progress)
@@ -209,8 +237,9 @@ class S3RRRewardLearner:
                 levels, means = dataset.level_means("reference")
                 curve = fit_sigmoid(levels, means, self.curve)
                 timings["curve_s"] = time.perf_counter() - t
-                log.info("phase 2 done: sigmoid fit r2=%.3g%s", curve.r2,
-                         f" (degenerate: {curve.reason})" if curve.degenerate else "")
+                log.info("phase 2 done: %s curve, r2=%.3g%s", curve.method, curve.r2,
+                         f" (degenerate: {curve.reason})" if curve.degenerate
+                         else f" ({curve.reason})" if curve.reason else "")
 
                 t = time.perf_counter()
                 reward = LearnedReward(
@@ -219,6 +248,7 @@ class S3RRRewardLearner:
                     use_actions=self.regression.use_actions, env_id=env_id,
                 )
                 reg = regress(reward, dataset, curve, self.regression, seed=self.seed, progress=progress)
+                reg.reward.check_finite("after phase 3 (the regression diverged)")
                 timings["regression_s"] = time.perf_counter() - t
                 log.info("phase 3 done: %d reward net(s) regressed (%.1f s)",
                          reward.ensemble_size, timings["regression_s"])
@@ -228,12 +258,25 @@ class S3RRRewardLearner:
                     metrics.close()
         timings["total_s"] = time.perf_counter() - started
         diagnostics = fit_diagnostics(
-            env_id=env_id, degrader=deg, output=out, curve=curve, regression=reg, seed=self.seed,
+            env_id=env_id, env_kwargs=env_kwargs, degrader=deg, output=out, curve=curve, regression=reg, seed=self.seed,
             timings=timings,
             configs={"airl": self.airl, "rollout": self.rollout, "curve": self.curve, "regression": self.regression},
         )
         return S3RRResult(reward_net=reg.reward, dataset=dataset, curve=curve, diagnostics=diagnostics,
                           reference_reward=out.reference_reward)
+
+
+def _env_kwarg_names(env_id: str) -> Sequence[str]:
+    """The keyword arguments ``gymnasium.make(env_id, ...)`` takes (best effort)."""
+    names = ["max_episode_steps", "autoreset", "disable_env_checker", "render_mode"]
+    try:
+        entry = gym.spec(env_id).entry_point
+        cls = gym.envs.registration.load_env_creator(entry) if isinstance(entry, str) else entry
+        params = inspect.signature(cls).parameters.values()
+        names += [p.name for p in params if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    except Exception:  # an entry point without a signature: list make's own only
+        pass
+    return sorted(set(names))
 
 
 def _probe_spaces(env_id: str, env_kwargs: Mapping[str, Any]) -> Tuple[gym.Space, gym.Space]:
@@ -243,6 +286,14 @@ def _probe_spaces(env_id: str, env_kwargs: Mapping[str, Any]) -> Tuple[gym.Space
         env = gym.make(env_id, **env_kwargs)
     except gym.error.Error as exc:
         raise UnknownEnvironmentError(f"cannot make env {env_id!r}: {exc}") from exc
+    except TypeError as exc:  # an unknown or ill-typed keyword reaches the env's __init__
+        raise ConfigError(
+            f"env_kwargs {dict(env_kwargs)!r} are not accepted by {env_id} "
+            f"({str(exc).split(' was raised from')[0]}); valid "
+            f"keywords: {', '.join(_env_kwarg_names(env_id))}"
+        ) from exc
+    except (ValueError, OSError, AttributeError, KeyError) as exc:
+        raise ConfigError(f"cannot make env {env_id!r} with env_kwargs {dict(env_kwargs)!r}: {exc}") from exc
     try:
         return env.observation_space, env.action_space
     finally:

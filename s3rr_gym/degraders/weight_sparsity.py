@@ -16,7 +16,7 @@ Two ways to apply it (``penalty=``):
 
 * ``"proximal"`` (default): after Adam's step, soft-threshold each actor weight,
   φ ← sign(φ)·max(|φ| − lr·λ, 0) — the proximal step of lr·λ‖φ‖₁, decoupled from
-  Adam's normalisation like AdamW's weight decay. DESIGN.md measured why: with the
+  Adam's normalisation like AdamW's weight decay. docs/design.md (section 5) measured why: with the
   plain subgradient, Adam divides λ·sign(φ) by its own running scale, so once the
   penalty's sign outweighs PPO's small policy gradients every λ from 0.01 to 100
   drove 99.8–100 % of the actor's weights to within 1e-3 of zero (no levels left).
@@ -40,7 +40,7 @@ from s3rr_gym.phase1.airl import AIRLRun
 
 #: λ schedules by name, most degraded (η = 1) first.
 SCHEDULES: Dict[str, Tuple[float, ...]] = {
-    # Calibrated to DESIGN.md's measurement with the proximal step under SB3's Adam
+    # Calibrated to docs/design.md's measurement with the proximal step under SB3's Adam
     # (lr 4.7e-4, 300k AIRL steps): λ = 0.01 left 2.7 % of the actor's weights near
     # zero, λ = 0.3 zeroed all of them (return ≈ random). About geometric in between.
     "calibrated": (0.3, 0.1, 0.03, 0.01, 0.003),
@@ -153,7 +153,7 @@ class WeightSparsityDegrader(MultiRunDegrader):
     penalised and how.
 
     The default schedule, ``"calibrated"`` = λ 0.3, 0.1, 0.03, 0.01, 0.003, follows
-    DESIGN.md's measurement with the proximal step under SB3's Adam (λ = 0.01 left
+    docs/design.md's measurement with the proximal step under SB3's Adam (λ = 0.01 left
     2.7 % of the actor near zero, λ = 0.3 all of it), *not* the paper; the paper's
     schedule is ``lambdas="paper"``.
 
@@ -193,15 +193,17 @@ class WeightSparsityDegrader(MultiRunDegrader):
                 values = tuple(lambdas)
             except TypeError as exc:
                 raise ConfigError(f"lambdas must be a schedule name or numbers, got {lambdas!r}") from exc
-        if any(not isinstance(v, (int, float, np.number)) or isinstance(v, bool) or not v >= 0 for v in values):
-            raise ConfigError(f"lambdas must be numbers >= 0, got {lambdas!r}")
+        if any(not isinstance(v, (int, float, np.number)) or isinstance(v, bool) or not 0 <= v < float("inf")
+               for v in values):
+            raise ConfigError(f"lambdas must be finite numbers >= 0, got {lambdas!r}")
         values = tuple(float(v) for v in values)
         if len(values) < 2 or len(set(values)) != len(values):
             raise ConfigError(f"lambdas must hold at least 2 distinct values, got {lambdas!r}")
         if penalty not in PENALTIES:
             raise ConfigError(f"penalty must be one of {PENALTIES}, got {penalty!r}")
-        if not isinstance(sparsity_threshold, (int, float)) or not sparsity_threshold > 0:
-            raise ConfigError(f"sparsity_threshold must be a number > 0, got {sparsity_threshold!r}")
+        if (not isinstance(sparsity_threshold, (int, float)) or isinstance(sparsity_threshold, bool)
+                or not 0 < sparsity_threshold < float("inf")):
+            raise ConfigError(f"sparsity_threshold must be a finite number > 0, got {sparsity_threshold!r}")
         self._lambdas = tuple(sorted(values, reverse=True))
         self._penalty = penalty
         self._threshold = float(sparsity_threshold)
