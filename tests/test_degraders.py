@@ -187,12 +187,17 @@ def test_weight_sparsity_schedules():
     assert [(s.params["l1"], s.eta) for s in paper] == [
         (100.0, 1.0), (10.0, 0.75), (1.0, 0.5), (0.1, 0.25), (0.01, 0.0)
     ]
-    default = WeightSparsityDegrader().levels([])
-    lams = [s.params["l1"] for s in default]
-    # calibrated to the measured useful range under Adam (0.003 .. 0.3), about geometric
+    stock = WeightSparsityDegrader(lambdas="calibrated_stock").levels([])
+    lams = [s.params["l1"] for s in stock]
+    # calibrated to the measured useful range under Adam with the stock round (0.003 .. 0.3),
+    # about geometric
     assert max(lams) == pytest.approx(0.3) and min(lams) == pytest.approx(0.003)
     ratios = np.array(lams[:-1]) / np.array(lams[1:])
     assert np.all((ratios > 2.5) & (ratios < 4.0))
+    # the default keeps the stock round's total shrinkage (lr * lambda per optimiser step)
+    # for the fast round's 4.9x fewer PPO optimiser steps
+    default = WeightSparsityDegrader().levels([])
+    assert [s.params["l1"] for s in default] == pytest.approx([5 * lam for lam in lams])
     assert [s.eta for s in default] == [1.0, 0.75, 0.5, 0.25, 0.0]
     assert all(s.params["penalty"] == "proximal" for s in default)
     with pytest.raises(ConfigError, match="unknown lambda schedule"):

@@ -40,10 +40,15 @@ from s3rr_gym.phase1.airl import AIRLRun
 
 #: λ schedules by name, most degraded (η = 1) first.
 SCHEDULES: Dict[str, Tuple[float, ...]] = {
-    # Calibrated to docs/design.md's measurement with the proximal step under SB3's Adam
-    # (lr 4.7e-4, 300k AIRL steps): λ = 0.01 left 2.7 % of the actor's weights near
-    # zero, λ = 0.3 zeroed all of them (return ≈ random). About geometric in between.
-    "calibrated": (0.3, 0.1, 0.03, 0.01, 0.003),
+    # The proximal step shrinks every actor weight by lr·λ per PPO optimiser step, so a
+    # schedule is tied to the number of optimiser steps of a run. Measured with the stock
+    # round (docs/design.md: lr 4.7e-4, 300k AIRL steps in 8 × 1024-step rounds, batch 64,
+    # about 23,700 optimiser steps): λ = 0.01 left 2.7 % of the actor's weights near zero,
+    # λ = 0.3 zeroed all of them (return ≈ random); about geometric in between.
+    "calibrated_stock": (0.3, 0.1, 0.03, 0.01, 0.003),
+    # The same total shrinkage for the default fast round (245,760 steps in 16 × 256-step
+    # rounds, batch 256, 5 epochs: 4,800 optimiser steps, 4.9× fewer): λ × 5.
+    "calibrated": (1.5, 0.5, 0.15, 0.05, 0.015),
     # The paper's schedule (tuned for its TRPO policy, not for Adam).
     "paper": (100.0, 10.0, 1.0, 0.1, 0.01),
 }
@@ -152,13 +157,15 @@ class WeightSparsityDegrader(MultiRunDegrader):
     |w| < ``sparsity_threshold``). See the module docstring for which weights are
     penalised and how.
 
-    The default schedule, ``"calibrated"`` = λ 0.3, 0.1, 0.03, 0.01, 0.003, follows
-    docs/design.md's measurement with the proximal step under SB3's Adam (λ = 0.01 left
-    2.7 % of the actor near zero, λ = 0.3 all of it), *not* the paper; the paper's
-    schedule is ``lambdas="paper"``.
+    The default schedule, ``"calibrated"`` = λ 1.5, 0.5, 0.15, 0.05, 0.015, follows
+    docs/design.md's measurement with the proximal step under SB3's Adam (with the stock
+    AIRL round, λ = 0.01 left 2.7 % of the actor near zero, λ = 0.3 all of it; that
+    schedule is ``"calibrated_stock"``), scaled by 5 because the default fast round takes
+    4.9× fewer PPO optimiser steps per run; it is *not* the paper's, which is
+    ``lambdas="paper"``.
 
     Args:
-        lambdas: a schedule name (``"calibrated"``, ``"paper"``) or at least two
+        lambdas: a schedule name (``"calibrated"``, ``"calibrated_stock"``, ``"paper"``) or at least two
             distinct λ ≥ 0.
         penalty: ``"proximal"`` (default) or ``"subgradient"``.
         sparsity_threshold: |w| below this counts as zero in the level stats.
