@@ -263,7 +263,7 @@ def test_weight_sparsity_fit_yields_its_levels_with_sparsity():
     result = tiny_learner().fit(make_demos([20, 20]), ENV, degrader="weight_sparsity")
     levels = result.diagnostics["levels"]
     assert [(lv["params"]["l1"], lv["eta"]) for lv in levels] == [
-        (0.003, 0.0), (0.01, 0.25), (0.03, 0.5), (0.1, 0.75), (0.3, 1.0)
+        (0.015, 0.0), (0.05, 0.25), (0.15, 0.5), (0.5, 0.75), (1.5, 1.0)
     ]
     assert all(0.0 <= lv["stats"]["actor_sparsity"] <= 1.0 for lv in levels)
     assert result.dataset.levels == (0.0, 0.25, 0.5, 0.75, 1.0)
