@@ -517,7 +517,8 @@ class RegressionConfig:
     sit as far above the best degraded level as it sits above the worst (measured: 0 →
     0.691, 0.5 → 0.858, 1 → 0.881 held-out Pearson)."""
     flush_denormal: bool = True
-    """Keep subnormal floats out of phase 3 (they made it ~2x slower as it trained):
+    """Keep subnormal floats out of phase 3 (without it a 3,000-iteration member took 343 CPU-s instead of 33, slowing from
+    iteration ~1,400 on; benchmarks/results/regression.json):
     weights and Adam moments below 1e-20 in magnitude (dead units' weights, decayed by
     the L2 term) are zeroed after each step, and ``torch.set_flush_denormal`` is on
     during the regression (the caller's setting is restored)."""
