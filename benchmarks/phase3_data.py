@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks.common import ppo_demos, write_atomic  # noqa: E402
 from benchmarks.paper_protocol import data as protocol_data  # noqa: E402
-from benchmarks.paper_protocol.profiles import ENV_SPECS, QUICK, env_kwargs_for  # noqa: E402
+from benchmarks.paper_protocol.profiles import QUICK  # noqa: E402
 
 DATA = ROOT / "runs" / "phase3-data"
 ENV = "HalfCheetah-v4"
@@ -41,34 +41,13 @@ ENV = "HalfCheetah-v4"
 def build_heldout(folder: Path) -> None:
     """The quick profile's held-out runs (``stage_heldout``) plus its backward runners
     (the second half of ``stage_demos``, without its teacher run)."""
-    import functools
-
-    from s3rr_gym.agents import train_ppo
-
     profile = QUICK
     task = {"profile": profile.to_dict(), "env_id": ENV, "heldout_path": str(folder / "heldout.npz")}
     if not (folder / "heldout.npz").is_file():
         protocol_data.stage_heldout(task)
     if (folder / "backward.npz").is_file():
         return
-    spec = ENV_SPECS[ENV]
-    b = profile.backward_steps
-    ckpts = [int(round(b * (i + 1) / profile.backward_checkpoints)) for i in range(profile.backward_checkpoints)]
-    wrapper = (functools.partial(protocol_data.NegateInfoTerm, key=spec.backward_negate_info)
-               if spec.backward_negate_info else None)
-    run = train_ppo(ENV, b, seed=profile.heldout_seed + 1, env_kwargs=env_kwargs_for(ENV, profile),
-                    train_env_kwargs=spec.backward_env_kwargs, wrapper=wrapper, checkpoint_steps=ckpts,
-                    label="backward run")
-    trajs, labels = [], []
-    for snap in run.snapshots:
-        got = run.rollouts(profile.backward_episodes, seed=3_000_000 + snap.timesteps, snapshot=snap,
-                           max_episode_steps=profile.episode_steps)
-        trajs += got
-        labels += [f"backward@{snap.timesteps}"] * len(got)
-    protocol_data.save_trajectories(folder / "backward.npz", trajs, labels, {
-        "env_id": ENV, "steps": b, "checkpoints": ckpts, "train_wall_s": run.wall_s,
-        "true_returns": [float(np.sum(t.rews)) for t in trajs], "labels": labels,
-    })
+    protocol_data.backward_runners(ENV, profile, folder / "backward.npz")
 
 
 def load_heldout(folder: Path = DATA):

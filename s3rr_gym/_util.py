@@ -124,8 +124,8 @@ def torch_threads(n: Optional[int]) -> Iterator[None]:
         th.set_num_threads(before)
 
 
-def fsync_dir(path: Path) -> None:
-    """Flush a directory entry to disk (best effort; some filesystems refuse)."""
+def fsync_path(path: Path) -> None:
+    """Flush a file or a directory entry to disk (best effort; some filesystems refuse)."""
     try:
         fd = os.open(path, os.O_RDONLY)
     except OSError:
@@ -136,6 +136,11 @@ def fsync_dir(path: Path) -> None:
         pass
     finally:
         os.close(fd)
+
+
+def fsync_dir(path: Path) -> None:
+    """Flush a directory entry to disk (best effort; some filesystems refuse)."""
+    fsync_path(path)
 
 
 def atomic_write(path: Path, data: bytes) -> None:

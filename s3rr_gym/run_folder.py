@@ -55,7 +55,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Set, Tuple, Uni
 
 import numpy as np
 
-from s3rr_gym._util import fsync_dir, jsonable, package_version
+from s3rr_gym._util import fsync_dir, fsync_path, jsonable, package_version
 from s3rr_gym.curve import SigmoidCurve
 from s3rr_gym.data import DegradationDataset, DegradedTrajectory
 from s3rr_gym.demo_io import load_npz, save_npz
@@ -176,16 +176,7 @@ def _exchange(a: Path, b: Path) -> bool:
 def _fsync_tree(root: Path) -> None:
     for dirpath, _, files in os.walk(root):
         for name in files:
-            try:
-                fd = os.open(os.path.join(dirpath, name), os.O_RDONLY)
-            except OSError:
-                continue
-            try:
-                os.fsync(fd)
-            except OSError:
-                pass
-            finally:
-                os.close(fd)
+            fsync_path(Path(dirpath, name))
         fsync_dir(Path(dirpath))
 
 

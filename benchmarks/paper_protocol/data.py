@@ -77,6 +77,30 @@ def _curve(agent: Any) -> List[Dict[str, float]]:
     return [{"step": s.timesteps, "true_return": s.eval_mean} for s in agent.snapshots if s.eval_returns]
 
 
+def backward_runners(env_id: str, profile: Profile, path: Path) -> List[Any]:
+    """Worse than random: PPO trained to run backwards (``ENV_SPECS``' backward reward), its
+    checkpoints rolled out and scored with the true reward; saved to ``path``."""
+    spec, kwargs = ENV_SPECS[env_id], env_kwargs_for(env_id, profile)
+    b = profile.backward_steps
+    ckpts = [int(round(b * (i + 1) / profile.backward_checkpoints)) for i in range(profile.backward_checkpoints)]
+    wrapper = functools.partial(NegateInfoTerm, key=spec.backward_negate_info) if spec.backward_negate_info else None
+    backward = train_ppo(
+        env_id, b, seed=profile.heldout_seed + 1, env_kwargs=kwargs, train_env_kwargs=spec.backward_env_kwargs,
+        wrapper=wrapper, checkpoint_steps=ckpts, label=f"{env_id} backward run",
+    )
+    trajs, labels = [], []
+    for snap in backward.snapshots:
+        got = backward.rollouts(profile.backward_episodes, seed=3_000_000 + snap.timesteps, snapshot=snap,
+                                max_episode_steps=profile.episode_steps)
+        trajs += got
+        labels += [f"backward@{snap.timesteps}"] * len(got)
+    save_trajectories(path, trajs, labels, {
+        "env_id": env_id, "steps": b, "checkpoints": ckpts, "train_wall_s": backward.wall_s,
+        "true_returns": [float(np.sum(t.rews)) for t in trajs], "labels": labels,
+    })
+    return trajs
+
+
 def stage_demos(task: Mapping[str, Any]) -> Dict[str, Any]:
     """Demo checkpoint + demos, and the backward-running policies (part of held-out)."""
     profile = Profile(**task["profile"])
@@ -101,24 +125,7 @@ def stage_demos(task: Mapping[str, Any]) -> Dict[str, Any]:
     }
     save_trajectories(Path(task["demos_path"]), demos, ["demo"] * len(demos), meta)
 
-    # worse than random: trained to run backwards, scored with the true reward
-    b = profile.backward_steps
-    ckpts = [int(round(b * (i + 1) / profile.backward_checkpoints)) for i in range(profile.backward_checkpoints)]
-    wrapper = functools.partial(NegateInfoTerm, key=spec.backward_negate_info) if spec.backward_negate_info else None
-    backward = train_ppo(
-        env_id, b, seed=profile.heldout_seed + 1, env_kwargs=kwargs, train_env_kwargs=spec.backward_env_kwargs,
-        wrapper=wrapper, checkpoint_steps=ckpts, label=f"{env_id} backward run",
-    )
-    trajs, labels = [], []
-    for snap in backward.snapshots:
-        got = backward.rollouts(profile.backward_episodes, seed=3_000_000 + snap.timesteps, snapshot=snap,
-                                max_episode_steps=profile.episode_steps)
-        trajs += got
-        labels += [f"backward@{snap.timesteps}"] * len(got)
-    save_trajectories(Path(task["backward_path"]), trajs, labels, {
-        "env_id": env_id, "steps": b, "checkpoints": ckpts, "train_wall_s": backward.wall_s,
-        "true_returns": [float(np.sum(t.rews)) for t in trajs], "labels": labels,
-    })
+    trajs = backward_runners(env_id, profile, Path(task["backward_path"]))
     print(f"  [{env_id}] demo run {[(c['step'], round(c['true_return'])) for c in meta['curve']]}; demos: "
           f"checkpoint {best.timesteps}, mean {meta['mean']:.1f}, best {meta['best']:.1f}; backward returns "
           f"{np.round([float(np.sum(t.rews)) for t in trajs], 1).tolist()}", flush=True)
