@@ -9,7 +9,10 @@ Runs on a small built-in default in a few minutes on 2 CPU cores::
 2. fits a reward with the ``noise`` degrader (any registered name works);
 3. prints Pearson / Spearman of learned vs true return on held-out trajectories
    (the other checkpoints and a random policy: none of the phases saw them);
-4. trains a short SB3 PPO agent on ``LearnedRewardWrapper`` and prints its true return.
+4. trains SB3 PPO on ``LearnedRewardWrapper`` and, as the yardstick, the same PPO (same
+   settings, seed and number of steps) on the env's true reward; both are evaluated on
+   the true reward from the same start states, and the report gives both returns, their
+   ratio and the demos' mean and best (``quickstart.json`` in the run folder with ``-o``).
 """
 
 from __future__ import annotations
@@ -18,39 +21,89 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields
 from typing import Dict, List, Optional, Sequence
 
 import gymnasium as gym
 import numpy as np
 
 from s3rr_gym.agents import ActionFn, evaluate_agent, rollouts, train_on_reward, train_ppo
-from s3rr_gym.config import AIRLConfig, PPOConfig, RegressionConfig
+from s3rr_gym.config import AIRLConfig, RegressionConfig, config_to_dict
+from s3rr_gym.errors import ConfigError
 from s3rr_gym.evaluation import reward_correlation
 from s3rr_gym.learner import S3RRRewardLearner
 from s3rr_gym.run_folder import RunWriter, check_target
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class QuickstartBudget:
-    """Budgets of one quickstart run."""
+    """Budgets of one quickstart run (the default: HalfCheetah-v4 in about 10 minutes on
+    2 busy cores; :data:`TINY`: a seconds-long smoke run)."""
 
     demo_agent_timesteps: int = 40_000
+    """PPO steps (true reward) of the demonstrator; its last checkpoint makes the demos."""
     n_checkpoints: int = 4
+    """Demonstrator checkpoints; all but the last make held-out trajectories."""
     n_demos: int = 10
+    """Demo episodes from the last checkpoint."""
     airl_timesteps: int = 98_304
+    """AIRL generator steps of phase 1."""
+    airl_n_envs: Optional[int] = None
+    """AIRL generator envs (``None``: :class:`~s3rr_gym.config.AIRLConfig`'s default)."""
     rollouts_per_level: int = 3
+    """Degradation rollouts per noise level (phase 2)."""
     regression_iterations: int = 300
+    """Phase-3 iterations per ensemble member."""
     ensemble_size: int = 2
+    """Phase-3 reward nets."""
     agent_timesteps: int = 30_000
+    """PPO steps of each final agent: one on the learned reward, one on the true reward."""
+    eval_episodes: int = 5
+    """True-reward evaluation episodes of each final agent (the same start states)."""
     max_episode_steps: Optional[int] = None
+    """Episode cap of every env (``None``: the env's own)."""
 
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is None and f.name in ("airl_n_envs", "max_episode_steps"):
+                continue
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ConfigError(f"QuickstartBudget.{f.name} must be a positive int, got {v!r}")
+        if self.n_checkpoints < 2:
+            raise ConfigError(f"QuickstartBudget.n_checkpoints must be >= 2 (the last makes the demos, "
+                              f"the others held-out data), got {self.n_checkpoints}")
+
+
+#: What the held-out set is (recorded in the report).
+HELD_OUT_WHAT = ("2 episodes of each earlier checkpoint of the demonstrator's PPO run, 2 of random actions and "
+                 "2 more of the demos' checkpoint (new start states); no phase of the fit saw them")
 
 TINY = QuickstartBudget(
-    demo_agent_timesteps=2_048, n_checkpoints=2, n_demos=2, airl_timesteps=2_048,
-    rollouts_per_level=1, regression_iterations=20, ensemble_size=1, agent_timesteps=512,
+    demo_agent_timesteps=2_048, n_checkpoints=2, n_demos=2, airl_timesteps=2_048, airl_n_envs=2,
+    rollouts_per_level=1, regression_iterations=20, ensemble_size=1, agent_timesteps=512, eval_episodes=2,
     max_episode_steps=100,
 )
+
+#: The final agents' PPO settings (rl-zoo's, :func:`s3rr_gym.agents.ppo_hyperparams`,
+#: on 4 envs); the learned-reward agent also scales its reward by a running std.
+AGENT_N_ENVS = 4
+AGENT_HYPERPARAMS = {"n_steps": 512, "batch_size": 64}
+
+
+def ratio_or_none(value: float, reference: float) -> Optional[float]:
+    """``value / reference``, or ``None`` when the reference return is not positive (a
+    ratio to a return <= 0 does not say better or worse)."""
+    return float(value) / float(reference) if reference > 0 else None
+
+
+def airl_config(budget: QuickstartBudget) -> AIRLConfig:
+    """The package's AIRL defaults (:class:`~s3rr_gym.config.AIRLConfig`) with only the
+    budget's steps (and, if set, its number of envs) replaced."""
+    changes: Dict[str, object] = {"total_timesteps": budget.airl_timesteps}
+    if budget.airl_n_envs is not None:
+        changes["n_envs"] = budget.airl_n_envs
+    return AIRLConfig(**changes)
 
 
 def train_demonstrator(env_id: str, timesteps: int, n_checkpoints: int, seed: int,
@@ -99,8 +152,7 @@ def run(
     log(f"[2/4] fitting the reward with degrader={degrader!r} (AIRL {budget.airl_timesteps} steps)")
     learner = S3RRRewardLearner(
         seed=seed, progress=progress,
-        airl=AIRLConfig(total_timesteps=budget.airl_timesteps, n_envs=8 if budget.airl_timesteps >= 8192 else 2,
-                        ppo=PPOConfig(n_steps=1024 if budget.airl_timesteps >= 8192 else 512)),
+        airl=airl_config(budget),
         rollouts_per_level=budget.rollouts_per_level,
         regression=RegressionConfig(iterations=budget.regression_iterations, ensemble_size=budget.ensemble_size),
     )
@@ -111,24 +163,52 @@ def run(
         f"{corr.true.min():.0f} .. {corr.true.max():.0f}): Pearson {corr.pearson:.3f}, Spearman {corr.spearman:.3f}")
     log(f"      (on the SSRR-style pool of demos + degradation data: Pearson {pooled.pearson:.3f})")
 
-    log(f"[4/4] training SB3 PPO on the learned reward ({budget.agent_timesteps} steps)")
+    log(f"[4/4] training SB3 PPO on the learned reward, then on the true reward "
+        f"({budget.agent_timesteps} steps each, seed {seed})")
     agent = train_on_reward(result.reward_net, env_id, budget.agent_timesteps, algo="ppo", seed=seed,
-                            env_kwargs=env_kwargs, n_envs=4, normalize_reward=True,
-                            hyperparams={"n_steps": 512, "batch_size": 64})
-    agent_eval = evaluate_agent(agent, env_id, n_episodes=3, seed=seed + 5000, env_kwargs=env_kwargs)
-    agent_returns = [e["true_return"] for e in agent_eval["episodes"]]
+                            env_kwargs=env_kwargs, n_envs=AGENT_N_ENVS, normalize_reward=True,
+                            hyperparams=AGENT_HYPERPARAMS)
+    baseline = train_ppo(env_id, budget.agent_timesteps, seed=seed, env_kwargs=env_kwargs, n_envs=AGENT_N_ENVS,
+                         hyperparams=AGENT_HYPERPARAMS, label="quickstart: ppo on the true reward")
+    eval_seed = seed + 5000
+    agent_eval = evaluate_agent(agent, env_id, n_episodes=budget.eval_episodes, seed=eval_seed, env_kwargs=env_kwargs)
+    base_eval = evaluate_agent(baseline, env_id, n_episodes=budget.eval_episodes, seed=eval_seed,
+                               env_kwargs=env_kwargs)
+    learned_mean, true_mean = agent_eval["true_return_mean"], base_eval["true_return_mean"]
+    demo_mean, demo_best = float(np.mean(demo_returns)), float(np.max(demo_returns))
+    agents = {
+        "timesteps": budget.agent_timesteps, "n_envs": AGENT_N_ENVS, "hyperparams": dict(AGENT_HYPERPARAMS),
+        "eval": {"n_episodes": budget.eval_episodes, "seed": eval_seed, "deterministic": True},
+        "learned_reward": {"true_return_mean": learned_mean, "true_return_std": agent_eval["true_return_std"],
+                           "true_returns": [e["true_return"] for e in agent_eval["episodes"]],
+                           "wall_s": agent.wall_s},
+        "true_reward": {"true_return_mean": true_mean, "true_return_std": base_eval["true_return_std"],
+                        "true_returns": [e["true_return"] for e in base_eval["episodes"]],
+                        "wall_s": baseline.wall_s},
+        "ratio_learned_to_true_reward": ratio_or_none(learned_mean, true_mean),
+        "ratio_learned_to_demo_best": ratio_or_none(learned_mean, demo_best),
+        "ratio_learned_to_demo_mean": ratio_or_none(learned_mean, demo_mean),
+    }
     report = {
-        "env_id": env_id, "degrader": degrader, "seed": seed, "budget": budget.__dict__,
-        "demo_return_mean": float(np.mean(demo_returns)), "demo_return_best": float(np.max(demo_returns)),
+        "env_id": env_id, "degrader": degrader, "seed": seed, "budget": asdict(budget),
+        "airl": config_to_dict(learner.airl),
+        "demo_return_mean": demo_mean, "demo_return_best": demo_best,
         "held_out": {"pearson": corr.pearson, "spearman": corr.spearman, "n": corr.n,
-                     "true_return_min": float(corr.true.min()), "true_return_max": float(corr.true.max())},
+                     "true_return_min": float(corr.true.min()), "true_return_max": float(corr.true.max()),
+                     "what": HELD_OUT_WHAT},
         "pooled_ssrr_style": {"pearson": pooled.pearson, "spearman": pooled.spearman, "n": pooled.n},
         "curve_degenerate": result.curve.degenerate,
-        "agent_true_return_mean": float(np.mean(agent_returns)),
+        "agents": agents,
+        "agent_true_return_mean": learned_mean,
+        "true_reward_agent_true_return_mean": true_mean,
         "timings": dict(result.diagnostics["timings"]),
         "wall_s": time.perf_counter() - started,
     }
-    log(f"      agent true return {np.mean(agent_returns):.1f} (demos: mean {np.mean(demo_returns):.1f})")
+    r = agents["ratio_learned_to_true_reward"]
+    log(f"      true return over {budget.eval_episodes} episodes: PPO on the learned reward {learned_mean:.1f}, "
+        f"PPO on the true reward {true_mean:.1f} (ratio "
+        + (f"{r:.2f}" if r is not None else "undefined: the true-reward agent's return is <= 0")
+        + f"); demos: mean {demo_mean:.1f}, best {demo_best:.1f}")
     log(f"done in {report['wall_s']:.0f} s")
     if out:
         with RunWriter(out, overwrite=overwrite) as writer:
