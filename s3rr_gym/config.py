@@ -270,14 +270,26 @@ def _sizes(name: str, value: Any, *, allow_empty: bool = True) -> Tuple[int, ...
 
 @dataclass(frozen=True, kw_only=True)
 class PPOConfig:
-    """The PPO generator of AIRL (imitation's tuned seals-HalfCheetah values)."""
+    """The PPO generator of AIRL.
+
+    imitation's tuned seals-HalfCheetah values, except ``n_steps`` (1024 -> 256, with
+    ``AIRLConfig.n_envs`` 8 -> 16), ``batch_size`` (64 -> 256) and ``log_std_init``
+    (0 -> -2), chosen from ``benchmarks/results/airl_tuning.json`` and ``airl.json``
+    (see ``benchmarks/airl.py``).
+    """
 
     learning_rate: float = 4.7248619386801587e-4
     """Adam learning rate of the policy and value function."""
-    n_steps: int = 1024
-    """Steps per env per PPO rollout; one AIRL round is ``n_steps * n_envs`` steps."""
-    batch_size: int = 64
-    """PPO minibatch size."""
+    n_steps: int = 256
+    """Steps per env per PPO rollout; one AIRL round is ``n_steps * n_envs`` steps.
+    256 with 16 envs: rounds of 4,096 steps (imitation's tuned rounds are 1024 x 8 =
+    8,192). Halving the round was the largest gain measured on HalfCheetah-v4 (return
+    1,023 vs 743 at 303k steps, seed 0)."""
+    batch_size: int = 256
+    """PPO minibatch size. 256 (imitation's tuned value is 64): a quarter of the PPO
+    gradient steps (PPO's update, about 4x cheaper, was the largest cost of a generator
+    step). It costs steps but saves wall time: on HalfCheetah-v4 (seed 0) 64 reached
+    the demos' mean at 147k steps, 256 at 197k, at about half the time per step."""
     n_epochs: int = 5
     """PPO epochs per rollout."""
     gamma: float = 0.95
@@ -294,6 +306,11 @@ class PPOConfig:
     """Gradient clipping norm."""
     net_arch: Tuple[int, ...] = (32, 32)
     """Hidden layer widths of the policy and value MLPs."""
+    log_std_init: float = -2.0
+    """Initial log standard deviation of the Gaussian policy (SB3's ``log_std_init``).
+    -2 (std 0.14, as rl-zoo's HalfCheetah PPO; SB3's default is 0, std 1): with std 1
+    the generator's actions are mostly noise and AIRL stayed below a true return of 0
+    for 300k HalfCheetah-v4 steps; with -2 it passed the demos' mean."""
 
     def __post_init__(self) -> None:
         for name in ("learning_rate", "clip_range", "max_grad_norm"):
@@ -306,16 +323,24 @@ class PPOConfig:
         for name in ("gamma", "gae_lambda"):
             _number(name, getattr(self, name), low=0.0, high=1.0)
         object.__setattr__(self, "net_arch", _sizes("net_arch", self.net_arch))
+        _number("log_std_init", self.log_std_init, low=-20.0, high=5.0, low_open=False)
 
 
 @dataclass(frozen=True, kw_only=True)
 class AIRLConfig:
     """One AIRL run through ``imitation`` with an SB3 PPO generator."""
 
-    total_timesteps: int = 1_000_000
-    """Generator env steps (docs/design.md: 1M steps reach a true return of about 1,080)."""
-    n_envs: int = 8
-    """Parallel generator envs (a ``DummyVecEnv``)."""
+    total_timesteps: int = 245_760
+    """Generator env steps (60 rounds of 4,096 at the defaults). Measured on
+    HalfCheetah-v4 with 10 demos of mean return 882 (benchmarks/results/airl.json): the
+    generator's true return passed the demos' mean by 196,608 steps in each of 3 seeds
+    and was 982-1,046 at 245,760 (imitation's stock round at its tuned settings: below
+    0 at 303k steps). Raise it for harder envs."""
+    n_envs: int = 16
+    """Parallel generator envs, stepped in turn in this process. 16 (imitation's tuned
+    value is 8): the policy's per-step forward pass is batched over twice the envs, for
+    2.80x stock imitation's generator steps/s instead of 2.36x at 8, with the same
+    returns (HalfCheetah-v4, 3 seeds: 917-1,072 at 196,608 steps)."""
     demo_batch_size: int = 2048
     """Expert samples per discriminator update; clamped to the number of demo
     transitions when there are fewer (recorded in the diagnostics)."""
@@ -336,8 +361,22 @@ class AIRLConfig:
     """The PPO generator's settings."""
     device: str = "cpu"
     """Torch device of the generator and the discriminator."""
+    fast_round: bool = True
+    """Run AIRL with ``s3rr_gym.phase1.airl_round.FastAIRL`` (generator rewards labelled
+    in one batched pass per rollout, tensor-built discriminator batches); ``False``
+    runs imitation's stock ``AIRL`` round (per-step reward wrapper, DataLoader)."""
+    round_order: str = "algorithm1"
+    """``"algorithm1"``: collect a rollout, train the discriminator on it, then update
+    the generator with the fresh reward (AIRL's Algorithm 1, imitation PR #731).
+    ``"imitation"``: each round trains the generator on the
+    previous discriminator's reward, then the discriminator on that rollout (imitation
+    1.0.1). Measured on HalfCheetah-v4: return 743 vs 663 at 303k steps (seed 0).
+    With ``fast_round=False`` imitation's stock round runs its own order and this
+    setting is ignored."""
 
     def __post_init__(self) -> None:
+        _bool("fast_round", self.fast_round)
+        _choice("round_order", self.round_order, ("algorithm1", "imitation"))
         for name in ("total_timesteps", "n_disc_updates_per_round"):
             _int_positive(name, getattr(self, name))
         _int_positive("n_envs", self.n_envs, maximum=MAX_N_ENVS)
