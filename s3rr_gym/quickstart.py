@@ -46,8 +46,9 @@ class QuickstartBudget:
     """Demonstrator checkpoints; all but the last make held-out trajectories."""
     n_demos: int = 10
     """Demo episodes from the last checkpoint."""
-    airl_timesteps: int = 98_304
-    """AIRL generator steps of phase 1."""
+    airl_timesteps: Optional[int] = None
+    """AIRL generator steps of phase 1 (``None``: :class:`~s3rr_gym.config.AIRLConfig`'s
+    default)."""
     airl_n_envs: Optional[int] = None
     """AIRL generator envs (``None``: :class:`~s3rr_gym.config.AIRLConfig`'s default)."""
     rollouts_per_level: int = 3
@@ -66,7 +67,7 @@ class QuickstartBudget:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if v is None and f.name in ("airl_n_envs", "max_episode_steps"):
+            if v is None and f.name in ("airl_timesteps", "airl_n_envs", "max_episode_steps"):
                 continue
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ConfigError(f"QuickstartBudget.{f.name} must be a positive int, got {v!r}")
@@ -100,7 +101,9 @@ def ratio_or_none(value: float, reference: float) -> Optional[float]:
 def airl_config(budget: QuickstartBudget) -> AIRLConfig:
     """The package's AIRL defaults (:class:`~s3rr_gym.config.AIRLConfig`) with only the
     budget's steps (and, if set, its number of envs) replaced."""
-    changes: Dict[str, object] = {"total_timesteps": budget.airl_timesteps}
+    changes: Dict[str, object] = {}
+    if budget.airl_timesteps is not None:
+        changes["total_timesteps"] = budget.airl_timesteps
     if budget.airl_n_envs is not None:
         changes["n_envs"] = budget.airl_n_envs
     return AIRLConfig(**changes)
@@ -149,14 +152,19 @@ def run(
                          seed=seed + 3000, env_kwargs=env_kwargs)
     held_out += rollouts(checkpoints[-1], env_id, 2, seed=seed + 4000, env_kwargs=env_kwargs)
 
-    log(f"[2/4] fitting the reward with degrader={degrader!r} (AIRL {budget.airl_timesteps} steps)")
+    stages = {"demonstrator_and_held_out_s": time.perf_counter() - started}
+    airl = airl_config(budget)
+    log(f"[2/4] fitting the reward with degrader={degrader!r} (AIRL {airl.total_timesteps} steps, "
+        f"{airl.n_envs} envs x {airl.ppo.n_steps})")
+    t = time.perf_counter()
     learner = S3RRRewardLearner(
         seed=seed, progress=progress,
-        airl=airl_config(budget),
+        airl=airl,
         rollouts_per_level=budget.rollouts_per_level,
         regression=RegressionConfig(iterations=budget.regression_iterations, ensemble_size=budget.ensemble_size),
     )
     result = learner.fit(demos, env_id, degrader=degrader, env_kwargs=env_kwargs)
+    stages["fit_s"] = time.perf_counter() - t
     corr = reward_correlation(result.reward_net, held_out)
     pooled = reward_correlation(result.reward_net, list(demos) + [d.trajectory for d in result.dataset])
     log(f"[3/4] held-out correlation ({corr.n} trajectories, true returns "
@@ -165,6 +173,7 @@ def run(
 
     log(f"[4/4] training SB3 PPO on the learned reward, then on the true reward "
         f"({budget.agent_timesteps} steps each, seed {seed})")
+    t = time.perf_counter()
     agent = train_on_reward(result.reward_net, env_id, budget.agent_timesteps, algo="ppo", seed=seed,
                             env_kwargs=env_kwargs, n_envs=AGENT_N_ENVS, normalize_reward=True,
                             hyperparams=AGENT_HYPERPARAMS)
@@ -174,6 +183,7 @@ def run(
     agent_eval = evaluate_agent(agent, env_id, n_episodes=budget.eval_episodes, seed=eval_seed, env_kwargs=env_kwargs)
     base_eval = evaluate_agent(baseline, env_id, n_episodes=budget.eval_episodes, seed=eval_seed,
                                env_kwargs=env_kwargs)
+    stages["agents_s"] = time.perf_counter() - t
     learned_mean, true_mean = agent_eval["true_return_mean"], base_eval["true_return_mean"]
     demo_mean, demo_best = float(np.mean(demo_returns)), float(np.max(demo_returns))
     agents = {
@@ -202,6 +212,7 @@ def run(
         "agent_true_return_mean": learned_mean,
         "true_reward_agent_true_return_mean": true_mean,
         "timings": dict(result.diagnostics["timings"]),
+        "stages": stages,
         "wall_s": time.perf_counter() - started,
     }
     r = agents["ratio_learned_to_true_reward"]

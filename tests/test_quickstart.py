@@ -74,11 +74,11 @@ def test_airl_uses_the_package_defaults_but_the_budget(tiny_run):
     assert report["airl"]["total_timesteps"] == qs.TINY.airl_timesteps
     assert report["airl"]["n_envs"] == qs.TINY.airl_n_envs
     default = AIRLConfig()
-    cfg = qs.airl_config(qs.QuickstartBudget())
+    assert qs.airl_config(qs.QuickstartBudget()) == default  # the default quickstart: all defaults
+    cfg = qs.airl_config(qs.TINY)
     for f in dataclasses.fields(AIRLConfig):
-        if f.name != "total_timesteps":
+        if f.name not in ("total_timesteps", "n_envs"):
             assert getattr(cfg, f.name) == getattr(default, f.name), f.name
-    assert cfg.total_timesteps == qs.QuickstartBudget().airl_timesteps
 
 
 def test_ratio_or_none():
