@@ -27,7 +27,7 @@ from typing import Dict, List, Optional, Sequence
 import gymnasium as gym
 import numpy as np
 
-from s3rr_gym.agents import ActionFn, evaluate_agent, rollouts, train_on_reward, train_ppo
+from s3rr_gym.agents import ActionFn, evaluate_agent, plain_hyperparams, rollouts, train_on_reward, train_ppo
 from s3rr_gym.config import AIRLConfig, RegressionConfig, config_to_dict
 from s3rr_gym.errors import ConfigError
 from s3rr_gym.evaluation import reward_correlation
@@ -57,8 +57,9 @@ class QuickstartBudget:
     """Phase-3 iterations per ensemble member."""
     ensemble_size: int = 2
     """Phase-3 reward nets."""
-    agent_timesteps: int = 30_000
-    """PPO steps of each final agent: one on the learned reward, one on the true reward."""
+    agent_timesteps: int = 100_000
+    """PPO steps of each final agent: one on the learned reward, one on the true reward
+    (2.5 x the demonstrator's steps, so an agent can pass the demos)."""
     eval_episodes: int = 5
     """True-reward evaluation episodes of each final agent (the same start states)."""
     max_episode_steps: Optional[int] = None
@@ -86,10 +87,12 @@ TINY = QuickstartBudget(
     max_episode_steps=100,
 )
 
-#: The final agents' PPO settings (rl-zoo's, :func:`s3rr_gym.agents.ppo_hyperparams`,
-#: on 4 envs); the learned-reward agent also scales its reward by a running std.
-AGENT_N_ENVS = 4
-AGENT_HYPERPARAMS = {"n_steps": 512, "batch_size": 64}
+#: The final agents' PPO settings: rl-zoo's for the env, as the demonstrator's
+#: (:func:`s3rr_gym.agents.ppo_hyperparams`; HalfCheetah: 1 env, 512-step rollouts); the
+#: learned-reward agent also scales its reward by a running std. Measured on HalfCheetah-v4
+#: (seed 0): with 4 envs (2,048-step rollouts) PPO on the *true* reward was still at a
+#: return of 20 after 30k steps, a yardstick too weak to say anything.
+AGENT_HYPERPARAMS: Dict[str, object] = {}
 
 
 def ratio_or_none(value: float, reference: float) -> Optional[float]:
@@ -175,9 +178,8 @@ def run(
         f"({budget.agent_timesteps} steps each, seed {seed})")
     t = time.perf_counter()
     agent = train_on_reward(result.reward_net, env_id, budget.agent_timesteps, algo="ppo", seed=seed,
-                            env_kwargs=env_kwargs, n_envs=AGENT_N_ENVS, normalize_reward=True,
-                            hyperparams=AGENT_HYPERPARAMS)
-    baseline = train_ppo(env_id, budget.agent_timesteps, seed=seed, env_kwargs=env_kwargs, n_envs=AGENT_N_ENVS,
+                            env_kwargs=env_kwargs, normalize_reward=True, hyperparams=AGENT_HYPERPARAMS)
+    baseline = train_ppo(env_id, budget.agent_timesteps, seed=seed, env_kwargs=env_kwargs,
                          hyperparams=AGENT_HYPERPARAMS, label="quickstart: ppo on the true reward")
     eval_seed = seed + 5000
     agent_eval = evaluate_agent(agent, env_id, n_episodes=budget.eval_episodes, seed=eval_seed, env_kwargs=env_kwargs)
@@ -187,7 +189,7 @@ def run(
     learned_mean, true_mean = agent_eval["true_return_mean"], base_eval["true_return_mean"]
     demo_mean, demo_best = float(np.mean(demo_returns)), float(np.max(demo_returns))
     agents = {
-        "timesteps": budget.agent_timesteps, "n_envs": AGENT_N_ENVS, "hyperparams": dict(AGENT_HYPERPARAMS),
+        "timesteps": budget.agent_timesteps, "hyperparams": plain_hyperparams(baseline.hyperparams),
         "eval": {"n_episodes": budget.eval_episodes, "seed": eval_seed, "deterministic": True},
         "learned_reward": {"true_return_mean": learned_mean, "true_return_std": agent_eval["true_return_std"],
                            "true_returns": [e["true_return"] for e in agent_eval["episodes"]],

@@ -38,6 +38,7 @@ def test_both_agents_are_evaluated_on_the_true_reward_from_the_same_start_states
     report, _ = tiny_run
     agents = report["agents"]
     assert agents["timesteps"] == qs.TINY.agent_timesteps
+    assert agents["hyperparams"]["n_envs"] == 4 and agents["hyperparams"]["use_sde"]  # rl-zoo's Pendulum PPO
     assert agents["eval"]["n_episodes"] == qs.TINY.eval_episodes
     for name in ("learned_reward", "true_reward"):
         rets = agents[name]["true_returns"]
@@ -54,12 +55,11 @@ def test_both_agents_are_evaluated_on_the_true_reward_from_the_same_start_states
 
 
 def test_the_true_reward_agent_is_ppo_with_the_same_settings_seed_and_steps(tiny_run):
-    """Retraining PPO on the true reward with the quickstart's settings reproduces its
-    baseline's returns exactly (SB3 on CPU is deterministic given the seed)."""
+    """Retraining PPO on the true reward with rl-zoo's settings (the quickstart's)
+    reproduces its baseline's returns exactly (SB3 on CPU is deterministic given the seed)."""
     report, _ = tiny_run
     env_kwargs = {"max_episode_steps": qs.TINY.max_episode_steps}
-    again = train_ppo(ENV, qs.TINY.agent_timesteps, seed=report["seed"], env_kwargs=env_kwargs,
-                      n_envs=report["agents"]["n_envs"], hyperparams=report["agents"]["hyperparams"])
+    again = train_ppo(ENV, qs.TINY.agent_timesteps, seed=report["seed"], env_kwargs=env_kwargs)  # rl-zoo's
     ev = report["agents"]["eval"]
     got = evaluate_agent(again, ENV, n_episodes=ev["n_episodes"], seed=ev["seed"], env_kwargs=env_kwargs)
     assert [e["true_return"] for e in got["episodes"]] == pytest.approx(
