@@ -27,7 +27,7 @@ from typing import Dict, List, Optional, Sequence
 import gymnasium as gym
 import numpy as np
 
-from s3rr_gym.agents import ActionFn, evaluate_agent, plain_hyperparams, rollouts, train_on_reward, train_ppo
+from s3rr_gym.agents import ActionFn, plain_hyperparams, rollouts, train_on_reward, train_ppo
 from s3rr_gym.config import AIRLConfig, RegressionConfig, config_to_dict
 from s3rr_gym.errors import ConfigError
 from s3rr_gym.evaluation import reward_correlation
@@ -182,25 +182,34 @@ def run(
     baseline = train_ppo(env_id, budget.agent_timesteps, seed=seed, env_kwargs=env_kwargs,
                          hyperparams=AGENT_HYPERPARAMS, label="quickstart: ppo on the true reward")
     eval_seed = seed + 5000
-    agent_eval = evaluate_agent(agent, env_id, n_episodes=budget.eval_episodes, seed=eval_seed, env_kwargs=env_kwargs)
-    base_eval = evaluate_agent(baseline, env_id, n_episodes=budget.eval_episodes, seed=eval_seed,
-                               env_kwargs=env_kwargs)
+    # both agents from the same start states (episode i: reset(seed=eval_seed + i)), mean actions
+    evals = {name: rollouts(a.act(deterministic=True), env_id, budget.eval_episodes, seed=eval_seed,
+                            env_kwargs=env_kwargs)
+             for name, a in (("learned_reward", agent), ("true_reward", baseline))}
     stages["agents_s"] = time.perf_counter() - t
-    learned_mean, true_mean = agent_eval["true_return_mean"], base_eval["true_return_mean"]
+    # the held-out set plus both agents' episodes: behaviour the fit never saw, some of it
+    # (the true-reward agent, once it passes the demos) better than the demos
+    wider = reward_correlation(result.reward_net, held_out + evals["learned_reward"] + evals["true_reward"])
     demo_mean, demo_best = float(np.mean(demo_returns)), float(np.max(demo_returns))
-    agents = {
+    agents: Dict[str, object] = {
         "timesteps": budget.agent_timesteps, "hyperparams": plain_hyperparams(baseline.hyperparams),
         "eval": {"n_episodes": budget.eval_episodes, "seed": eval_seed, "deterministic": True},
-        "learned_reward": {"true_return_mean": learned_mean, "true_return_std": agent_eval["true_return_std"],
-                           "true_returns": [e["true_return"] for e in agent_eval["episodes"]],
-                           "wall_s": agent.wall_s},
-        "true_reward": {"true_return_mean": true_mean, "true_return_std": base_eval["true_return_std"],
-                        "true_returns": [e["true_return"] for e in base_eval["episodes"]],
-                        "wall_s": baseline.wall_s},
+    }
+    k = budget.eval_episodes
+    for i, (name, a) in enumerate((("learned_reward", agent), ("true_reward", baseline))):
+        true_rets = np.array([float(np.sum(tr.rews)) for tr in evals[name]])
+        start = len(held_out) + i * k  # wider's order: held-out, learned-reward agent, true-reward agent
+        agents[name] = {"true_return_mean": float(true_rets.mean()), "true_return_std": float(true_rets.std()),
+                        "true_returns": true_rets.tolist(),
+                        "learned_returns": [float(v) for v in wider.learned[start:start + k]],
+                        "wall_s": a.wall_s}
+    learned_mean = agents["learned_reward"]["true_return_mean"]
+    true_mean = agents["true_reward"]["true_return_mean"]
+    agents.update({
         "ratio_learned_to_true_reward": ratio_or_none(learned_mean, true_mean),
         "ratio_learned_to_demo_best": ratio_or_none(learned_mean, demo_best),
         "ratio_learned_to_demo_mean": ratio_or_none(learned_mean, demo_mean),
-    }
+    })
     report = {
         "env_id": env_id, "degrader": degrader, "seed": seed, "budget": asdict(budget),
         "airl": config_to_dict(learner.airl),
@@ -208,6 +217,9 @@ def run(
         "held_out": {"pearson": corr.pearson, "spearman": corr.spearman, "n": corr.n,
                      "true_return_min": float(corr.true.min()), "true_return_max": float(corr.true.max()),
                      "what": HELD_OUT_WHAT},
+        "held_out_with_agents": {"pearson": wider.pearson, "spearman": wider.spearman, "n": wider.n,
+                                 "true_return_min": float(wider.true.min()),
+                                 "true_return_max": float(wider.true.max())},
         "pooled_ssrr_style": {"pearson": pooled.pearson, "spearman": pooled.spearman, "n": pooled.n},
         "curve_degenerate": result.curve.degenerate,
         "agents": agents,
@@ -222,6 +234,8 @@ def run(
         f"PPO on the true reward {true_mean:.1f} (ratio "
         + (f"{r:.2f}" if r is not None else "undefined: the true-reward agent's return is <= 0")
         + f"); demos: mean {demo_mean:.1f}, best {demo_best:.1f}")
+    log(f"      held-out set + both agents' episodes ({wider.n}, true returns {wider.true.min():.0f} .. "
+        f"{wider.true.max():.0f}): Pearson {wider.pearson:.3f}, Spearman {wider.spearman:.3f}")
     log(f"done in {report['wall_s']:.0f} s")
     if out:
         with RunWriter(out, overwrite=overwrite) as writer:

@@ -46,6 +46,12 @@ def test_both_agents_are_evaluated_on_the_true_reward_from_the_same_start_states
         assert agents[name]["true_return_mean"] == pytest.approx(np.mean(rets))
         # Pendulum's true reward is in [-16.3, 0] a step, episodes capped at 100 steps
         assert all(-16.3 * qs.TINY.max_episode_steps <= r <= 0 for r in rets)
+    wider = report["held_out_with_agents"]
+    assert wider["n"] == report["held_out"]["n"] + 2 * qs.TINY.eval_episodes
+    assert wider["true_return_min"] <= min(agents["learned_reward"]["true_returns"] + agents["true_reward"]["true_returns"])
+    for name in ("learned_reward", "true_reward"):
+        assert len(agents[name]["learned_returns"]) == qs.TINY.eval_episodes
+        assert np.isfinite(agents[name]["learned_returns"]).all()
     assert report["agent_true_return_mean"] == agents["learned_reward"]["true_return_mean"]
     assert report["true_reward_agent_true_return_mean"] == agents["true_reward"]["true_return_mean"]
     # Pendulum's returns are negative: a ratio to them would not say better or worse
