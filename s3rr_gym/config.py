@@ -494,7 +494,34 @@ class RegressionConfig:
     normalize_inputs: bool = True
     """Standardise inputs with the dataset's mean and std (stored with the reward)."""
     loss: str = "regression"
-    """``"regression"`` (SSRR) or ``"ranking"`` (D-REX/T-REX Bradley-Terry pairs)."""
+    """``"regression"`` (SSRR: snippet sums regressed on σ(η)), ``"ranking"``
+    (D-REX/T-REX Bradley-Terry pairs) or ``"both"`` (regression + ``ranking_weight``
+    × ranking)."""
+    ranking_weight: float = 1.0
+    """Weight of the ranking term when ``loss="both"``."""
+    formulation: str = "prefix"
+    """How a step computes its snippet sums: ``"gather"`` (SSRR: every snippet's
+    states through the net, a fixed pool of ``n_snippets``) or ``"prefix"`` (a few
+    whole trajectories through the net once, the snippets read off their prefix sums;
+    fresh snippets every step). Same loss and gradient for the same snippets."""
+    trajectories_per_batch: int = 1
+    """``formulation="prefix"``: trajectories evaluated per step (the ranking loss
+    uses ``trajectories_per_batch // 2`` pairs of them); the step's ``batch_size``
+    snippets are drawn on them."""
+    use_demos: bool = True
+    """Add the demos (passed to ``regress(demos=...)``; ``fit`` passes them) as an extra
+    level above every degraded one. Measured on HalfCheetah-v4 (benchmarks/regression.py):
+    held-out Pearson 0.448 without them, 0.881 with them at ``demo_margin=1``."""
+    demo_margin: float = 1.0
+    """The demos' σ: max σ(levels) + demo_margin × (max − min σ(levels)): with 1, the demos
+    sit as far above the best degraded level as it sits above the worst (measured: 0 →
+    0.691, 0.5 → 0.858, 1 → 0.881 held-out Pearson)."""
+    flush_denormal: bool = True
+    """Keep subnormal floats out of phase 3 (without it a 3,000-iteration member took 343 CPU-s instead of 33, slowing from
+    iteration ~1,400 on; benchmarks/results/regression.json):
+    weights and Adam moments below 1e-20 in magnitude (dead units' weights, decayed by
+    the L2 term) are zeroed after each step, and ``torch.set_flush_denormal`` is on
+    during the regression (the caller's setting is restored)."""
     snippet_min_length: int = 50
     """Shortest snippet (inclusive)."""
     snippet_max_length: int = 500
@@ -549,7 +576,13 @@ class RegressionConfig:
                 f"snippet_max_length ({self.snippet_max_length}) must exceed "
                 f"snippet_min_length ({self.snippet_min_length})"
             )
-        _choice("loss", self.loss, ("regression", "ranking"))
+        _choice("loss", self.loss, ("regression", "ranking", "both"))
+        _choice("formulation", self.formulation, ("gather", "prefix"))
+        _int_positive("trajectories_per_batch", self.trajectories_per_batch)
+        _positive("ranking_weight", self.ranking_weight)
+        _positive("demo_margin", self.demo_margin, allow_zero=True)
+        _bool("use_demos", self.use_demos)
+        _bool("flush_denormal", self.flush_denormal)
         _number("validation_fraction", self.validation_fraction, low=0.0, low_open=False, high=1.0, high_open=True)
         _positive("ranking_min_eta_gap", self.ranking_min_eta_gap, allow_zero=True)
         if self.horizon is not None:

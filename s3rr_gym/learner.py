@@ -247,7 +247,8 @@ class S3RRRewardLearner:
                     ensemble_size=self.regression.ensemble_size,
                     use_actions=self.regression.use_actions, env_id=env_id,
                 )
-                reg = regress(reward, dataset, curve, self.regression, seed=self.seed, progress=progress)
+                reg = regress(reward, dataset, curve, self.regression, seed=self.seed, progress=progress,
+                              demos=trajs if self.regression.use_demos else None)
                 reg.reward.check_finite("after phase 3 (the regression diverged)")
                 timings["regression_s"] = time.perf_counter() - t
                 log.info("phase 3 done: %d reward net(s) regressed (%.1f s)",
