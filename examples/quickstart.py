@@ -1,6 +1,7 @@
-"""Quickstart: suboptimal demos -> fit -> held-out correlation -> SB3 agent.
+"""Quickstart: suboptimal demos -> fit -> held-out correlation -> PPO on the learned
+reward beside PPO on the true reward (same settings, seed and steps).
 
-    python examples/quickstart.py          # a few minutes on 2 cores
+    python examples/quickstart.py          # about 10 minutes on 2 busy cores (HalfCheetah-v4)
     python examples/quickstart.py --tiny   # a seconds-long smoke run
 """
 

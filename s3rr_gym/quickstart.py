@@ -1,6 +1,7 @@
 """The quickstart: suboptimal demos → S3RR/SSRR fit → held-out correlation → SB3 agent.
 
-Runs on a small built-in default in a few minutes on 2 CPU cores::
+Runs on a built-in default in about 10 minutes on 2 busy CPU cores (HalfCheetah-v4; the
+fit is the package's defaults: ``AIRLConfig()`` and ``RegressionConfig()``)::
 
     s3rr-gym quickstart            # or: python examples/quickstart.py
 
@@ -34,11 +35,15 @@ from s3rr_gym.evaluation import reward_correlation
 from s3rr_gym.learner import S3RRRewardLearner
 from s3rr_gym.run_folder import RunWriter, check_target
 
+#: Budget fields where ``None`` means the package's default.
+OPTIONAL_FIELDS = ("airl_timesteps", "airl_n_envs", "regression_iterations", "ensemble_size", "max_episode_steps")
+
 
 @dataclass(frozen=True, kw_only=True)
 class QuickstartBudget:
     """Budgets of one quickstart run (the default: HalfCheetah-v4 in about 10 minutes on
-    2 busy cores; :data:`TINY`: a seconds-long smoke run)."""
+    2 busy cores, the fit at the package's defaults; :data:`TINY`: a seconds-long smoke
+    run)."""
 
     demo_agent_timesteps: int = 40_000
     """PPO steps (true reward) of the demonstrator; its last checkpoint makes the demos."""
@@ -53,10 +58,11 @@ class QuickstartBudget:
     """AIRL generator envs (``None``: :class:`~s3rr_gym.config.AIRLConfig`'s default)."""
     rollouts_per_level: int = 3
     """Degradation rollouts per noise level (phase 2)."""
-    regression_iterations: int = 300
-    """Phase-3 iterations per ensemble member."""
-    ensemble_size: int = 2
-    """Phase-3 reward nets."""
+    regression_iterations: Optional[int] = None
+    """Phase-3 iterations per ensemble member (``None``:
+    :class:`~s3rr_gym.config.RegressionConfig`'s default)."""
+    ensemble_size: Optional[int] = None
+    """Phase-3 reward nets (``None``: :class:`~s3rr_gym.config.RegressionConfig`'s default)."""
     agent_timesteps: int = 100_000
     """PPO steps of each final agent: one on the learned reward, one on the true reward
     (2.5 x the demonstrator's steps, so an agent can pass the demos)."""
@@ -68,7 +74,7 @@ class QuickstartBudget:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if v is None and f.name in ("airl_timesteps", "airl_n_envs", "max_episode_steps"):
+            if v is None and f.name in OPTIONAL_FIELDS:
                 continue
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ConfigError(f"QuickstartBudget.{f.name} must be a positive int, got {v!r}")
@@ -110,6 +116,14 @@ def airl_config(budget: QuickstartBudget) -> AIRLConfig:
     if budget.airl_n_envs is not None:
         changes["n_envs"] = budget.airl_n_envs
     return AIRLConfig(**changes)
+
+
+def regression_config(budget: QuickstartBudget) -> RegressionConfig:
+    """The package's phase-3 defaults (:class:`~s3rr_gym.config.RegressionConfig`) with
+    only the budget's iterations and ensemble size replaced where set."""
+    changes = {name: v for name, v in (("iterations", budget.regression_iterations),
+                                       ("ensemble_size", budget.ensemble_size)) if v is not None}
+    return RegressionConfig(**changes)
 
 
 def train_demonstrator(env_id: str, timesteps: int, n_checkpoints: int, seed: int,
@@ -164,7 +178,7 @@ def run(
         seed=seed, progress=progress,
         airl=airl,
         rollouts_per_level=budget.rollouts_per_level,
-        regression=RegressionConfig(iterations=budget.regression_iterations, ensemble_size=budget.ensemble_size),
+        regression=regression_config(budget),
     )
     result = learner.fit(demos, env_id, degrader=degrader, env_kwargs=env_kwargs)
     stages["fit_s"] = time.perf_counter() - t
@@ -212,7 +226,7 @@ def run(
     })
     report = {
         "env_id": env_id, "degrader": degrader, "seed": seed, "budget": asdict(budget),
-        "airl": config_to_dict(learner.airl),
+        "airl": config_to_dict(learner.airl), "regression": config_to_dict(learner.regression),
         "demo_return_mean": demo_mean, "demo_return_best": demo_best,
         "held_out": {"pearson": corr.pearson, "spearman": corr.spearman, "n": corr.n,
                      "true_return_min": float(corr.true.min()), "true_return_max": float(corr.true.max()),

@@ -14,7 +14,7 @@ import pytest
 
 from s3rr_gym import quickstart as qs
 from s3rr_gym.agents import evaluate_agent, train_ppo
-from s3rr_gym.config import AIRLConfig
+from s3rr_gym.config import AIRLConfig, RegressionConfig
 from s3rr_gym.errors import ConfigError, S3RRError
 
 ENV = "Pendulum-v1"
@@ -87,6 +87,17 @@ def test_airl_uses_the_package_defaults_but_the_budget(tiny_run):
             assert getattr(cfg, f.name) == getattr(default, f.name), f.name
 
 
+def test_regression_uses_the_package_defaults_but_the_budget(tiny_run):
+    report, _ = tiny_run
+    assert report["regression"]["iterations"] == qs.TINY.regression_iterations
+    assert report["regression"]["ensemble_size"] == qs.TINY.ensemble_size
+    assert qs.regression_config(qs.QuickstartBudget()) == RegressionConfig()
+    cfg, default = qs.regression_config(qs.TINY), RegressionConfig()
+    for f in dataclasses.fields(RegressionConfig):
+        if f.name not in ("iterations", "ensemble_size"):
+            assert getattr(cfg, f.name) == getattr(default, f.name), f.name
+
+
 def test_ratio_or_none():
     assert qs.ratio_or_none(1500.0, 1000.0) == pytest.approx(1.5)
     assert qs.ratio_or_none(-20.0, 1000.0) == pytest.approx(-0.02)
@@ -96,7 +107,7 @@ def test_ratio_or_none():
 
 @pytest.mark.parametrize("change", [
     {"agent_timesteps": 0}, {"eval_episodes": -1}, {"n_demos": 2.5}, {"airl_timesteps": True},
-    {"n_checkpoints": 1}, {"airl_n_envs": 0}, {"max_episode_steps": "100"},
+    {"n_checkpoints": 1}, {"airl_n_envs": 0}, {"ensemble_size": 0}, {"max_episode_steps": "100"},
 ])
 def test_bad_budget_is_refused(change):
     with pytest.raises(ConfigError, match=next(iter(change))) as info:
