@@ -10,7 +10,8 @@ the finished seeds::
 
 Per seed it records the held-out Pearson / Spearman (the quickstart's held-out set:
 checkpoints of the demonstrator's own PPO run, random actions, new episodes of the demos'
-checkpoint), the pooled SSRR-style Pearson (demos + degradation data), the true return of
+checkpoint) and on that set plus both final agents' evaluation episodes, the pooled
+SSRR-style Pearson (demos + degradation data), the true return of
 PPO on the learned reward and of PPO on the true reward (same settings, seed, steps and
 evaluation episodes), their ratio, the demos' mean and best, and the wall time; the
 summary gives mean ± std (ddof 1) over the finished seeds.
@@ -37,7 +38,8 @@ if str(ROOT) not in sys.path:  # run as a script from anywhere
 
 from benchmarks.common import RESULTS, jsonable, machine_info, write_atomic  # noqa: E402
 
-SUMMARY_KEYS = ("held_out_pearson", "held_out_spearman", "pooled_pearson", "learned_reward_agent_true_return",
+SUMMARY_KEYS = ("held_out_pearson", "held_out_spearman", "held_out_with_agents_pearson",
+                "held_out_with_agents_spearman", "pooled_pearson", "learned_reward_agent_true_return",
                 "true_reward_agent_true_return", "ratio_learned_to_true_reward", "demo_return_mean",
                 "demo_return_best", "wall_s")
 
@@ -62,6 +64,11 @@ def seed_record(seed: int, report: Mapping[str, Any], wall_s: float, command: Se
         "held_out_spearman": report["held_out"]["spearman"],
         "held_out_n": report["held_out"]["n"],
         "held_out_true_return_range": [report["held_out"]["true_return_min"], report["held_out"]["true_return_max"]],
+        "held_out_with_agents_pearson": report["held_out_with_agents"]["pearson"],
+        "held_out_with_agents_spearman": report["held_out_with_agents"]["spearman"],
+        "held_out_with_agents_n": report["held_out_with_agents"]["n"],
+        "held_out_with_agents_true_return_range": [report["held_out_with_agents"]["true_return_min"],
+                                                   report["held_out_with_agents"]["true_return_max"]],
         "pooled_pearson": report["pooled_ssrr_style"]["pearson"],
         "learned_reward_agent_true_return": agents["learned_reward"]["true_return_mean"],
         "learned_reward_agent_true_return_std": agents["learned_reward"]["true_return_std"],
