@@ -55,8 +55,8 @@ from s3rr_gym.degraders.base import (
     DegradationOutput,
     Degrader,
     LevelResult,
-    LevelSpec,
 )
+from s3rr_gym.degraders.composite import CompositeDegrader
 from s3rr_gym.degraders.registry import resolve
 from s3rr_gym.errors import ConfigError
 
@@ -208,7 +208,7 @@ def _check_weights(weights: Optional[Mapping[str, float]]) -> Dict[str, float]:
     return out
 
 
-class AutoDegrader(Degrader):
+class AutoDegrader(CompositeDegrader):
     """Runs candidate degraders and keeps the one whose levels its reference reward
     orders best (see the module docstring for the criteria and the default).
 
@@ -258,9 +258,7 @@ class AutoDegrader(Degrader):
             raise ConfigError(f"curve must be a CurveConfig, got {type(curve).__name__}")
         if isinstance(pool_fraction, bool) or not isinstance(pool_fraction, (int, float)) or not 0.0 < pool_fraction <= 1.0:
             raise ConfigError(f"pool_fraction must be a number in (0, 1], got {pool_fraction!r}")
-        self._candidates: Tuple[Degrader, ...] = tuple(resolved)
-        names = [d.name or type(d).__name__ for d in resolved]
-        self._sources = tuple(n if names.count(n) == 1 else f"{n}[{i}]" for i, n in enumerate(names))
+        super().__init__(resolved)  # the composite's level layout: {"child", "source", "spec"}
         self._mode = mode
         self._weights = _check_weights(weights)
         self._curve = curve or CurveConfig()
@@ -269,38 +267,9 @@ class AutoDegrader(Degrader):
     @property
     def candidates(self) -> Tuple[Degrader, ...]:
         """The candidate degraders, in order."""
-        return self._candidates
+        return self.children
 
-    @property
-    def sources(self) -> Tuple[str, ...]:
-        """The label of each candidate (its trajectories' ``source``)."""
-        return self._sources
-
-    # -- the Degrader interface: the candidates' levels, as a composite lays them out --
-    def levels(self, demos: Sequence[Trajectory]) -> List[LevelSpec]:
-        """Every candidate's levels, params wrapped as ``{"candidate", "source", "spec"}``."""
-        return [
-            LevelSpec(eta=s.eta, params={"candidate": i, "source": self._sources[i], "spec": dict(s.params)})
-            for i, cand in enumerate(self._candidates)
-            for s in cand.levels(demos)
-        ]
-
-    def prepare(self, demos: Sequence[Trajectory], ctx: DegradationContext) -> Tuple[Any, ...]:
-        return tuple(c.prepare(demos, ctx) for c in self._candidates)
-
-    def _unwrap(self, spec: LevelSpec) -> Tuple[int, LevelSpec]:
-        i = int(spec.params["candidate"])
-        if not 0 <= i < len(self._candidates):
-            raise ConfigError(f"level {spec} names candidate {i}, but there are {len(self._candidates)}")
-        return i, LevelSpec(eta=spec.eta, params=dict(spec.params["spec"]))
-
-    def run_level(
-        self, spec: LevelSpec, demos: Sequence[Trajectory], ctx: DegradationContext, shared: Any
-    ) -> LevelResult:
-        i, own = self._unwrap(spec)
-        result = self._candidates[i].run_level(own, demos, ctx, shared[i])
-        return LevelResult(spec, result.trajectories, result.airl, {**dict(result.stats or {}), "source": self._sources[i]})
-
+    # levels, prepare and run_level are the composite's: the candidates' levels, in order
     def reference_reward(self, results: Sequence[LevelResult], shared: Any) -> Tuple[Any, str]:
         """The best candidate's reference reward, chosen from all candidates' levels."""
         per = self._split(results, shared)
@@ -309,12 +278,12 @@ class AutoDegrader(Degrader):
         return ref, f"auto -> {decision['chosen']}: {src}"
 
     def _split(self, results: Sequence[LevelResult], shared: Any) -> Dict[str, Tuple[List[LevelResult], Any, str]]:
-        own: Dict[int, List[LevelResult]] = {i: [] for i in range(len(self._candidates))}
+        own: Dict[int, List[LevelResult]] = {i: [] for i in range(len(self._children))}
         for r in results:
-            i, spec = self._unwrap(r.spec)
+            i, spec = self._child_spec(r.spec)
             own[i].append(LevelResult(spec, r.trajectories, r.airl, r.stats))
         out = {}
-        for i, cand in enumerate(self._candidates):
+        for i, cand in enumerate(self._children):
             ref, src = cand.reference_reward(own[i], shared[i])
             out[self._sources[i]] = (own[i], ref, src)
         return out
@@ -322,7 +291,7 @@ class AutoDegrader(Degrader):
     def config(self) -> Dict[str, Any]:
         return {
             "candidates": [
-                {"name": c.name, "source": s, "config": c.config()} for c, s in zip(self._candidates, self._sources)
+                {"name": c.name, "source": s, "config": c.config()} for c, s in zip(self._children, self._sources)
             ],
             "mode": self._mode, "weights": dict(self._weights), "pool_fraction": self._pool_fraction,
             "curve": {f: getattr(self._curve, f) for f in ("method", "normalize", "min_r2", "max_spearman")},
@@ -372,7 +341,7 @@ class AutoDegrader(Degrader):
         ``run_info["candidates"]`` each candidate's run info.
         """
         outputs: Dict[str, DegradationOutput] = {}
-        for cand, source in zip(self._candidates, self._sources):
+        for cand, source in zip(self._children, self._sources):
             sub = None if checkpoint_dir is None else os.path.join(os.fspath(checkpoint_dir), source)
             outputs[source] = cand.degrade(demos, ctx, executor=executor, checkpoint_dir=sub)
         decision = self.select([
