@@ -5,7 +5,7 @@ recorded in ``results.json``).
 The speeds (:class:`Costs`) are one core's, measured on this project's 2-core machine
 with both cores busy:
 
-* AIRL with the fast round (branch airl-fast, ``AIRLConfig.fast_round``): about 4,000
+* AIRL with the fast round (the default, ``AIRLConfig.fast_round``): about 4,000
   generator steps/s on HalfCheetah-v4 (60 s a core per 250k); imitation's stock round
   about 1,000 (``benchmarks/results/quick``: 5 weight_sparsity runs of 122,880 steps in
   613 s);

@@ -164,7 +164,8 @@ QUICK = Profile(
     teacher_eval_episodes=3, teacher_stop_factor=1.3,
     heldout_seed=2000, heldout_steps=100_000, heldout_checkpoints=11, heldout_episodes=2, random_episodes=4,
     backward_steps=30_000, backward_checkpoints=2, backward_episodes=3,
-    # 15 AIRL rounds of 8 envs x 1024 steps (about 110 s each at docs/design.md's 1,100 steps/s)
+    # 30 AIRL rounds of the default 16 envs x 256 steps (about 30 s a run with the fast round);
+    # the committed quick_fast results ran at the default 245,760 via --airl-timesteps
     airl=dict(total_timesteps=122_880),
     rollouts_per_level=5,
     # SSRR's net and loss; 400 iterations of one member instead of 3000 x 3
