@@ -52,11 +52,13 @@ def render_markdown(res: Mapping[str, Any]) -> str:
     lines = [
         f"# S3RR protocol: profile `{res['profile']}` ({'done' if res.get('status') == 'done' else 'partial'})", "",
         *_status_line(res),
-        "Command:", "", f"    {res['command']}", "",
+        ("Commands (in order; each `--resume` adds to the tables):" if len(res.get("commands", [])) > 1 else "Command:"), "",
+        *[f"    {c}" for c in (res.get("commands") or [res["command"]])], "",
         f"Machine: {res['machine']['cpu_count']} CPUs, {res['machine']['platform']}, python {res['machine']['python']}; "
         + ", ".join(f"{k} {v}" for k, v in res["machine"]["packages"].items() if v) + "; "
         + f"git {str(res['machine'].get('git_commit'))[:10]}{' (dirty)' if res['machine'].get('git_dirty') else ''}; "
-        + f"jobs {res.get('jobs')}; started {res.get('started')}, wall {res.get('wall_s', 0) / 60:.1f} min.", "",
+        + f"jobs {res.get('jobs')}; latest run started {res.get('started')}, wall {res.get('wall_s', 0) / 60:.1f} min"
+        + " (each env's stage and cell wall times are in its tables).", "",
         "Budgets: "
         f"AIRL {b['airl'] or 'AIRLConfig() defaults'} ({(b.get('airl_resolved') or {}).get('total_timesteps', '?')} "
         f"steps a run), {b['rollouts_per_level']} rollouts a level, regression {b['regression'] or 'SSRR defaults'}, "

@@ -20,7 +20,14 @@ from typing import Any, Callable, Dict, List, Mapping, Sequence, Tuple
 
 from benchmarks.common import jsonable, write_atomic
 from benchmarks.common import machine_info as _common_machine_info
-from benchmarks.paper_protocol.cells import best_cells, degrader_for, expected_cost, stage_cell, stage_policy
+from benchmarks.paper_protocol.cells import (
+    best_cells,
+    build_degrader,
+    degrader_for,
+    expected_cost,
+    stage_cell,
+    stage_policy,
+)
 from benchmarks.paper_protocol.data import CACHE_VERSION, load_meta, stage_demos, stage_heldout, summarise_heldout
 from benchmarks.paper_protocol.estimate import estimate, print_estimate
 from benchmarks.paper_protocol.profiles import METHODS, Profile, budget_key, env_kwargs_for, profile_record
@@ -77,7 +84,7 @@ class Protocol:
         self.cache = Path(args.cache or ROOT / "runs" / "protocol-cache")
         self.figures = self.out / "figures"
         self.record_budgets = profile_record(profile)
-        self.budget_key = budget_key(self.record_budgets)
+        self.budget_key = results_key(self.record_budgets)
         self.started = time.time()
         self.results: Dict[str, Any] = {}
 
@@ -99,13 +106,22 @@ class Protocol:
         path = self.out / "results.json"
         if self.args.resume and path.exists():
             old = json.loads(path.read_text())
-            if old.get("budget_key") != self.budget_key:
+            if old.get("budget_key") != self.budget_key and results_key(old.get("budgets", {})) != self.budget_key:
                 raise SystemExit(f"{path} was written with other budgets (budget_key {old.get('budget_key')} != "
                                  f"{self.budget_key}); use another --out or drop --resume")
             self.results = old
             self.results["resumed"] = self.results.get("resumed", 0) + 1
+            merged: Dict[str, Dict[str, Any]] = {c: dict(v) for c, v in old.get("cells", {}).items()}
+            for cell, per_env in cells.items():  # this run's cells and envs beside the earlier ones
+                merged.setdefault(cell, {}).update(per_env)
+            cells = merged
+            skipped = [s for s in old.get("skipped", []) if s.get("env_id") not in self.profile.envs] + list(skipped)
+            commands = list(old.get("commands", [old["command"]] if "command" in old else []))
         else:
             self.results = {"envs": {}}
+            commands = []
+        commands.append(" ".join(shlex.quote(a) for a in [sys.executable, *sys.argv]))
+        self.results["commands"] = commands
         self.results.update({
             "protocol": "S3RR Table 1 / Table 2 (issue 4)", "profile": self.profile.name,
             "command": " ".join(shlex.quote(a) for a in [sys.executable, *sys.argv]),
@@ -199,9 +215,22 @@ class Protocol:
         phase: Dict[str, str] = {}
         policy_started: set = set()
 
+        current_config: Dict[Tuple[str, str], Any] = {}
+
         def cell_ok(env_id: str, cell: str, seed: int) -> bool:
+            """Finished, its run folder still there, and fitted with the degrader settings
+            the package resolves today (a changed default reruns the cell)."""
             done = self.results["envs"][env_id]["cells"].get(cell, {}).get(str(seed), {})
-            return done.get("status") == "ok" and Path(done.get("run_dir", "")).exists()
+            if done.get("status") != "ok" or not Path(done.get("run_dir", "")).exists():
+                return False
+            if (cell, env_id) not in current_config and cell in cells and env_id in cells[cell]:
+                spec = cells[cell][env_id]
+                current_config[(cell, env_id)] = jsonable(build_degrader(spec["degrader"], spec["kwargs"]).config())
+            if jsonable(done.get("degrader_config")) != current_config.get((cell, env_id)):
+                print(f"[{self._clock()}] cell {env_id} {cell} seed {seed}: its degrader settings changed "
+                      f"since it ran; running it again", flush=True)
+                return False
+            return True
 
         def add_seed(env_id: str, seed: int, chosen: Sequence[str], auto_if_free: bool) -> None:
             for cell in chosen:
@@ -318,6 +347,9 @@ class Protocol:
             if "figures" in res:  # relative to the results folder, which is committed
                 res["figures"] = {k: os.path.relpath(v, self.out) for k, v in res["figures"].items()}
             env_res["cells"].setdefault(res["cell"], {})[str(res["seed"])] = res
+            old = env_res.get("policy", {}).get(res["cell"])
+            if old is not None and int(old.get("seed", -1)) == int(res["seed"]):
+                del env_res["policy"][res["cell"]]  # trained on the reward this cell replaced
         elif kind == "policy":
             env_res["policy"][res["cell"]] = res
         else:
@@ -354,6 +386,13 @@ class Protocol:
         if res["kind"] == "policy":
             return f" | true return {res['eval_true_return_mean']:.1f} ({res['pct_of_demo_best']:.0f}% of best demo)"
         return ""
+
+
+def results_key(record: Mapping[str, Any]) -> str:
+    """The key a results folder is resumed under: every budget but the envs and cells
+    (results are kept per env and per cell, so a run of other envs or cells with the same
+    budgets adds to the same tables)."""
+    return budget_key({k: v for k, v in record.items() if k not in ("envs", "cells")})
 
 
 def print_budgets(p: Profile, cells: Mapping[str, Any], skipped: Sequence[Mapping[str, str]], proto: Protocol) -> None:
