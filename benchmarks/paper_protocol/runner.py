@@ -104,6 +104,7 @@ class Protocol:
     # -- results ----------------------------------------------------------------------
     def init_results(self, cells: Mapping[str, Mapping[str, Any]], skipped: List[Dict[str, str]]) -> None:
         path = self.out / "results.json"
+        all_cells = cells
         if self.args.resume and path.exists():
             old = json.loads(path.read_text())
             if old.get("budget_key") != self.budget_key and results_key(old.get("budgets", {})) != self.budget_key:
@@ -114,7 +115,7 @@ class Protocol:
             merged: Dict[str, Dict[str, Any]] = {c: dict(v) for c, v in old.get("cells", {}).items()}
             for cell, per_env in cells.items():  # this run's cells and envs beside the earlier ones
                 merged.setdefault(cell, {}).update(per_env)
-            cells = merged
+            all_cells = merged
             skipped = [s for s in old.get("skipped", []) if s.get("env_id") not in self.profile.envs] + list(skipped)
             commands = list(old.get("commands", [old["command"]] if "command" in old else []))
         else:
@@ -126,7 +127,7 @@ class Protocol:
             "protocol": "S3RR Table 1 / Table 2 (issue 4)", "profile": self.profile.name,
             "command": " ".join(shlex.quote(a) for a in [sys.executable, *sys.argv]),
             "budgets": self.record_budgets, "budget_key": self.budget_key, "jobs": self.args.jobs,
-            "cells": cells, "skipped": skipped, "machine": machine_info(), "status": "partial",
+            "cells": all_cells, "skipped": skipped, "machine": machine_info(), "status": "partial",
             "estimate": estimate(self.profile, self.args.jobs, cells),
             "started": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(self.started)),
         })
