@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import torch as th
 from demo_helpers import make_demos
+from imitation.data.types import Trajectory
 from imitation.rewards.reward_nets import RewardNet
 from scipy.stats import spearmanr
 
@@ -23,8 +24,11 @@ from s3rr_gym import AIRLConfig, ConfigError, RegressionConfig, RolloutConfig, S
 from s3rr_gym.degraders import DegradationContext, Degrader, LevelResult, LevelSpec
 from s3rr_gym.degraders.auto import (
     CRITERIA,
+    DEFAULT_WEIGHTS,
     AutoDegrader,
     between_level_share,
+    demo_distances,
+    distance_span,
     score_candidate,
     weighted_concordance,
 )
@@ -94,6 +98,15 @@ class ShuffledActionNoise(ActionNoise):
     epsilons = SHUFFLED_EPS
 
 
+def controller_demos(n: int = 3):
+    """The demonstrator: the swing-up controller without noise (from other start states
+    than the levels' rollouts)."""
+    return collect_episodes(swing_up, lambda: gym.make(ENV), n, seed=500)
+
+
+DEMOS = controller_demos()
+
+
 def context(rollouts: int = 4, seed: int = 0) -> DegradationContext:
     return DegradationContext(env_id=ENV, env_kwargs={}, airl=AIRLConfig(),
                               rollout=RolloutConfig(rollouts_per_level=rollouts), seed=seed)
@@ -102,7 +115,7 @@ def context(rollouts: int = 4, seed: int = 0) -> DegradationContext:
 @pytest.fixture(scope="module")
 def picked():
     auto = AutoDegrader([ShuffledActionNoise(), ActionNoise()])  # the informative one second
-    return auto, auto.degrade([], context())
+    return auto, auto.degrade(DEMOS, context())
 
 
 def _by_source(decision):
@@ -116,7 +129,13 @@ def test_auto_picks_the_informative_degrader(picked):
     scores = _by_source(decision)
     good, bad = scores["action_noise"], scores["shuffled_noise"]
     assert good["score"] > bad["score"] + 0.3
-    # the shuffled levels are distinct behaviours (separated) but not ordered by eta
+    # the informative levels step away from the demos as eta grows, the shuffled do not
+    assert spearmanr(good["levels"], good["level_distances"]).statistic == pytest.approx(1.0)
+    assert spearmanr(bad["levels"], bad["level_distances"]).statistic < 0.5
+    assert good["criteria"]["distance_order"] > 0.5 > bad["criteria"]["distance_order"]
+    assert good["criteria"]["distance_span"] > bad["criteria"]["distance_span"]
+    # the reference-reward criteria are reported (weight 0): the shuffled levels are
+    # distinct behaviours (separated) but not ordered by eta
     assert good["level_spearman"] == pytest.approx(-1.0) and bad["level_spearman"] > -0.5
     assert good["criteria"]["concordance"] > 0.5 > bad["criteria"]["concordance"]
     assert bad["separation"] > 0.5
@@ -142,7 +161,7 @@ def test_scores_are_those_of_the_ground_truth_ordering(picked):
     true_shuffled = [np.mean([t.rews.sum() for t in lv.trajectories]) for lv in levels]
     assert spearmanr(ETAS, true_shuffled).statistic > 0.0
     ref, _ = shuffled.reference_reward(levels, None)
-    again = score_candidate("shuffled_noise", levels, ref)
+    again = score_candidate("shuffled_noise", levels, ref, demos=DEMOS)
     assert again.score == pytest.approx(_by_source(out.shared_stats["auto"])["shuffled_noise"]["score"])
 
 
@@ -152,7 +171,7 @@ def test_auto_in_the_learner_records_its_choice():
         regression=RegressionConfig(hidden_sizes=(16,), ensemble_size=1, iterations=20, n_snippets=100,
                                     snippet_min_length=10, snippet_max_length=60),
     )
-    result = learner.fit(make_demos([50, 60]), ENV, degrader=AutoDegrader([ShuffledActionNoise(), ActionNoise()]))
+    result = learner.fit(DEMOS, ENV, degrader=AutoDegrader([ShuffledActionNoise(), ActionNoise()]))
     diag = result.diagnostics
     assert diag["degrader"] == "auto"
     assert diag["shared_airl"]["auto"]["chosen"] == "action_noise"
@@ -165,7 +184,7 @@ def test_auto_in_the_learner_records_its_choice():
 
 def test_pool_mode_keeps_the_informative_candidates_only():
     auto = AutoDegrader([ActionNoise(), ShuffledActionNoise(), ActionNoise()], mode="pool")
-    out = auto.degrade([], context(rollouts=2, seed=1))
+    out = auto.degrade(DEMOS, context(rollouts=2, seed=1))
     decision = out.shared_stats["auto"]
     assert decision["kept"] == ["action_noise[0]", "action_noise[2]"]
     assert decision["chosen"] in decision["kept"] and "pooled" in decision["reason"]
@@ -177,13 +196,13 @@ def test_the_degrader_interface_path_chooses_the_same(tmp_path):
     # AutoDegrader is also a plain Degrader: run through the base class's degrade (one
     # pooled set of units), its reference_reward hook makes the same choice
     auto = AutoDegrader([ShuffledActionNoise(), ActionNoise()])
-    out = Degrader.degrade(auto, [], context(rollouts=2))
+    out = Degrader.degrade(auto, DEMOS, context(rollouts=2))
     assert len(out.levels) == 2 * len(ETAS)
     assert out.reference_source == "auto -> action_noise: upright state cost"
     # checkpoints: one folder per candidate, reused by a second run
-    first = auto.degrade([], context(rollouts=2), checkpoint_dir=tmp_path)
+    first = auto.degrade(DEMOS, context(rollouts=2), checkpoint_dir=tmp_path)
     assert {p.name for p in tmp_path.iterdir()} == {"action_noise", "shuffled_noise"}
-    second = auto.degrade([], context(rollouts=2), checkpoint_dir=tmp_path)
+    second = auto.degrade(DEMOS, context(rollouts=2), checkpoint_dir=tmp_path)
     for source in ("action_noise", "shuffled_noise"):
         assert second.run_info["candidates"][source]["ran"] == []
         assert len(second.run_info["candidates"][source]["reused"]) == len(ETAS)
@@ -202,6 +221,39 @@ def test_weighted_concordance_and_between_level_share():
     assert between_level_share(etas, -etas) == pytest.approx(1.0)
     assert between_level_share(etas, np.array([1.0, -1.0] * 3)) == pytest.approx(0.0)
     assert np.isnan(between_level_share(etas, np.ones(6)))
+
+
+def test_demo_distances_and_span():
+    demos = controller_demos(2)
+    near = demos[:1]
+    noisy = ActionNoise().run_level(LevelSpec(eta=1.0, params={"epsilon": 1.0, "index": 0}), DEMOS, context(2), None)
+    d_near = demo_distances(demos, near)
+    d_far = demo_distances(demos, noisy.trajectories)
+    assert d_near[0] < 0.05 < d_far.min()  # a demo itself sits on the demos
+    assert np.all(np.isnan(demo_distances([], near)))
+    assert demo_distances(demos, []).shape == (0,)
+    # deterministic (a seeded subsample), and the subsample caps change little
+    assert np.array_equal(demo_distances(demos, noisy.trajectories), d_far)
+    capped = demo_distances(demos, noisy.trajectories, max_demo_states=100, max_states=50)
+    assert np.all(capped > 0.5 * d_far)
+    with pytest.raises(ConfigError, match="observation dims"):
+        demo_distances(demos, [Trajectory(obs=np.zeros((3, 5)), acts=np.zeros((2, 1)), infos=None, terminal=True)])
+    etas = np.repeat([0.0, 0.5, 1.0], 2)
+    assert distance_span(etas, np.array([1.0, 1.0, 2.0, 2.0, 4.0, 4.0])) == pytest.approx(0.75)
+    assert distance_span(etas, np.array([4.0, 4.0, 2.0, 2.0, 1.0, 1.0])) == 0.0  # farther at low eta
+    assert np.isnan(distance_span(np.zeros(3), np.ones(3)))
+    assert np.isnan(distance_span(etas, np.full(6, np.nan)))
+
+
+def test_without_demos_the_distance_criteria_score_zero_and_say_so():
+    out = AutoDegrader([ShuffledActionNoise(), ActionNoise()]).degrade([], context(rollouts=2))
+    decision = out.shared_stats["auto"]
+    assert all(c["score"] == 0.0 for c in decision["candidates"])
+    assert "no demos were given" in decision["reason"]
+    # the reference-reward criteria can still choose, when a user weighs them
+    by_g = AutoDegrader([ShuffledActionNoise(), ActionNoise()],
+                        weights={"monotonicity": 1, "concordance": 1, "fit": 1, "separation": 1})
+    assert by_g.degrade([], context(rollouts=2)).shared_stats["auto"]["chosen"] == "action_noise"
 
 
 @pytest.mark.parametrize(
@@ -229,5 +281,6 @@ def test_defaults_and_registry_name():
     auto = AutoDegrader()
     assert auto.sources == ("noise", "demo_reduction")
     cfg = auto.config()
-    assert cfg["mode"] == "select" and cfg["weights"] == {k: 1.0 for k in CRITERIA}
+    assert cfg["mode"] == "select" and cfg["weights"] == DEFAULT_WEIGHTS
+    assert {k for k, w in DEFAULT_WEIGHTS.items() if w > 0} == {"distance_order", "distance_span"}
     assert [lv.params["source"] for lv in auto.levels(make_demos([20] * 10))][:1] == ["noise"]

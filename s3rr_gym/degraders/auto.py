@@ -1,41 +1,57 @@
-"""``degrader="auto"``: run several candidate degraders and keep the one whose levels the
-reference reward orders best, without ground truth.
+"""``degrader="auto"``: run several candidate degraders and keep the one whose levels
+step away from the demonstrator as η grows, without ground truth.
 
 The S3RR paper finds no degrader best everywhere (weight sparsity wins on HalfCheetah,
-noise on Ant), and a user cannot check a choice against true returns. What a degrader
-does guarantee is the *order* of its levels: η = 0 is its best policy, η = 1 its worst.
-A candidate whose reference reward g (the reward that scores its levels and that the
-regression starts from) reproduces that order carries information into phase 3; one
-whose g-scored levels come out flat or shuffled does not (the weight_sparsity cell of
-``benchmarks/results/quick_airl300k``: true returns fall with η, Spearman −0.90, the
-g-scored means do not, −0.50, and its learned reward reached a held-out Pearson of 0.09
-against noise's 0.71).
+noise on Ant), and a user cannot check a choice against true returns. What phase 2
+needs of a degrader is that its levels *span* the demonstrator's behaviour down to
+poor behaviour, in η's order: then the curve's targets say something. A degrader whose
+levels all behave alike (``demo_reduction`` with the fast AIRL round: one demo imitates
+as well as ten, ``benchmarks/results/standard``) gives targets that rank near-identical
+trajectories, and its learned reward carries nothing (held-out Pearson −0.08 there).
 
-Each candidate runs through its own :meth:`Degrader.degrade` (so its units of work,
-checkpoints and reference reward are exactly those of the candidate run alone) and is
-scored on its levels, as scored by its own reference reward, by four criteria in [0, 1]:
+How far a level is from the demonstrator can be measured without ground truth: the
+distance of its states to the demos' states. Each trajectory's *demo distance* is the
+mean, over its states, of the distance to the nearest demo state, in the demos'
+standardised observation space (:func:`demo_distances`). Two criteria in [0, 1] come
+from it and make the default score:
 
-* ``monotonicity``: max(0, −ρ), ρ = Spearman(η, level mean return);
-* ``concordance``: max(0, 2p − 1), p = the share of pairs of trajectories from
-  different levels that g orders as η does, each pair weighted by |Δη| (ties count ½);
-* ``fit``: the r² (clipped to [0, 1]) of the phase-2 curve
-  (:func:`s3rr_gym.curve.fit_curve`) on the level means;
-* ``separation``: the between-level share of the variance of the trajectory returns
-  (η², i.e. the spread of level means relative to the within-level spread).
+* ``distance_order``: max(0, 2p − 1), p = the share of pairs of trajectories from
+  different levels whose demo distances are ordered as η says (higher η, farther),
+  each pair weighted by |Δη| (ties count ½);
+* ``distance_span``: 1 − d̄(lowest η level) / d̄(top η level), clipped to [0, 1]: how
+  much farther from the demos the worst level is than the best one.
 
-The score is their weighted mean (``weights``, equal by default). ``mode="select"``
-keeps the best candidate's levels and reference reward; ``mode="pool"`` keeps every
-candidate scoring at least ``pool_fraction`` of the best, all scored by the best
-candidate's reference reward. Every candidate's criteria, score and the decision are in
-the output's ``shared_stats["auto"]`` (the learner's ``diagnostics["shared_airl"]["auto"]``).
+Four more criteria use the candidate's reference reward g (the reward that scores its
+levels in phase 2) and are reported for every candidate, but weigh 0 by default:
+
+* ``monotonicity``: max(0, −ρ), ρ = Spearman(η, level mean g return);
+* ``concordance``: as ``distance_order`` on the g returns (lower η, higher g);
+* ``fit``: the r² (clipped to [0, 1]) of the phase-2 curve on the g-scored level means;
+* ``separation``: the between-level share of the variance of the g returns (η²).
+
+They were the default score until they were measured on the standard profile
+(HalfCheetah-v4, the fast round): there g ordered demo_reduction's ten near-identical
+policies perfectly (its η = 0 run's g prefers its own gait; score 0.94) and inverted
+plain AIRL's noise levels (score 0.07), so auto chose demo_reduction (held-out Pearson
+−0.08) over noise (0.89). The demo-distance criteria score the same cells (order / span): noise, AIRL and
+Noisy-AIRL, 2 seeds each, 0.82–0.85 / 0.81–0.90; demo_reduction 0.00 / 0.00;
+model_capacity 0.00 / 0.00; weight_sparsity 0.10 / 0.05, before those three were
+recalibrated (``python benchmarks/auto_criteria.py benchmarks/results/standard/results.json
+--out ...``). A limitation to know:
+a policy that stands still can sit close to slow demos in state space, so a collapsed
+level can look nearer the demos than its return deserves.
+
+The score is the weighted mean of the criteria (``weights``; the default gives the two
+distance criteria weight 1, the rest 0). ``mode="select"`` keeps the best candidate's
+levels and reference reward; ``mode="pool"`` keeps every candidate scoring at least
+``pool_fraction`` of the best, all scored by the best candidate's reference reward.
+Every candidate's criteria, score and the decision are in the output's
+``shared_stats["auto"]`` (the learner's ``diagnostics["shared_airl"]["auto"]``).
 
 Default candidates, by cost: ``("noise", "demo_reduction")``. Phase 1 is AIRL-bound:
 noise trains 1 AIRL run, demo_reduction 4, weight_sparsity and model_capacity 5 each.
-In the quick profile (``benchmarks/results/quick``, 122,880 AIRL steps a run, 2 jobs)
-the fits took 4.2, 10.4, 11.8 and 12.3 min, so the default costs about 14.6 min, 1.2×
-the dearest single degrader and 0.38× all four together (38.7 min); those two were also
-the best two cells there by held-out Pearson (0.383, 0.382). Add ``"weight_sparsity"``
-(the paper's HalfCheetah winner) when 5 more AIRL runs are affordable.
+Add ``"weight_sparsity"`` (the paper's HalfCheetah winner) when 5 more AIRL runs are
+affordable.
 """
 
 from __future__ import annotations
@@ -55,13 +71,20 @@ from s3rr_gym.degraders.base import (
     DegradationOutput,
     Degrader,
     LevelResult,
+    LevelSpec,
 )
 from s3rr_gym.degraders.composite import CompositeDegrader
 from s3rr_gym.degraders.registry import resolve
 from s3rr_gym.errors import ConfigError
 
 #: The criteria of a candidate's score, in the order they are reported.
-CRITERIA = ("monotonicity", "concordance", "fit", "separation")
+CRITERIA = ("distance_order", "distance_span", "monotonicity", "concordance", "fit", "separation")
+#: The default weight of each criterion: the demo-distance ones (see the module docstring).
+DEFAULT_WEIGHTS = {"distance_order": 1.0, "distance_span": 1.0, "monotonicity": 0.0, "concordance": 0.0,
+                   "fit": 0.0, "separation": 0.0}
+#: Caps of :func:`demo_distances` (a random subsample beyond them, fixed seed).
+MAX_DEMO_STATES = 5000
+MAX_STATES_PER_TRAJECTORY = 500
 #: Default candidates: the two cheapest degraders (1 and 4 AIRL runs), see the module docstring.
 DEFAULT_CANDIDATES = ("noise", "demo_reduction")
 MODES = ("select", "pool")
@@ -80,6 +103,7 @@ class CandidateScore:
         curve_method, curve_r2, curve_reason: the phase-2 curve fitted to its level means.
         separation: the between-level share of the variance of trajectory returns.
         levels, level_means: η and mean reference return of each level.
+        level_distances: each level's mean demo distance (NaN without demos).
         n_trajectories: trajectories scored.
         reference: which reward scored them (the candidate's ``reference_source``).
     """
@@ -97,6 +121,7 @@ class CandidateScore:
     level_means: Tuple[float, ...]
     n_trajectories: int
     reference: str
+    level_distances: Tuple[float, ...] = ()
 
     def to_dict(self) -> Dict[str, Any]:
         """Plain data (for diagnostics)."""
@@ -105,8 +130,8 @@ class CandidateScore:
             "level_spearman": self.level_spearman, "concordance": self.concordance,
             "curve": {"method": self.curve_method, "r2": self.curve_r2, "reason": self.curve_reason},
             "separation": self.separation, "levels": list(self.levels),
-            "level_means": list(self.level_means), "n_trajectories": self.n_trajectories,
-            "reference": self.reference,
+            "level_means": list(self.level_means), "level_distances": list(self.level_distances),
+            "n_trajectories": self.n_trajectories, "reference": self.reference,
         }
 
 
@@ -141,6 +166,69 @@ def between_level_share(etas: np.ndarray, returns: np.ndarray) -> float:
     return min(1.0, between / total)
 
 
+def demo_distances(
+    demos: Sequence[Trajectory],
+    trajectories: Sequence[Trajectory],
+    *,
+    max_demo_states: int = MAX_DEMO_STATES,
+    max_states: int = MAX_STATES_PER_TRAJECTORY,
+    seed: int = 0,
+) -> np.ndarray:
+    """Each trajectory's mean distance from its states to the nearest demo state.
+
+    Observations are standardised by the demos' per-dimension mean and standard
+    deviation (a dimension the demos hold constant gets a small floor, so it counts but
+    cannot dominate). At most ``max_demo_states`` demo states and ``max_states`` states
+    of a trajectory are used (a seeded random subsample), which keeps a 20-level fit's
+    scoring to about a second. Empty ``demos`` give NaN distances.
+
+    Example:
+        >>> from imitation.data.types import Trajectory
+        >>> demo = Trajectory(obs=np.zeros((4, 2)), acts=np.zeros((3, 1)), infos=None, terminal=True)
+        >>> near = Trajectory(obs=np.full((4, 2), 0.1), acts=np.zeros((3, 1)), infos=None, terminal=True)
+        >>> far = Trajectory(obs=np.full((4, 2), 5.0), acts=np.zeros((3, 1)), infos=None, terminal=True)
+        >>> d = demo_distances([demo], [near, far])
+        >>> bool(d[0] < d[1])
+        True
+    """
+    from scipy.spatial import cKDTree  # scipy is a dependency; imported here for start-up time
+
+    if not trajectories:
+        return np.zeros(0)
+    if not demos:
+        return np.full(len(trajectories), np.nan)
+    rng = np.random.default_rng(seed)
+    ref = np.concatenate([np.asarray(t.obs, dtype=np.float64).reshape(len(t.obs), -1) for t in demos])
+    mu, sd = ref.mean(axis=0), ref.std(axis=0)
+    sd = np.maximum(sd, 1e-3 * float(sd.mean()) + 1e-8)
+    if len(ref) > max_demo_states:
+        ref = ref[rng.choice(len(ref), max_demo_states, replace=False)]
+    tree = cKDTree((ref - mu) / sd)
+    out = np.empty(len(trajectories))
+    for i, t in enumerate(trajectories):
+        obs = np.asarray(t.obs, dtype=np.float64).reshape(len(t.obs), -1)
+        if obs.shape[1] != ref.shape[1]:
+            raise ConfigError(f"a trajectory has {obs.shape[1]} observation dims, the demos {ref.shape[1]}")
+        if len(obs) > max_states:
+            obs = obs[rng.choice(len(obs), max_states, replace=False)]
+        out[i] = float(tree.query((obs - mu) / sd, k=1)[0].mean())
+    return out
+
+
+def distance_span(etas: np.ndarray, distances: np.ndarray) -> float:
+    """1 − d̄₀ / d̄₁ (clipped to [0, 1]): d̄₀ the mean demo distance of the lowest-η
+    level, d̄₁ that of the top-η level; 0 when the top level is no farther. NaN with one
+    level or a non-finite distance."""
+    etas, distances = np.asarray(etas, dtype=np.float64), np.asarray(distances, dtype=np.float64)
+    lv = np.unique(etas)
+    if len(lv) < 2 or not np.all(np.isfinite(distances)):
+        return float("nan")
+    low, top = float(distances[etas == lv[0]].mean()), float(distances[etas == lv[-1]].mean())
+    if top <= 0.0 or top <= low:
+        return 0.0
+    return float(min(1.0, max(0.0, 1.0 - low / top)))
+
+
 def score_candidate(
     source: str,
     levels: Sequence[LevelResult],
@@ -149,21 +237,25 @@ def score_candidate(
     *,
     weights: Optional[Mapping[str, float]] = None,
     curve: Optional[CurveConfig] = None,
+    demos: Sequence[Trajectory] = (),
 ) -> CandidateScore:
-    """Score one candidate's levels as ``reference`` (a ``ReferenceReward``) scores them.
+    """Score one candidate's levels: their demo distances (needs ``demos``) and their
+    returns under ``reference`` (a ``ReferenceReward``).
 
     Raises:
         ConfigError: the candidate produced no trajectories.
     """
     weights = _check_weights(weights)
-    etas, returns = [], []
+    etas, returns, trajs = [], [], []
     for level in levels:
         for traj in level.trajectories:
             etas.append(level.spec.eta)
             returns.append(float(reference.trajectory_return(traj)))
+            trajs.append(traj)
     if not etas:
         raise ConfigError(f"candidate {source!r} produced no trajectories to score")
     e, r = np.asarray(etas), np.asarray(returns)
+    dist = demo_distances(demos, trajs)
     lv = np.unique(e)
     means = np.array([r[e == x].mean() for x in lv])
     rho = level_spearman(lv, means) if len(lv) > 1 else float("nan")
@@ -174,7 +266,11 @@ def score_candidate(
         method, r2, reason = fitted.method, fitted.r2, fitted.reason
     else:
         method, r2, reason = "none", float("nan"), "one level: no curve"
+    level_dist = tuple(float(dist[e == x].mean()) for x in lv)
     crit = {
+        "distance_order": max(0.0, 2.0 * _finite_or(weighted_concordance(e, -dist), 0.5) - 1.0)
+        if np.all(np.isfinite(dist)) else 0.0,
+        "distance_span": _finite_or(distance_span(e, dist), 0.0),
         "monotonicity": max(0.0, -_finite_or(rho, 0.0)),
         "concordance": max(0.0, 2.0 * _finite_or(conc, 0.5) - 1.0),
         "fit": min(1.0, max(0.0, _finite_or(r2, 0.0))),
@@ -186,13 +282,13 @@ def score_candidate(
         source=source, score=float(score), criteria=crit, level_spearman=rho, concordance=conc,
         curve_method=method, curve_r2=float(r2), curve_reason=reason, separation=sep,
         levels=tuple(float(x) for x in lv), level_means=tuple(float(m) for m in means),
-        n_trajectories=len(etas), reference=reference_source,
+        n_trajectories=len(etas), reference=reference_source, level_distances=level_dist,
     )
 
 
 def _check_weights(weights: Optional[Mapping[str, float]]) -> Dict[str, float]:
     if weights is None:
-        return {k: 1.0 for k in CRITERIA}
+        return dict(DEFAULT_WEIGHTS)
     if not isinstance(weights, Mapping):
         raise ConfigError(f"weights must be a mapping of {', '.join(CRITERIA)} to numbers, got {weights!r}")
     unknown = sorted(set(weights) - set(CRITERIA))
@@ -219,7 +315,7 @@ class AutoDegrader(CompositeDegrader):
             candidate scoring at least ``pool_fraction`` of the best, all scored by the
             best candidate's reference reward).
         weights: weight of each criterion of :data:`CRITERIA` (missing ones are 0;
-            default: all 1).
+            default :data:`DEFAULT_WEIGHTS`: the two demo-distance criteria).
         curve: the phase-2 settings of the ``fit`` criterion (default ``CurveConfig()``).
         pool_fraction: in ``"pool"`` mode, the share of the best score a candidate needs.
 
@@ -263,17 +359,29 @@ class AutoDegrader(CompositeDegrader):
         self._weights = _check_weights(weights)
         self._curve = curve or CurveConfig()
         self._pool_fraction = float(pool_fraction)
+        self._demos: Sequence[Trajectory] = ()  # what levels() last saw: the demo distances need them
 
     @property
     def candidates(self) -> Tuple[Degrader, ...]:
         """The candidate degraders, in order."""
         return self.children
 
-    # levels, prepare and run_level are the composite's: the candidates' levels, in order
+    # prepare and run_level are the composite's: the candidates' levels, in order
+    def levels(self, demos: Sequence[Trajectory]) -> List[LevelSpec]:
+        """The candidates' levels, in order (the demos are kept for the demo distances
+        of :meth:`reference_reward`, the base class's path)."""
+        self._demos = tuple(demos)
+        return super().levels(demos)
+
+    def __getstate__(self) -> Dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_demos"] = ()  # a worker that runs a unit does not need them
+        return state
+
     def reference_reward(self, results: Sequence[LevelResult], shared: Any) -> Tuple[Any, str]:
         """The best candidate's reference reward, chosen from all candidates' levels."""
         per = self._split(results, shared)
-        decision = self.select([(s, lv, ref, src) for s, (lv, ref, src) in per.items()])
+        decision = self.select([(s, lv, ref, src) for s, (lv, ref, src) in per.items()], demos=self._demos)
         ref, src = per[decision["chosen"]][1:]
         return ref, f"auto -> {decision['chosen']}: {src}"
 
@@ -298,11 +406,14 @@ class AutoDegrader(CompositeDegrader):
         }
 
     # -- selection ----------------------------------------------------------------------
-    def select(self, candidates: Sequence[Tuple[str, Sequence[LevelResult], Any, str]]) -> Dict[str, Any]:
+    def select(
+        self, candidates: Sequence[Tuple[str, Sequence[LevelResult], Any, str]], *, demos: Sequence[Trajectory] = ()
+    ) -> Dict[str, Any]:
         """Score ``(source, levels, reference_reward, reference_source)`` of each
-        candidate and decide; returns the plain record stored in ``shared_stats["auto"]``."""
+        candidate (the demo distances against ``demos``) and decide; returns the plain
+        record stored in ``shared_stats["auto"]``."""
         scores = [
-            score_candidate(src, lv, ref, rsrc, weights=self._weights, curve=self._curve)
+            score_candidate(src, lv, ref, rsrc, weights=self._weights, curve=self._curve, demos=demos)
             for src, lv, ref, rsrc in candidates
         ]
         best = max(range(len(scores)), key=lambda i: (scores[i].score, -i))  # ties: the earlier
@@ -313,10 +424,12 @@ class AutoDegrader(CompositeDegrader):
         else:
             kept = [chosen.source]
         others = sorted((s for s in scores if s.source != chosen.source), key=lambda s: -s.score)
-        crit = ", ".join(f"{k} {chosen.criteria[k]:.2f}" for k in CRITERIA)
+        crit = ", ".join(f"{k} {chosen.criteria[k]:.2f}" for k in CRITERIA if self._weights[k] > 0)
         why = f"{chosen.source} scored {chosen.score:.3f} ({crit})"
         if others:
             why += "; next " + ", ".join(f"{s.source} {s.score:.3f}" for s in others)
+        if not demos and any(self._weights[k] > 0 for k in ("distance_order", "distance_span")):
+            why += "; no demos were given, so the demo-distance criteria scored 0"
         if self._mode == "pool":
             why += f"; pooled (score >= {self._pool_fraction:g} x best): {', '.join(kept)}"
         return {
@@ -346,7 +459,7 @@ class AutoDegrader(CompositeDegrader):
             outputs[source] = cand.degrade(demos, ctx, executor=executor, checkpoint_dir=sub)
         decision = self.select([
             (s, out.levels, out.reference_reward, out.reference_source) for s, out in outputs.items()
-        ])
+        ], demos=demos)
         chosen = outputs[decision["chosen"]]
         levels = tuple(
             LevelResult(lv.spec, lv.trajectories, lv.airl, {**dict(lv.stats or {}), "source": s})
@@ -362,6 +475,6 @@ class AutoDegrader(CompositeDegrader):
 
 
 __all__ = [
-    "CRITERIA", "DEFAULT_CANDIDATES", "MODES", "AutoDegrader", "CandidateScore",
-    "between_level_share", "score_candidate", "weighted_concordance",
+    "CRITERIA", "DEFAULT_CANDIDATES", "DEFAULT_WEIGHTS", "MODES", "AutoDegrader", "CandidateScore",
+    "between_level_share", "demo_distances", "distance_span", "score_candidate", "weighted_concordance",
 ]
