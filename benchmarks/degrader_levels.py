@@ -15,7 +15,20 @@ Demos: PPO on the true reward with rl-zoo's HalfCheetah settings (``--demo-times
 docs/design.md: ≈ 1,000 true return after 30k steps), ``--demos`` stochastic episodes, cached
 under ``benchmarks/results/`` (see ``benchmarks/common.py``).
 
+``--demos-file`` takes demos from a ``.npz`` instead (e.g. a protocol profile's cached
+demos, so a recalibration sees the demos the protocol uses); ``--degrader-kwargs`` sets
+any degrader's arguments; a ``LABEL=NAME`` entry of ``--degraders`` runs degrader NAME
+under its own label (two schedules of one degrader in one file);
+``--checkpoint-dir`` keeps each finished AIRL run, so a killed sweep resumes.
+Every level also gets its demo distance (``s3rr_gym.degraders.auto.demo_distances``,
+what ``degrader="auto"`` scores) beside its true return.
+
 Usage::
+
+    # recalibrating the S3RR degraders on the standard profile's HalfCheetah demos
+    nice python benchmarks/degrader_levels.py --demos-file runs/protocol-cache/HalfCheetah-v4/demos-b1b7f899cbfa.npz \
+        --degraders ws=weight_sparsity --degrader-kwargs '{"ws": {"lambdas": [1.3, 1.1, 0.9, 0.7]}}' \
+        --checkpoint-dir runs/calibrate --out benchmarks/results/calibrate/weight_sparsity.json
 
     # the measurement (hours on 2 cores: 4 + 5 + 5 AIRL runs of 300k steps, + noise)
     nice -n 10 python benchmarks/degrader_levels.py --env HalfCheetah-v4 --airl-timesteps 300000 \\
@@ -50,13 +63,16 @@ ALIASES = {"noise_noisy_airl": ("noise", {"noisy_airl": True})}
 def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env", default="HalfCheetah-v4", help="Gymnasium env id (default HalfCheetah-v4)")
-    p.add_argument("--airl-timesteps", type=int, default=300_000, help="generator steps of every AIRL run")
+    p.add_argument("--airl-timesteps", type=int, default=None, help="generator steps of every AIRL run (default: AIRLConfig's)")
     p.add_argument("--rollouts", type=int, default=5, help="rollouts per level")
     p.add_argument("--degraders", default=DEFAULT_DEGRADERS,
                    help=f"comma-separated registered names (or noise_noisy_airl); default {DEFAULT_DEGRADERS}")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "degrader_levels.json")
     p.add_argument("--seed", type=int, default=0, help="seed of every degrader's context")
-    p.add_argument("--n-envs", type=int, default=8, help="AIRL generator envs")
+    p.add_argument("--n-envs", type=int, default=None, help="AIRL generator envs (default: AIRLConfig's)")
+    p.add_argument("--demos-file", type=Path, default=None, help="demos .npz (instead of training a PPO demonstrator)")
+    p.add_argument("--degrader-kwargs", default="{}", help="JSON: {label or name: {keyword: value}}")
+    p.add_argument("--checkpoint-dir", type=Path, default=None, help="phase-1 checkpoints (a killed sweep resumes)")
     p.add_argument("--ppo-n-steps", type=int, default=None, help="PPO steps per env per round (default: PPOConfig's)")
     p.add_argument("--demo-timesteps", type=int, default=30_000, help="PPO steps of the demonstrator")
     p.add_argument("--demos", type=int, default=10, help="number of demos")
@@ -79,14 +95,17 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
 def build_degrader(name: str, args: argparse.Namespace):
     from s3rr_gym.degraders import get
 
-    base, kwargs = ALIASES.get(name, (name, {}))
+    label, _, registered = name.partition("=")
+    base, kwargs = ALIASES.get(registered or label, (registered or label, {}))
     kwargs = dict(kwargs)
+    extra = json.loads(args.degrader_kwargs).get(label, {})
     if base == "noise" and args.noise_levels:
         kwargs["levels"] = tuple(float(e) for e in args.noise_levels.split(","))
     if base == "model_capacity" and args.width is not None:
         kwargs["width"] = args.width
     if base == "weight_sparsity":
         kwargs["lambdas"] = args.weight_sparsity_schedule
+    kwargs.update(extra)
     return get(base, **kwargs), kwargs
 
 
@@ -101,10 +120,12 @@ def spearman(x: Sequence[float], y: Sequence[float]) -> Optional[float]:
 def run_degrader(name: str, demos, args: argparse.Namespace) -> Dict[str, Any]:
     from s3rr_gym import AIRLConfig, PPOConfig, RolloutConfig
     from s3rr_gym.degraders import DegradationContext
+    from s3rr_gym.degraders.auto import demo_distances
 
     deg, kwargs = build_degrader(name, args)
     ppo = PPOConfig() if args.ppo_n_steps is None else PPOConfig(n_steps=args.ppo_n_steps)
-    airl = AIRLConfig(total_timesteps=args.airl_timesteps, n_envs=args.n_envs, ppo=ppo)
+    changes = {k: v for k, v in (("total_timesteps", args.airl_timesteps), ("n_envs", args.n_envs)) if v is not None}
+    airl = AIRLConfig(ppo=ppo, **changes)
     rollout = RolloutConfig(rollouts_per_level=args.rollouts, max_episode_steps=args.max_episode_steps)
     last: Dict[str, int] = {}
 
@@ -117,13 +138,15 @@ def run_degrader(name: str, demos, args: argparse.Namespace) -> Dict[str, Any]:
     ctx = DegradationContext(env_id=args.env, env_kwargs={}, airl=airl, rollout=rollout, seed=args.seed,
                              progress=progress)
     started = time.perf_counter()
-    out = deg.degrade(demos, ctx)
+    ckpt = None if args.checkpoint_dir is None else args.checkpoint_dir / name.partition("=")[0]
+    out = deg.degrade(demos, ctx, checkpoint_dir=ckpt)
     degrade_s = time.perf_counter() - started
     ref = out.reference_reward
     levels: List[Dict[str, Any]] = []
     etas_t, true_t, ref_t = [], [], []
     for lv in sorted(out.levels, key=lambda r: r.spec.eta):
         true = [float(np.sum(t.rews)) for t in lv.trajectories]
+        dist = demo_distances(demos, lv.trajectories)
         refr = [float(ref.trajectory_return(t)) for t in lv.trajectories]
         etas_t += [lv.spec.eta] * len(true)
         true_t += true
@@ -135,6 +158,7 @@ def run_degrader(name: str, demos, args: argparse.Namespace) -> Dict[str, Any]:
             "reference_return_mean": float(np.mean(refr)), "reference_return_std": float(np.std(refr)),
             "true_returns": true, "reference_returns": refr,
             "episode_lengths": [len(t) for t in lv.trajectories],
+            "demo_distance_mean": float(np.mean(dist)),
         }
         if "actor_sparsity" in stats:
             row["actor_sparsity"] = stats["actor_sparsity"]
@@ -152,6 +176,7 @@ def run_degrader(name: str, demos, args: argparse.Namespace) -> Dict[str, Any]:
         "spearman_eta_reference_levels": spearman(eta_l, [r["reference_return_mean"] for r in levels]),
         "spearman_eta_true_trajectories": spearman(etas_t, true_t),
         "spearman_eta_reference_trajectories": spearman(etas_t, ref_t),
+        "spearman_eta_demo_distance_levels": spearman(eta_l, [r["demo_distance_mean"] for r in levels]),
         "demo_reference_return_mean": float(np.mean([ref.trajectory_return(d) for d in demos])),
         "shared_airl": {k: v for k, v in dict(out.shared_stats).items() if k != "final_disc"},
         "wall_s": degrade_s,
@@ -177,12 +202,12 @@ def markdown(results: Dict[str, Any]) -> str:
         f"(true return mean {fmt(d['mean_return'])}, best {fmt(d['best_return'])}). "
         f"Spearman −1 = return falls monotonically with η. Machine: {results['machine']['cpu_count']} CPUs, "
         f"{results['machine']['platform']}.", "",
-        "| degrader | η | level | true return | reference return | actor sparsity | AIRL wall s |",
-        "|---|---|---|---|---|---|---|",
+        "| degrader | η | level | true return | reference return | demo distance | actor sparsity | AIRL wall s |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for name, r in results["degraders"].items():
         if r.get("status") != "ok":
-            lines.append(f"| {name} | – | {r.get('status')}: {r.get('error', '')[:60]} | | | | |")
+            lines.append(f"| {name} | – | {r.get('status')}: {r.get('error', '')[:60]} | | | | | |")
             continue
         for lv in r["levels"]:
             p = lv["params"]
@@ -191,7 +216,7 @@ def markdown(results: Dict[str, Any]) -> str:
             lines.append(
                 f"| {name} | {lv['eta']:.2f} | {label} | {fmt(lv['true_return_mean'])} ± {fmt(lv['true_return_std'])} | "
                 f"{fmt(lv['reference_return_mean'], 2)} ± {fmt(lv['reference_return_std'], 2)} | "
-                f"{fmt(lv.get('actor_sparsity'), 3)} | {fmt(wall, 0)} |"
+                f"{fmt(lv.get('demo_distance_mean'), 2)} | {fmt(lv.get('actor_sparsity'), 3)} | {fmt(wall, 0)} |"
             )
     lines += ["", "| degrader | Spearman(η, true) levels / trajectories | Spearman(η, reference) levels / trajectories "
               "| reference reward | wall s |", "|---|---|---|---|---|"]
@@ -213,6 +238,10 @@ def save(results: Dict[str, Any], out: Path) -> None:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = parse_args(argv)
+    from s3rr_gym import AIRLConfig
+
+    args.airl_timesteps = args.airl_timesteps or AIRLConfig().total_timesteps
+    args.n_envs = args.n_envs or AIRLConfig().n_envs
     if args.torch_threads is not None:
         import torch as th
 
@@ -220,14 +249,23 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     names = [n.strip() for n in args.degraders.split(",") if n.strip()]
     from s3rr_gym.degraders import available
 
-    unknown = [n for n in names if n not in available() and n not in ALIASES]
+    unknown = [n for n in names if (n.partition("=")[2] or n) not in available() and (n.partition("=")[2] or n) not in ALIASES]
     if unknown:
         print(f"unknown degrader(s) {unknown}; available: {', '.join(available())}, {', '.join(ALIASES)}",
               file=sys.stderr)
         return 2
     started = time.perf_counter()
-    demos, demo_meta = ppo_demos(args.env, timesteps=args.demo_timesteps, n_episodes=args.demos, seed=args.demo_seed,
-                                 max_episode_steps=args.max_episode_steps)
+    if args.demos_file is not None:
+        from s3rr_gym.demo_io import load_npz
+
+        demos = load_npz(args.demos_file)
+        returns = [float(np.sum(d.rews)) for d in demos if getattr(d, "rews", None) is not None]
+        demo_meta = {"file": str(args.demos_file), "n_episodes": len(demos), "ppo_timesteps": 0,
+                     "mean_return": float(np.mean(returns)) if returns else None,
+                     "best_return": float(np.max(returns)) if returns else None}
+    else:
+        demos, demo_meta = ppo_demos(args.env, timesteps=args.demo_timesteps, n_episodes=args.demos, seed=args.demo_seed,
+                                     max_episode_steps=args.max_episode_steps)
     results: Dict[str, Any] = {
         "command": " ".join([Path(sys.argv[0]).name, *(argv if argv is not None else sys.argv[1:])]),
         "started": datetime.now(timezone.utc).isoformat(timespec="seconds"),

@@ -30,7 +30,7 @@ levels in phase 2) and are reported for every candidate, but weigh 0 by default:
 * ``separation``: the between-level share of the variance of the g returns (η²).
 
 They were the default score until they were measured on the standard profile
-(HalfCheetah-v4, the fast round): there g ordered demo_reduction's ten near-identical
+(HalfCheetah-v4, the fast round): there g ordered demo_reduction's four near-identical
 policies perfectly (its η = 0 run's g prefers its own gait; score 0.94) and inverted
 plain AIRL's noise levels (score 0.07), so auto chose demo_reduction (held-out Pearson
 −0.08) over noise (0.89). The demo-distance criteria score the same cells (order / span): noise, AIRL and

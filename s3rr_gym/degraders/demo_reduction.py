@@ -1,11 +1,14 @@
-"""S3RR's reduction of demonstrations: one AIRL run per level on fewer demos."""
+"""S3RR's reduction of demonstrations: one AIRL run per level on fewer demos (whole
+demos, the paper's schedule) or on fewer demo transitions."""
 
 from __future__ import annotations
 
-from typing import Any, Dict, List, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+import math
 
 import numpy as np
-from imitation.data.types import Trajectory
+from imitation.data.types import Trajectory, TrajectoryWithRew
 
 from s3rr_gym.degraders.base import DegradationContext, LevelSpec
 from s3rr_gym.degraders.multi_run import MultiRunDegrader, ReferenceOption
@@ -13,6 +16,18 @@ from s3rr_gym.errors import ConfigError
 
 #: The paper's schedule: 1, 3, 6, 10 demos → η = 1.0, 0.78, 0.44, 0.0.
 DEFAULT_DEMO_COUNTS = (1, 3, 6, 10)
+
+
+def _prefix(traj: Trajectory, n: int) -> Trajectory:
+    """The first ``n`` transitions of ``traj`` (not terminal unless it is ``traj`` whole)."""
+    if n >= len(traj):
+        return traj
+    rews = getattr(traj, "rews", None)
+    common = dict(obs=traj.obs[: n + 1], acts=traj.acts[:n], infos=None if traj.infos is None else traj.infos[:n],
+                  terminal=False)
+    if rews is not None:
+        return TrajectoryWithRew(rews=rews[:n], **common)
+    return Trajectory(**common)
 
 
 class DemoReductionDegrader(MultiRunDegrader):
@@ -26,8 +41,20 @@ class DemoReductionDegrader(MultiRunDegrader):
     :class:`LevelSpec` (``params["demo_indices"]``). With more demos than N, the
     η = 0 level uses N of them; pass a schedule ending at ``len(demos)`` to use all.
 
+    With ``transitions=`` the levels count demo *transitions* instead: a level of n
+    transitions trains on the first demos of the same permutation, whole while they
+    fit, then the first transitions of the next one (so a level below one demo's length
+    sees a prefix of one demo). η is log-spaced, η = (ln N − ln n) / (ln N − ln n_min),
+    N the largest count: data efficiency goes with the log of the data. A strong AIRL
+    round imitates from one demo as well as from ten (the standard profile: 587 vs 480
+    true return on HalfCheetah-v4), so whole demos may not degrade at all; a few dozen
+    transitions do.
+
     Args:
-        counts: the demo counts of the levels (distinct positive ints, at least two).
+        counts: the demo counts of the levels (distinct positive ints, at least two);
+            ignored when ``transitions`` is given.
+        transitions: the transition counts of the levels (distinct positive ints, at
+            least two), or None for whole demos (``counts``).
         subset_seed: seeds the permutation that picks the subsets.
         reference: which reward scores all levels (default: the η = 0 run's g(s);
             see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
@@ -49,6 +76,7 @@ class DemoReductionDegrader(MultiRunDegrader):
         self,
         *,
         counts: Sequence[int] = DEFAULT_DEMO_COUNTS,
+        transitions: Optional[Sequence[int]] = None,
         subset_seed: int = 0,
         reference: ReferenceOption = "lowest_eta",
     ):
@@ -66,13 +94,31 @@ class DemoReductionDegrader(MultiRunDegrader):
             raise ConfigError(f"subset_seed must be an int, got {subset_seed!r}")
         self._counts = tuple(sorted(values, reverse=True))
         self._subset_seed = int(subset_seed)
+        self._transitions: Optional[Tuple[int, ...]] = None
+        if transitions is not None:
+            try:
+                tv = tuple(transitions)
+            except TypeError as exc:
+                raise ConfigError(f"transitions must be a sequence of positive ints, got {transitions!r}") from exc
+            if any(not isinstance(c, (int, np.integer)) or isinstance(c, bool) or c < 1 for c in tv):
+                raise ConfigError(f"transitions must be positive ints, got {transitions!r}")
+            if len(tv) < 2 or len(set(tv)) != len(tv):
+                raise ConfigError(f"transitions must hold at least 2 distinct counts, got {transitions!r}")
+            self._transitions = tuple(sorted((int(c) for c in tv), reverse=True))
 
     @property
     def counts(self) -> Tuple[int, ...]:
         """The demo counts, largest (η = 0) first."""
         return self._counts
 
+    @property
+    def transitions(self) -> Optional[Tuple[int, ...]]:
+        """The transition counts, largest (η = 0) first, or None (whole demos)."""
+        return self._transitions
+
     def levels(self, demos: Sequence[Trajectory]) -> List[LevelSpec]:
+        if self._transitions is not None:
+            return self._transition_levels(demos)
         n_given = len(demos)
         top = self._counts[0]
         if n_given < top:
@@ -90,6 +136,31 @@ class DemoReductionDegrader(MultiRunDegrader):
             for i, c in enumerate(self._counts)
         ]
 
+    def _transition_levels(self, demos: Sequence[Trajectory]) -> List[LevelSpec]:
+        lengths = [len(d) for d in demos]
+        top, bottom = self._transitions[0], self._transitions[-1]
+        if sum(lengths) < top:
+            raise ConfigError(
+                f"demo_reduction's transition schedule {sorted(self._transitions)} needs {top} demo transitions "
+                f"but the {len(demos)} demos hold {sum(lengths)}; pass more demos or a schedule with at most "
+                f"{sum(lengths)}, e.g. DemoReductionDegrader(transitions=...)"
+            )
+        perm = [int(j) for j in np.random.default_rng(self._subset_seed).permutation(len(demos))]
+        specs = []
+        for i, n in enumerate(self._transitions):
+            used, lens, left = [], [], n
+            for j in perm:
+                if left <= 0:
+                    break
+                take = min(left, lengths[j])
+                used.append(j)
+                lens.append(take)
+                left -= take
+            eta = (math.log(top) - math.log(n)) / (math.log(top) - math.log(bottom))
+            specs.append(LevelSpec(eta=min(1.0, max(0.0, eta)), params={
+                "index": i, "transitions": n, "demo_indices": used, "lengths": lens}))
+        return specs
+
     def level_airl(
         self, spec: LevelSpec, demos: Sequence[Trajectory], ctx: DegradationContext
     ) -> Tuple[Sequence[Trajectory], Dict[str, Any]]:
@@ -98,7 +169,12 @@ class DemoReductionDegrader(MultiRunDegrader):
             raise ConfigError(
                 f"level eta={spec.eta:g} uses demo indices {indices}, but only {len(demos)} demos were given"
             )
+        if "lengths" in spec.params:
+            return [_prefix(demos[j], int(n)) for j, n in zip(indices, spec.params["lengths"])], {}
         return [demos[j] for j in indices], {}
 
     def config(self) -> Dict[str, Any]:
-        return {"counts": sorted(self._counts), "subset_seed": self._subset_seed, **self._reference_config()}
+        out: Dict[str, Any] = {"counts": sorted(self._counts), "subset_seed": self._subset_seed}
+        if self._transitions is not None:
+            out = {"transitions": sorted(self._transitions), "subset_seed": self._subset_seed}
+        return {**out, **self._reference_config()}

@@ -1,8 +1,10 @@
-"""S3RR's reduction of model capacity: one AIRL run per level with fewer hidden layers."""
+"""S3RR's reduction of model capacity: one AIRL run per level with fewer hidden layers
+(the paper's schedule) or narrower ones."""
 
 from __future__ import annotations
 
-from typing import Any, Dict, List, Sequence, Tuple
+import math
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from imitation.data.types import Trajectory
@@ -25,9 +27,16 @@ class ModelCapacityDegrader(MultiRunDegrader):
     potential h(s). η = (L_max − L) / (L_max − L_min): the paper's 1 … 5 layers give
     η = 1.0, 0.75, 0.5, 0.25, 0.0.
 
+    With ``widths=`` the levels vary the width instead, at ``depth`` hidden layers:
+    η = (ln W_max − ln w) / (ln W_max − ln W_min), log-spaced.
+
     Args:
-        layers: the hidden-layer counts of the levels (distinct positive ints, ≥ 2).
+        layers: the hidden-layer counts of the levels (distinct positive ints, ≥ 2);
+            ignored when ``widths`` is given.
         width: units in every hidden layer (the paper: 4 for HalfCheetah, 8 for Ant).
+        widths: the widths of the levels (distinct positive ints, ≥ 2), or None (vary
+            the layer count).
+        depth: hidden layers of every level when ``widths`` is given.
         reference: which reward scores all levels (default: the η = 0 run's g(s)).
 
     Example:
@@ -44,6 +53,8 @@ class ModelCapacityDegrader(MultiRunDegrader):
         *,
         layers: Sequence[int] = DEFAULT_LAYERS,
         width: int = DEFAULT_WIDTH,
+        widths: Optional[Sequence[int]] = None,
+        depth: int = 2,
         reference: ReferenceOption = "lowest_eta",
     ):
         super().__init__(reference=reference)
@@ -59,8 +70,31 @@ class ModelCapacityDegrader(MultiRunDegrader):
             raise ConfigError(f"width must be a positive int, got {width!r}")
         self._layers = tuple(sorted((int(v) for v in values), reverse=True))
         self._width = int(width)
+        self._widths: Optional[Tuple[int, ...]] = None
+        if not isinstance(depth, (int, np.integer)) or isinstance(depth, bool) or depth < 1:
+            raise ConfigError(f"depth must be a positive int, got {depth!r}")
+        self._depth = int(depth)
+        if widths is not None:
+            try:
+                wv = tuple(widths)
+            except TypeError as exc:
+                raise ConfigError(f"widths must be a sequence of positive ints, got {widths!r}") from exc
+            if any(not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1 for v in wv):
+                raise ConfigError(f"widths must be positive ints, got {widths!r}")
+            if len(wv) < 2 or len(set(wv)) != len(wv):
+                raise ConfigError(f"widths must hold at least 2 distinct widths, got {widths!r}")
+            self._widths = tuple(sorted((int(v) for v in wv), reverse=True))
 
     def levels(self, demos: Sequence[Trajectory]) -> List[LevelSpec]:
+        if self._widths is not None:
+            wide, narrow = math.log(self._widths[0]), math.log(self._widths[-1])
+            return [
+                LevelSpec(
+                    eta=min(1.0, max(0.0, (wide - math.log(w)) / (wide - narrow))),
+                    params={"index": i, "layers": self._depth, "width": w, "hidden_sizes": [w] * self._depth},
+                )
+                for i, w in enumerate(self._widths)
+            ]
         top, bottom = self._layers[0], self._layers[-1]
         return [
             LevelSpec(
@@ -81,4 +115,6 @@ class ModelCapacityDegrader(MultiRunDegrader):
         }
 
     def config(self) -> Dict[str, Any]:
+        if self._widths is not None:
+            return {"widths": sorted(self._widths), "depth": self._depth, **self._reference_config()}
         return {"layers": sorted(self._layers), "width": self._width, **self._reference_config()}
