@@ -3,9 +3,8 @@ demos, the paper's schedule) or on fewer demo transitions."""
 
 from __future__ import annotations
 
-from typing import Any, Dict, List, Optional, Sequence, Tuple
-
 import math
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from imitation.data.types import Trajectory, TrajectoryWithRew

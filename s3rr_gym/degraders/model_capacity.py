@@ -38,6 +38,8 @@ class ModelCapacityDegrader(MultiRunDegrader):
             the layer count).
         depth: hidden layers of every level when ``widths`` is given.
         reference: which reward scores all levels (default: the η = 0 run's g(s)).
+        shared_discriminator, disc_updates: train the levels' generators against one
+            discriminator (see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
 
     Example:
         >>> deg = ModelCapacityDegrader(layers=(1, 3), width=8)
@@ -56,8 +58,10 @@ class ModelCapacityDegrader(MultiRunDegrader):
         widths: Optional[Sequence[int]] = None,
         depth: int = 2,
         reference: ReferenceOption = "lowest_eta",
+        shared_discriminator: bool = False,
+        disc_updates: str = "split",
     ):
-        super().__init__(reference=reference)
+        super().__init__(reference=reference, shared_discriminator=shared_discriminator, disc_updates=disc_updates)
         try:
             values = tuple(layers)
         except TypeError as exc:

@@ -15,7 +15,7 @@ from imitation.data.types import Trajectory
 
 from s3rr_gym.degraders.base import DegradationContext, Degrader, LevelResult, LevelSpec
 from s3rr_gym.errors import ConfigError
-from s3rr_gym.phase1.airl import AIRLRun, ReferenceReward
+from s3rr_gym.phase1.airl import AIRLRun, Generator, ReferenceReward, train_airl_shared
 
 ReferenceFn = Callable[[Sequence[LevelResult]], Union[ReferenceReward, Tuple[ReferenceReward, str]]]
 ReferenceOption = Union[str, ReferenceReward, ReferenceFn]
@@ -79,10 +79,22 @@ class MultiRunDegrader(Degrader):
     Reference reward: by default the state-only g(s) of the lowest-η level's AIRL run
     scores every level, so returns are comparable across levels (docs/design.md, Phase 1).
 
+    With ``shared_discriminator=True`` the levels' generators train together against one
+    discriminator (:func:`~s3rr_gym.phase1.airl.train_airl_shared`, the S3RR paper's
+    future work) in one shared step, and each level rolls out its own generator; every
+    level's reference reward is then that one discriminator's g(s). Only what a level
+    changes in its *generator* carries over (its policy's sizes, its optimiser): the
+    shared discriminator has the config's sizes, and a degrader whose levels see
+    different demos (demo_reduction) cannot share one.
+
     Args:
         reference: ``"lowest_eta"`` (default), a fixed
             :class:`~s3rr_gym.phase1.airl.ReferenceReward`, or a callable
             ``fn(level_results) -> ReferenceReward`` (or ``(reward, description)``).
+        shared_discriminator: train the levels' generators against one discriminator.
+        disc_updates: with a shared discriminator, ``"split"`` (the config's
+            discriminator updates a round spread over the generators) or ``"each"``
+            (that many per generator, as K separate runs do).
 
     Example:
         >>> from s3rr_gym.degraders import get
@@ -91,8 +103,58 @@ class MultiRunDegrader(Degrader):
         True
     """
 
-    def __init__(self, *, reference: ReferenceOption = "lowest_eta"):
+    #: Keyword arguments of :meth:`level_airl` a shared discriminator can honour.
+    GENERATOR_KWARGS = ("policy_net_arch", "policy_kwargs", "learner_hook")
+    #: Ones it leaves to the shared discriminator (the config's sizes).
+    DISCRIMINATOR_KWARGS = ("reward_hid_sizes", "potential_hid_sizes")
+
+    def __init__(self, *, reference: ReferenceOption = "lowest_eta", shared_discriminator: bool = False,
+                 disc_updates: str = "split"):
         self._reference = check_reference(reference)
+        if not isinstance(shared_discriminator, bool):
+            raise ConfigError(f"shared_discriminator must be a bool, got {shared_discriminator!r}")
+        if disc_updates not in ("split", "each"):
+            raise ConfigError(f"disc_updates must be 'split' or 'each', got {disc_updates!r}")
+        self._shared = shared_discriminator
+        self._disc_updates = disc_updates
+
+    @property
+    def has_shared_step(self) -> bool:
+        """True with a shared discriminator: the joint AIRL run is the shared step."""
+        return self._shared
+
+    def prepare(self, demos: Sequence[Trajectory], ctx: DegradationContext) -> Any:
+        """With a shared discriminator: train every level's generator against it
+        (a tuple of :class:`~s3rr_gym.phase1.airl.AIRLRun`, one per level in
+        :meth:`levels` order); otherwise nothing."""
+        if not self._shared:
+            return None
+        specs = self.levels(demos)
+        generators = []
+        for spec in specs:
+            level_demos, kwargs = self.level_airl(spec, demos, ctx)
+            level_demos = list(level_demos)
+            if len(level_demos) != len(demos) or not all(a is b for a, b in zip(level_demos, demos)):
+                raise ConfigError(
+                    f"degrader {self.name!r}: level eta={spec.eta:g} trains on other demos than the rest, so its "
+                    "levels cannot share one discriminator; use shared_discriminator=False"
+                )
+            unknown = sorted(set(kwargs) - set(self.GENERATOR_KWARGS) - set(self.DISCRIMINATOR_KWARGS))
+            if unknown:
+                raise ConfigError(
+                    f"degrader {self.name!r}: a shared discriminator cannot honour level_airl's {unknown}; "
+                    "use shared_discriminator=False"
+                )
+            generators.append(Generator(**{k: kwargs[k] for k in self.GENERATOR_KWARGS if k in kwargs}))
+        cb = None
+        if ctx.progress is not None:
+            label = f"{self.name}: AIRL, {len(specs)} generators, one discriminator"
+            cb = lambda done, total: ctx.progress(label, done, total)  # noqa: E731
+        runs = train_airl_shared(
+            demos, ctx.env_id, ctx.airl, generators, seed=ctx.level_seed(0, salt=_AIRL_SALT),
+            env_kwargs=ctx.env_kwargs, disc_updates=self._disc_updates, round_callback=cb,
+        )
+        return tuple(runs)
 
     def level_airl(
         self, spec: LevelSpec, demos: Sequence[Trajectory], ctx: DegradationContext
@@ -108,11 +170,16 @@ class MultiRunDegrader(Degrader):
         self, spec: LevelSpec, demos: Sequence[Trajectory], ctx: DegradationContext, shared: Any
     ) -> LevelResult:
         index = int(spec.params["index"])
-        level_demos, kwargs = self.level_airl(spec, demos, ctx)
         airl_seed = ctx.level_seed(0, salt=_AIRL_SALT)
-        run = self.train_airl(
-            level_demos, ctx, f"{self.name}: AIRL eta={spec.eta:g}", seed=airl_seed, **kwargs
-        )
+        if self._shared:
+            if not isinstance(shared, tuple) or not 0 <= index < len(shared):
+                raise ConfigError(f"degrader {self.name!r}: no shared AIRL run for level index {index}")
+            run = shared[index]
+        else:
+            level_demos, kwargs = self.level_airl(spec, demos, ctx)
+            run = self.train_airl(
+                level_demos, ctx, f"{self.name}: AIRL eta={spec.eta:g}", seed=airl_seed, **kwargs
+            )
         rollout_seed = ctx.level_seed(index)
         trajs = self.rollouts(run, ctx, rollout_seed)
         stats: Dict[str, Any] = {
@@ -126,11 +193,15 @@ class MultiRunDegrader(Degrader):
     def reference_reward(
         self, results: Sequence[LevelResult], shared: Any
     ) -> Tuple[ReferenceReward, str]:
-        return pick_reference(
-            self._reference, results, lambda: Degrader.reference_reward(self, results, shared)
-        )
+        def default() -> Tuple[ReferenceReward, str]:
+            ref, source = Degrader.reference_reward(self, results, None)
+            return ref, (f"{source} (the shared discriminator of {len(shared)} generators)" if self._shared else source)
+
+        return pick_reference(self._reference, results, default)
 
     def _reference_config(self) -> Mapping[str, Any]:
-        if isinstance(self._reference, str):
-            return {"reference": self._reference}
-        return {"reference": f"custom ({type(self._reference).__name__})"}
+        out: Dict[str, Any] = {"reference": self._reference if isinstance(self._reference, str)
+                               else f"custom ({type(self._reference).__name__})"}
+        if self._shared:  # absent when off, so earlier fits' settings (and checkpoints) still match
+            out.update({"shared_discriminator": True, "disc_updates": self._disc_updates})
+        return out

@@ -170,6 +170,8 @@ class WeightSparsityDegrader(MultiRunDegrader):
         penalty: ``"proximal"`` (default) or ``"subgradient"``.
         sparsity_threshold: |w| below this counts as zero in the level stats.
         reference: which reward scores all levels (default: the η = 0 run's g(s)).
+        shared_discriminator, disc_updates: train the levels' generators against one
+            discriminator (see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
 
     Example:
         >>> deg = WeightSparsityDegrader(lambdas="paper")
@@ -187,8 +189,10 @@ class WeightSparsityDegrader(MultiRunDegrader):
         penalty: str = "proximal",
         sparsity_threshold: float = DEFAULT_SPARSITY_THRESHOLD,
         reference: ReferenceOption = "lowest_eta",
+        shared_discriminator: bool = False,
+        disc_updates: str = "split",
     ):
-        super().__init__(reference=reference)
+        super().__init__(reference=reference, shared_discriminator=shared_discriminator, disc_updates=disc_updates)
         if isinstance(lambdas, str):
             if lambdas not in SCHEDULES:
                 raise ConfigError(f"unknown lambda schedule {lambdas!r}; choose one of {sorted(SCHEDULES)}")

@@ -31,8 +31,9 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from s3rr_gym.config import AIRLConfig
+from s3rr_gym.errors import ConfigError
 from s3rr_gym.logs import current_metrics
-from s3rr_gym.phase1.airl_round import LeanVecEnv, fast_trainer_cls
+from s3rr_gym.phase1.airl_round import FastAIRL, LeanVecEnv, fast_trainer_cls
 
 RoundCallback = Callable[[int, int], None]
 """Called as ``callback(round_done, n_rounds)`` after every AIRL round."""
@@ -204,62 +205,19 @@ def train_airl(
     fast = config.fast_round
     if fast:
         trainer_cls = fast_trainer_cls(trainer_cls)
-    # The fast round records its own transitions; imitation's stock round needs
-    # RolloutInfoWrapper's trajectories.
-    post = list(venv_post_wrappers) if fast else [lambda env, _: RolloutInfoWrapper(env), *venv_post_wrappers]
-    make_kwargs = dict(env_kwargs or {})
-    # imitation's make_vec_env passes max_episode_steps to gym.make itself
-    max_steps = make_kwargs.pop("max_episode_steps", None)
-    venv = make_vec_env(
-        env_id, rng=rng, n_envs=config.n_envs, post_wrappers=post,
-        env_make_kwargs=make_kwargs, max_episode_steps=max_steps,
-    )
-    if fast and isinstance(venv, DummyVecEnv) and isinstance(venv.observation_space, gym.spaces.Box):
-        venv = LeanVecEnv(venv.envs)  # the same envs, stepped without deep-copying infos
+    venv = _make_venv(env_id, config, rng, env_kwargs, venv_post_wrappers)
     n_transitions = sum(len(t) for t in demos)
     demo_batch = min(config.demo_batch_size, n_transitions)
-    ppo = config.ppo
-    pk: Dict[str, Any] = dict(
-        net_arch=list(policy_net_arch or ppo.net_arch),
-        features_extractor_class=NormalizeFeaturesExtractor,
-        features_extractor_kwargs=dict(normalize_class=networks.RunningNorm),
-        log_std_init=float(ppo.log_std_init),
-    )
-    pk.update(policy_kwargs or {})
-    learner = PPO(
-        "MlpPolicy", venv, policy_kwargs=pk, seed=seed, device=config.device, verbose=0,
-        learning_rate=ppo.learning_rate, n_steps=ppo.n_steps, batch_size=ppo.batch_size,
-        n_epochs=ppo.n_epochs, gamma=ppo.gamma, gae_lambda=ppo.gae_lambda,
-        clip_range=ppo.clip_range, ent_coef=ppo.ent_coef, vf_coef=ppo.vf_coef,
-        max_grad_norm=ppo.max_grad_norm,
-    )
+    learner = _make_ppo(venv, config, seed, policy_net_arch, policy_kwargs)
     if learner_hook is not None:
         learner_hook(learner)
     reward_net = build_reward_net(
         venv.observation_space, venv.action_space, config,
         reward_hid_sizes=reward_hid_sizes, potential_hid_sizes=potential_hid_sizes,
     ).to(config.device)
-    capacity = config.gen_replay_buffer_capacity or max(config.round_timesteps, demo_batch)
     with tempfile.TemporaryDirectory(prefix="s3rr-airl-") as tmp:
-        folder, formats = log_dir or tmp, []
-        metrics = current_metrics()  # a fit with tensorboard_log: imitation writes TensorBoard scalars
-        if metrics is not None:
-            folder, formats = log_dir or str(metrics.new_run_folder("airl")), ["tensorboard"]
-        trainer = trainer_cls(
-            demonstrations=list(demos),
-            demo_batch_size=demo_batch,
-            gen_replay_buffer_capacity=capacity,
-            n_disc_updates_per_round=config.n_disc_updates_per_round,
-            venv=venv,
-            gen_algo=learner,
-            reward_net=reward_net,
-            disc_opt_kwargs=dict(lr=config.disc_learning_rate),
-            custom_logger=imit_logger.configure(folder, format_strs=formats),
-            log_dir=folder,
-            allow_variable_horizon=True,
-            **(dict(round_order=config.round_order, sample_seed=seed) if fast else {}),
-            **dict(trainer_kwargs or {}),
-        )
+        trainer = _make_trainer(trainer_cls, demos, demo_batch, venv, learner, reward_net, config, seed,
+                                log_dir, tmp, trainer_kwargs, config.n_disc_updates_per_round)
         n_rounds = config.total_timesteps // config.round_timesteps
         disc_stats: List[Mapping[str, float]] = []
         for r in range(n_rounds):
@@ -274,20 +232,7 @@ def train_airl(
             if round_callback is not None:
                 round_callback(r + 1, n_rounds)
     venv.close()
-    last = {k: float(np.mean([s[k] for s in disc_stats])) for k in disc_stats[0]} if disc_stats else {}
-    stats = {
-        "timesteps": n_rounds * config.round_timesteps,
-        "rounds": n_rounds,
-        "demo_batch_size": demo_batch,
-        "demo_transitions": n_transitions,
-        "n_demos": len(demos),
-        "wall_s": time.perf_counter() - started,
-        "final_disc": {k: v for k, v in last.items() if k in ("disc_loss", "disc_acc", "disc_acc_expert", "disc_acc_gen")},
-        "fast_round": fast,
-        "round_order": config.round_order if fast else "imitation",
-    }
-    if fast:
-        stats["round_timings_s"] = {k: v for k, v in trainer.timings.items() if k.endswith("_s")}
+    stats = _run_stats(config, n_rounds, demo_batch, n_transitions, len(demos), started, disc_stats, trainer)
     learner.policy.set_training_mode(False)
     return AIRLRun(
         policy=learner,
@@ -298,3 +243,189 @@ def train_airl(
             config, reward_hid_sizes=reward_hid_sizes, potential_hid_sizes=potential_hid_sizes
         ),
     )
+
+
+@dataclass(frozen=True)
+class Generator:
+    """How one generator of :func:`train_airl_shared` differs from the default: its
+    policy's hidden sizes, extra SB3 ``policy_kwargs`` and a hook called with the PPO
+    learner once built (the arguments of the same names of :func:`train_airl`)."""
+
+    policy_net_arch: Optional[Sequence[int]] = None
+    policy_kwargs: Optional[Mapping[str, Any]] = None
+    learner_hook: Optional[Callable[[BaseAlgorithm], None]] = None
+
+
+def train_airl_shared(
+    demos: Sequence[Trajectory],
+    env_id: str,
+    config: AIRLConfig,
+    generators: Sequence[Generator],
+    *,
+    seed: int,
+    env_kwargs: Optional[Mapping[str, Any]] = None,
+    disc_updates: str = "split",
+    round_callback: Optional[RoundCallback] = None,
+    log_dir: Optional[str] = None,
+) -> List[AIRLRun]:
+    """AIRL with one discriminator shared by K generators (the S3RR paper's future work).
+
+    Each generator is a PPO learner of its own, on envs of its own, built as
+    :func:`train_airl` builds one (each from ``seed``: common random numbers) and
+    changed as its :class:`Generator` says; the reward net g(s) + γh(s') − h(s) is one
+    object with one optimiser. A round steps every generator in turn through
+    :class:`~s3rr_gym.phase1.airl_round.FastAIRL`'s round: its rollout, discriminator
+    updates on the demos against that rollout (the policy term log π(a|s) is that
+    generator's), its rewards from the updated discriminator, its PPO update. So the
+    discriminator learns from every generator's behaviour, which the paper expects to
+    make it more robust to the states of differently performing policies.
+
+    Args:
+        generators: one :class:`Generator` per level (at least one).
+        disc_updates: ``"split"``: ``n_disc_updates_per_round`` updates a round in all,
+            spread over the generators (at least one each; K separate runs do K times
+            as many); ``"each"``: that many per generator.
+        Others: as for :func:`train_airl`; ``config.fast_round`` is required.
+
+    Returns:
+        One :class:`AIRLRun` per generator, in order, all with the same ``reward_net``
+        and ``reference_reward``.
+
+    Raises:
+        ConfigError: no generators, an unknown ``disc_updates``, or the stock round.
+    """
+    if not generators:
+        raise ConfigError("train_airl_shared needs at least one Generator")
+    if disc_updates not in ("split", "each"):
+        raise ConfigError(f"disc_updates must be 'split' or 'each', got {disc_updates!r}")
+    if not config.fast_round:
+        raise ConfigError("a shared discriminator runs on the fast round only; use AIRLConfig(fast_round=True)")
+    started = time.perf_counter()
+    k = len(generators)
+    n = config.n_disc_updates_per_round
+    per = n if disc_updates == "each" else max(1, -(-n // k))
+    n_transitions = sum(len(t) for t in demos)
+    demo_batch = min(config.demo_batch_size, n_transitions)
+    venvs, learners = [], []
+    for gen in generators:
+        th.manual_seed(seed)
+        venv = _make_venv(env_id, config, np.random.default_rng(seed), env_kwargs, ())
+        learner = _make_ppo(venv, config, seed, gen.policy_net_arch, gen.policy_kwargs)
+        if gen.learner_hook is not None:
+            gen.learner_hook(learner)
+        venvs.append(venv)
+        learners.append(learner)
+    th.manual_seed(seed)
+    reward_net = build_reward_net(venvs[0].observation_space, venvs[0].action_space, config).to(config.device)
+    n_rounds = config.total_timesteps // config.round_timesteps
+    with tempfile.TemporaryDirectory(prefix="s3rr-airl-") as tmp:
+        trainers = []
+        for i, (venv, learner) in enumerate(zip(venvs, learners)):
+            sub = None if log_dir is None else f"{log_dir}/generator-{i}"
+            trainers.append(_make_trainer(FastAIRL, demos, demo_batch, venv, learner, reward_net, config,
+                                          seed + i, sub, f"{tmp}/generator-{i}", None, per))
+        for t in trainers[1:]:  # one discriminator: one optimiser, its state shared by every update
+            t.disc_optimizer = trainers[0].disc_optimizer
+        disc_stats: List[List[Mapping[str, float]]] = [[] for _ in trainers]
+        for r in range(n_rounds):
+            for i, t in enumerate(trainers):
+                disc_stats[i] = list(t.train_round())
+            if round_callback is not None:
+                round_callback(r + 1, n_rounds)
+    for venv in venvs:
+        venv.close()
+    wall = time.perf_counter() - started
+    spec = reward_net_spec(config)
+    reference = ReferenceReward(base_reward_term(reward_net))
+    runs = []
+    for i, (learner, t) in enumerate(zip(learners, trainers)):
+        stats = _run_stats(config, n_rounds, demo_batch, n_transitions, len(demos), started, disc_stats[i], t)
+        stats.update({"wall_s": wall, "shared_discriminator": {
+            "generators": k, "index": i, "disc_updates": disc_updates, "disc_updates_per_round": per * k}})
+        learner.policy.set_training_mode(False)
+        runs.append(AIRLRun(policy=learner, reward_net=reward_net, reference_reward=reference, stats=stats,
+                            reward_net_spec=spec))
+    return runs
+
+
+def _make_venv(env_id: str, config: AIRLConfig, rng: np.random.Generator, env_kwargs: Optional[Mapping[str, Any]],
+               venv_post_wrappers: Sequence[Callable[[gym.Env, int], gym.Env]]) -> Any:
+    fast = config.fast_round
+    # The fast round records its own transitions; imitation's stock round needs
+    # RolloutInfoWrapper's trajectories.
+    post = list(venv_post_wrappers) if fast else [lambda env, _: RolloutInfoWrapper(env), *venv_post_wrappers]
+    make_kwargs = dict(env_kwargs or {})
+    # imitation's make_vec_env passes max_episode_steps to gym.make itself
+    max_steps = make_kwargs.pop("max_episode_steps", None)
+    venv = make_vec_env(
+        env_id, rng=rng, n_envs=config.n_envs, post_wrappers=post,
+        env_make_kwargs=make_kwargs, max_episode_steps=max_steps,
+    )
+    if fast and isinstance(venv, DummyVecEnv) and isinstance(venv.observation_space, gym.spaces.Box):
+        venv = LeanVecEnv(venv.envs)  # the same envs, stepped without deep-copying infos
+    return venv
+
+
+def _make_ppo(venv: Any, config: AIRLConfig, seed: int, policy_net_arch: Optional[Sequence[int]],
+              policy_kwargs: Optional[Mapping[str, Any]]) -> PPO:
+    ppo = config.ppo
+    pk: Dict[str, Any] = dict(
+        net_arch=list(policy_net_arch or ppo.net_arch),
+        features_extractor_class=NormalizeFeaturesExtractor,
+        features_extractor_kwargs=dict(normalize_class=networks.RunningNorm),
+        log_std_init=float(ppo.log_std_init),
+    )
+    pk.update(policy_kwargs or {})
+    return PPO(
+        "MlpPolicy", venv, policy_kwargs=pk, seed=seed, device=config.device, verbose=0,
+        learning_rate=ppo.learning_rate, n_steps=ppo.n_steps, batch_size=ppo.batch_size,
+        n_epochs=ppo.n_epochs, gamma=ppo.gamma, gae_lambda=ppo.gae_lambda,
+        clip_range=ppo.clip_range, ent_coef=ppo.ent_coef, vf_coef=ppo.vf_coef,
+        max_grad_norm=ppo.max_grad_norm,
+    )
+
+
+def _make_trainer(trainer_cls: type, demos: Sequence[Trajectory], demo_batch: int, venv: Any, learner: PPO,
+                  reward_net: reward_nets.RewardNet, config: AIRLConfig, seed: int, log_dir: Optional[str],
+                  tmp: str, trainer_kwargs: Optional[Mapping[str, Any]], n_disc_updates: int) -> Any:
+    fast = config.fast_round
+    capacity = config.gen_replay_buffer_capacity or max(config.round_timesteps, demo_batch)
+    folder, formats = log_dir or tmp, []
+    metrics = current_metrics()  # a fit with tensorboard_log: imitation writes TensorBoard scalars
+    if metrics is not None:
+        folder, formats = log_dir or str(metrics.new_run_folder("airl")), ["tensorboard"]
+    return trainer_cls(
+        demonstrations=list(demos),
+        demo_batch_size=demo_batch,
+        gen_replay_buffer_capacity=capacity,
+        n_disc_updates_per_round=n_disc_updates,
+        venv=venv,
+        gen_algo=learner,
+        reward_net=reward_net,
+        disc_opt_kwargs=dict(lr=config.disc_learning_rate),
+        custom_logger=imit_logger.configure(folder, format_strs=formats),
+        log_dir=folder,
+        allow_variable_horizon=True,
+        **(dict(round_order=config.round_order, sample_seed=seed) if fast else {}),
+        **dict(trainer_kwargs or {}),
+    )
+
+
+def _run_stats(config: AIRLConfig, n_rounds: int, demo_batch: int, n_transitions: int, n_demos: int,
+               started: float, disc_stats: Sequence[Mapping[str, float]], trainer: Any) -> Dict[str, Any]:
+    fast = config.fast_round
+    last = {k: float(np.mean([s[k] for s in disc_stats])) for k in disc_stats[0]} if disc_stats else {}
+    stats: Dict[str, Any] = {
+        "timesteps": n_rounds * config.round_timesteps,
+        "rounds": n_rounds,
+        "demo_batch_size": demo_batch,
+        "demo_transitions": n_transitions,
+        "n_demos": n_demos,
+        "wall_s": time.perf_counter() - started,
+        "final_disc": {k: v for k, v in last.items() if k in ("disc_loss", "disc_acc", "disc_acc_expert", "disc_acc_gen")},
+        "fast_round": fast,
+        "round_order": config.round_order if fast else "imitation",
+    }
+    if fast:
+        stats["round_timings_s"] = {k: v for k, v in trainer.timings.items() if k.endswith("_s")}
+    return stats
