@@ -73,8 +73,21 @@ def n_linear(module: nn.Module) -> List[int]:
 # demo_reduction
 
 
-def test_demo_reduction_default_schedule_follows_the_formula():
-    specs = DemoReductionDegrader().levels(make_demos([3] * 10))
+def test_demo_reduction_default_schedule_counts_transitions():
+    demos = make_demos([100] * 10)
+    specs = DemoReductionDegrader().levels(demos)
+    assert [s.params["transitions"] for s in specs] == [1000, 300, 100, 30, 10]
+    # log-spaced between every transition (1000) and the fewest (10)
+    assert [s.eta for s in specs] == pytest.approx([0.0, np.log(1000 / 300) / np.log(100), 0.5,
+                                                    np.log(1000 / 30) / np.log(100), 1.0])
+    assert specs[0].params["demo_indices"] == sorted(specs[0].params["demo_indices"], key=specs[0].params["demo_indices"].index)
+    assert sorted(specs[0].params["demo_indices"]) == list(range(10))
+    # fewer transitions than a level: that level is left out
+    assert [s.params["transitions"] for s in DemoReductionDegrader().levels(make_demos([50, 40]))] == [90, 30, 10]
+
+
+def test_demo_reduction_paper_schedule_follows_the_formula():
+    specs = DemoReductionDegrader(counts=(1, 3, 6, 10)).levels(make_demos([3] * 10))
     counts = [s.params["n_demos"] for s in specs]
     assert counts == [10, 6, 3, 1]
     # eta = (N - n) / (N - 1) with N = 10: 0, 4/9, 7/9, 1 (the paper rounds to 0.44, 0.78)
@@ -93,15 +106,17 @@ def test_demo_reduction_subsets_depend_only_on_the_subset_seed():
         return [s.params["demo_indices"] for s in DemoReductionDegrader(subset_seed=seed).levels(demos)]
 
     assert pick(3) == pick(3)
-    assert any(pick(3)[i] != pick(4)[i] for i in (1, 2, 3))
+    assert any(pick(3)[i] != pick(4)[i] for i in (0, 1, 2, 3))
 
 
 def test_demo_reduction_refuses_too_few_demos_before_any_work():
-    deg = DemoReductionDegrader()
+    deg = DemoReductionDegrader(counts=(1, 3, 6, 10))
     with pytest.raises(ConfigError, match=r"needs 10 demos but 4 were given"):
         deg.levels(make_demos([3] * 4))
-    with pytest.raises(ConfigError, match="needs 10 demos"):
-        tiny_learner().fit(make_demos([3] * 4), ENV, degrader="demo_reduction")
+    with pytest.raises(ConfigError, match="needs more than 10 demo transitions"):
+        tiny_learner().fit(make_demos([3] * 3), ENV, degrader="demo_reduction")
+    with pytest.raises(ConfigError, match="not both"):
+        DemoReductionDegrader(counts=(1, 2), transitions=(10, 20))
 
 
 @pytest.mark.parametrize("counts", [(3,), (2, 2), (0, 2), (1.5, 3), "abc"])
@@ -130,13 +145,22 @@ def test_demo_reduction_fit_trains_each_level_on_exactly_its_demos():
 # model_capacity
 
 
-def test_model_capacity_default_schedule():
+def test_model_capacity_default_schedule_narrows_two_layers():
     specs = ModelCapacityDegrader().levels([])
+    assert [(s.params["width"], round(s.eta, 2)) for s in specs] == [(32, 0.0), (8, 0.4), (4, 0.6), (2, 0.8), (1, 1.0)]
+    assert all(s.params["hidden_sizes"] == [s.params["width"]] * 2 for s in specs)
+
+
+def test_model_capacity_paper_schedule():
+    specs = ModelCapacityDegrader(layers=(1, 2, 3, 4, 5), width=4).levels([])
     assert [(s.params["layers"], s.eta) for s in specs] == [(5, 0.0), (4, 0.25), (3, 0.5), (2, 0.75), (1, 1.0)]
     assert all(s.params["hidden_sizes"] == [4] * s.params["layers"] for s in specs)
+    assert ModelCapacityDegrader(layers=(1, 2)).config()["width"] == 4  # the paper's HalfCheetah width
 
 
-@pytest.mark.parametrize("kwargs", [dict(layers=(2,)), dict(layers=(0, 1)), dict(width=0), dict(width=2.5)])
+@pytest.mark.parametrize("kwargs", [dict(layers=(2,)), dict(layers=(0, 1)), dict(layers=(1, 2), width=0),
+                                    dict(layers=(1, 2), width=2.5), dict(width=8),
+                                    dict(layers=(1, 2), widths=(1, 2))])
 def test_model_capacity_rejects_bad_settings(kwargs):
     with pytest.raises(ConfigError):
         ModelCapacityDegrader(**kwargs)
@@ -194,10 +218,14 @@ def test_weight_sparsity_schedules():
     assert max(lams) == pytest.approx(0.3) and min(lams) == pytest.approx(0.003)
     ratios = np.array(lams[:-1]) / np.array(lams[1:])
     assert np.all((ratios > 2.5) & (ratios < 4.0))
-    # the default keeps the stock round's total shrinkage (lr * lambda per optimiser step)
-    # for the fast round's 4.9x fewer PPO optimiser steps
+    # "calibrated_x5" keeps the stock round's total shrinkage (lr * lambda per optimiser
+    # step) for the fast round's 4.9x fewer PPO optimiser steps
+    x5 = WeightSparsityDegrader(lambdas="calibrated_x5").levels([])
+    assert [s.params["l1"] for s in x5] == pytest.approx([5 * lam for lam in lams])
+    # the default spans the measured step of the fast round: no effect at 0.5, a zeroed
+    # actor at 0.9
     default = WeightSparsityDegrader().levels([])
-    assert [s.params["l1"] for s in default] == pytest.approx([5 * lam for lam in lams])
+    assert [s.params["l1"] for s in default] == pytest.approx([0.9, 0.8, 0.7, 0.6, 0.5])
     assert [s.eta for s in default] == [1.0, 0.75, 0.5, 0.25, 0.0]
     assert all(s.params["penalty"] == "proximal" for s in default)
     with pytest.raises(ConfigError, match="unknown lambda schedule"):
@@ -263,7 +291,7 @@ def test_weight_sparsity_fit_yields_its_levels_with_sparsity():
     result = tiny_learner().fit(make_demos([20, 20]), ENV, degrader="weight_sparsity")
     levels = result.diagnostics["levels"]
     assert [(lv["params"]["l1"], lv["eta"]) for lv in levels] == [
-        (0.015, 0.0), (0.05, 0.25), (0.15, 0.5), (0.5, 0.75), (1.5, 1.0)
+        (0.5, 0.0), (0.6, 0.25), (0.7, 0.5), (0.8, 0.75), (0.9, 1.0)
     ]
     assert all(0.0 <= lv["stats"]["actor_sparsity"] <= 1.0 for lv in levels)
     assert result.dataset.levels == (0.0, 0.25, 0.5, 0.75, 1.0)
@@ -282,7 +310,9 @@ def test_fit_with_a_list_pools_levels_and_keeps_each_source():
         by_source.setdefault(d.source, []).append(d.eta)
     assert set(by_source) == {"noise", "demo_reduction"}
     assert sorted(by_source["noise"]) == pytest.approx([round(0.05 * i, 2) for i in range(20)])
-    assert sorted(by_source["demo_reduction"]) == pytest.approx([0.0, 4 / 9, 7 / 9, 1.0])
+    # the default transition schedule on 120 transitions: 120, 100, 30, 10, log-spaced
+    assert sorted(by_source["demo_reduction"]) == pytest.approx(
+        [0.0, np.log(120 / 100) / np.log(12), np.log(120 / 30) / np.log(12), 1.0])
     # one reference reward (the first child's) scores every trajectory
     assert result.diagnostics["reference_reward"].startswith("noise:")
     assert result.diagnostics["degrader"] == "composite"

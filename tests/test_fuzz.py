@@ -228,7 +228,8 @@ FIT_CASES = [
     Case("degrader-unknown-name", lambda c: c.fit(degrader="gaussian"), UnknownDegraderError, r"unknown degrader 'gaussian'; available: .*noise"),
     Case("degrader-wrong-type", lambda c: c.fit(degrader=5), UnknownDegraderError, r"degrader must be a registered name, a Degrader instance or a list"),
     Case("degrader-empty-list", lambda c: c.fit(degrader=[]), ConfigError, r"CompositeDegrader needs at least one degrader"),
-    Case("degrader-demo-reduction-too-few", lambda c: c.fit(degrader="demo_reduction"), ConfigError, r"needs \d+ demos but 2 were given; pass more demos or a schedule"),
+    Case("degrader-demo-reduction-too-few", lambda c: c.fit(degrader=get_degrader("demo_reduction", counts=(1, 3, 6, 10))), ConfigError, r"needs \d+ demos but 2 were given; pass more demos or a schedule"),
+    Case("degrader-demo-reduction-too-few-transitions", lambda c: c.fit(degrader=get_degrader("demo_reduction", transitions=(1000, 10))), ConfigError, r"needs 1000 demo transitions but the 2 demos hold 61; pass more demos or a schedule"),
 ]
 
 WRAPPER_CASES = [

@@ -49,6 +49,8 @@ def degrader_for(cell: str, env_id: str, profile: Profile, available: Sequence[s
             cands.append({"cell": c, "degrader": name, "kwargs": kwargs})
         return "auto", {"candidates": cands, **profile.degrader_kwargs.get(cell, {})}, ""
     name = "noise" if cell.startswith("noise") else cell
+    if cell == "weight_sparsity_shared":
+        name = "weight_sparsity"
     if name not in available:
         return None, {}, f"degrader {name!r} is not registered (available: {', '.join(available)})"
     kwargs: Dict[str, Any] = {}
@@ -59,10 +61,15 @@ def degrader_for(cell: str, env_id: str, profile: Profile, available: Sequence[s
         if "noisy_airl" not in params:
             return None, {}, "NoiseDegrader has no noisy_airl option yet"
         kwargs["noisy_airl"] = True
-    if cell == "model_capacity":
+    if cell == "weight_sparsity_shared":
         params = inspect.signature(type(get(name))).parameters
-        if "width" in params:
-            kwargs["width"] = ENV_SPECS[env_id].model_capacity_width
+        if "shared_discriminator" not in params:
+            return None, {}, "WeightSparsityDegrader has no shared_discriminator option yet"
+        kwargs["shared_discriminator"] = True
+    if cell == "model_capacity" and "layers" in profile.degrader_kwargs.get(cell, {}):
+        # the paper's layer schedule: its width per env (4 HalfCheetah, 8 Ant); the
+        # package's default width schedule is the same for every env
+        kwargs["width"] = ENV_SPECS[env_id].model_capacity_width
     kwargs.update(profile.degrader_kwargs.get(cell, {}))
     return name, kwargs, ""
 
@@ -240,13 +247,13 @@ def stage_policy(task: Mapping[str, Any]) -> Dict[str, Any]:
 # -- choosing cells ----------------------------------------------------------------------------
 #: AIRL runs of each cell's phase 1 (noise: one shared run; the others one a level);
 #: ``auto`` reuses its candidates' runs.
-AIRL_RUNS = {"weight_sparsity": 5, "model_capacity": 5, "demo_reduction": 4, "noise_noisy_airl": 1, "noise": 1,
+AIRL_RUNS = {"weight_sparsity": 5, "weight_sparsity_shared": 5, "model_capacity": 5, "demo_reduction": 4, "noise_noisy_airl": 1, "noise": 1,
              "auto": 0}
 
 
 def expected_cost(cell: str) -> float:
     """Rough relative cost (AIRL runs) for longest-first scheduling."""
-    return {"weight_sparsity": 5.5, "model_capacity": 5.0, "demo_reduction": 4.2, "noise_noisy_airl": 1.6,
+    return {"weight_sparsity": 5.5, "weight_sparsity_shared": 5.0, "model_capacity": 5.0, "demo_reduction": 4.2, "noise_noisy_airl": 1.6,
             "noise": 1.5, "auto": 0.5}.get(cell, 3.0)
 
 

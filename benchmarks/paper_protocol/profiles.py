@@ -13,9 +13,13 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 
 #: The paper's five methods (Table 1 columns with paper numbers).
 METHODS = ("demo_reduction", "model_capacity", "weight_sparsity", "noise_noisy_airl", "noise")
-#: Every cell: the five methods and ``auto`` (the package's degrader that picks one without
-#: ground truth; no paper numbers). ``auto`` reuses its candidate cells' phase-1 runs.
-CELLS = METHODS + ("auto",)
+#: Variants of the package (no paper numbers): weight_sparsity with one discriminator
+#: shared by its five generators (the paper's future work), measured beside its cell.
+VARIANTS = ("weight_sparsity_shared",)
+#: Every cell: the five methods, the variants and ``auto`` (the package's degrader that
+#: picks one without ground truth; no paper numbers). ``auto`` reuses its candidate
+#: cells' phase-1 runs.
+CELLS = METHODS + VARIANTS + ("auto",)
 #: The cells whose runs ``auto`` chooses between (the names of
 #: ``s3rr_gym.degraders.auto.DEFAULT_CANDIDATES``, each run as its own cell too).
 AUTO_CANDIDATE_CELLS = ("noise", "demo_reduction")
@@ -23,6 +27,7 @@ CELL_TITLES = {
     "demo_reduction": "S3RR demo_reduction",
     "model_capacity": "S3RR model_capacity",
     "weight_sparsity": "S3RR weight_sparsity",
+    "weight_sparsity_shared": "S3RR weight_sparsity, shared discriminator",
     "noise_noisy_airl": "SSRR noise (Noisy-AIRL)",
     "noise": "SSRR noise (AIRL)",
     "auto": "auto (no ground truth)",

@@ -15,6 +15,13 @@ from s3rr_gym.errors import ConfigError
 
 #: The paper's schedule: 1, 3, 6, 10 demos → η = 1.0, 0.78, 0.44, 0.0.
 DEFAULT_DEMO_COUNTS = (1, 3, 6, 10)
+PAPER_DEMO_COUNTS = DEFAULT_DEMO_COUNTS
+#: The default schedule: every demo transition, then these many (those below the
+#: demos' total). Measured on HalfCheetah-v4 (the standard profile's 10 demos of 1,000
+#: steps, seed 0; benchmarks/results/calibrate/): 10,000 transitions: 480 true return,
+#: 1,000: 587, 300: 646, 100: 656, 30: 373, 10: 102. Whole demos do not degrade the
+#: fast AIRL round (the paper's 1, 3, 6, 10 demos: 587, 479, 492, 480).
+DEFAULT_TRANSITIONS = (300, 100, 30, 10)
 
 
 def _prefix(traj: Trajectory, n: int) -> Trajectory:
@@ -30,9 +37,12 @@ def _prefix(traj: Trajectory, n: int) -> Trajectory:
 
 
 class DemoReductionDegrader(MultiRunDegrader):
-    """One AIRL run per level, each on a subset of the demos.
+    """One AIRL run per level, each on a subset of the demos: fewer demo transitions
+    (the default) or fewer whole demos (the paper's schedule, ``counts=(1, 3, 6, 10)``).
 
-    A level trained on n demos has η = (N − n) / (N − 1), N the largest count of the
+    By default the η = 0 level trains on every demo transition given, the others on
+    :data:`DEFAULT_TRANSITIONS` transitions (those below the demos' total). With
+    ``counts=``, a level trained on n demos has η = (N − n) / (N − 1), N the largest count of the
     schedule (the paper: 1, 3, 6, 10 demos → η = 1.0, 0.78, 0.44, 0.0). The subsets are
     nested (the first n demos of one random permutation), so a smaller subset never
     holds a demo a larger one lacks; the permutation depends only on ``subset_seed``
@@ -40,8 +50,8 @@ class DemoReductionDegrader(MultiRunDegrader):
     :class:`LevelSpec` (``params["demo_indices"]``). With more demos than N, the
     η = 0 level uses N of them; pass a schedule ending at ``len(demos)`` to use all.
 
-    With ``transitions=`` the levels count demo *transitions* instead: a level of n
-    transitions trains on the first demos of the same permutation, whole while they
+    Counting *transitions* (the default, or ``transitions=`` for a schedule of your own):
+    a level of n transitions trains on the first demos of the same permutation, whole while they
     fit, then the first transitions of the next one (so a level below one demo's length
     sees a prefix of one demo). η is log-spaced, η = (ln N − ln n) / (ln N − ln n_min),
     N the largest count: data efficiency goes with the log of the data. A strong AIRL
@@ -50,38 +60,47 @@ class DemoReductionDegrader(MultiRunDegrader):
     transitions do.
 
     Args:
-        counts: the demo counts of the levels (distinct positive ints, at least two);
-            ignored when ``transitions`` is given.
+        counts: the demo counts of the levels (distinct positive ints, at least two),
+            or None for a transition schedule.
         transitions: the transition counts of the levels (distinct positive ints, at
-            least two), or None for whole demos (``counts``).
+            least two), or None: every transition, then :data:`DEFAULT_TRANSITIONS`
+            (unless ``counts`` is given).
         subset_seed: seeds the permutation that picks the subsets.
         reference: which reward scores all levels (default: the η = 0 run's g(s);
             see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
 
     Raises:
-        ConfigError: a bad schedule, or (from :meth:`levels`) fewer demos than the
-            schedule needs.
+        ConfigError: a bad schedule, both ``counts`` and ``transitions``, or (from
+            :meth:`levels`) fewer demos or transitions than the schedule needs.
 
     Example:
         >>> deg = DemoReductionDegrader(counts=(1, 2, 4))
         >>> [(s.params["n_demos"], round(s.eta, 2)) for s in deg.levels([None] * 4)]
         [(4, 0.0), (2, 0.67), (1, 1.0)]
+        >>> from imitation.data.types import Trajectory
+        >>> demo = Trajectory(obs=np.zeros((1001, 3)), acts=np.zeros((1000, 1)), infos=None, terminal=False)
+        >>> [s.params["transitions"] for s in DemoReductionDegrader().levels([demo] * 2)]
+        [2000, 300, 100, 30, 10]
     """
 
     name = "demo_reduction"
-    description = "S3RR: one AIRL run per level on 1, 3, 6, 10 demos (eta = (N - n) / (N - 1))"
+    description = ("S3RR: one AIRL run per level on fewer demo transitions (all, 300, 100, 30, 10; "
+                   "the paper's 1, 3, 6, 10 demos with counts=...)")
 
     def __init__(
         self,
         *,
-        counts: Sequence[int] = DEFAULT_DEMO_COUNTS,
+        counts: Optional[Sequence[int]] = None,
         transitions: Optional[Sequence[int]] = None,
         subset_seed: int = 0,
         reference: ReferenceOption = "lowest_eta",
     ):
         super().__init__(reference=reference)
+        if counts is not None and transitions is not None:
+            raise ConfigError("give demo_reduction either counts (whole demos) or transitions, not both")
+        self._default_transitions = counts is None and transitions is None
         try:
-            values = tuple(counts)
+            values = tuple(DEFAULT_DEMO_COUNTS if counts is None else counts)
         except TypeError as exc:
             raise ConfigError(f"counts must be a sequence of positive ints, got {counts!r}") from exc
         if not values or any(not isinstance(c, (int, np.integer)) or isinstance(c, bool) or c < 1 for c in values):
@@ -112,12 +131,23 @@ class DemoReductionDegrader(MultiRunDegrader):
 
     @property
     def transitions(self) -> Optional[Tuple[int, ...]]:
-        """The transition counts, largest (η = 0) first, or None (whole demos)."""
+        """The transition counts given, largest (η = 0) first; None for whole demos
+        and for the default schedule (every transition, then :data:`DEFAULT_TRANSITIONS`)."""
         return self._transitions
 
     def levels(self, demos: Sequence[Trajectory]) -> List[LevelSpec]:
+        if self._default_transitions:
+            total = sum(len(d) for d in demos)
+            schedule = (total,) + tuple(n for n in DEFAULT_TRANSITIONS if n < total)
+            if len(schedule) < 2:
+                raise ConfigError(
+                    f"demo_reduction's default schedule needs more than {DEFAULT_TRANSITIONS[-1]} demo "
+                    f"transitions, but the {len(demos)} demos hold {total}; pass more demos or "
+                    "DemoReductionDegrader(transitions=...)"
+                )
+            return self._transition_levels(demos, schedule)
         if self._transitions is not None:
-            return self._transition_levels(demos)
+            return self._transition_levels(demos, self._transitions)
         n_given = len(demos)
         top = self._counts[0]
         if n_given < top:
@@ -135,18 +165,18 @@ class DemoReductionDegrader(MultiRunDegrader):
             for i, c in enumerate(self._counts)
         ]
 
-    def _transition_levels(self, demos: Sequence[Trajectory]) -> List[LevelSpec]:
+    def _transition_levels(self, demos: Sequence[Trajectory], schedule: Tuple[int, ...]) -> List[LevelSpec]:
         lengths = [len(d) for d in demos]
-        top, bottom = self._transitions[0], self._transitions[-1]
+        top, bottom = schedule[0], schedule[-1]
         if sum(lengths) < top:
             raise ConfigError(
-                f"demo_reduction's transition schedule {sorted(self._transitions)} needs {top} demo transitions "
+                f"demo_reduction's transition schedule {sorted(schedule)} needs {top} demo transitions "
                 f"but the {len(demos)} demos hold {sum(lengths)}; pass more demos or a schedule with at most "
                 f"{sum(lengths)}, e.g. DemoReductionDegrader(transitions=...)"
             )
         perm = [int(j) for j in np.random.default_rng(self._subset_seed).permutation(len(demos))]
         specs = []
-        for i, n in enumerate(self._transitions):
+        for i, n in enumerate(schedule):
             used, lens, left = [], [], n
             for j in perm:
                 if left <= 0:
@@ -174,6 +204,8 @@ class DemoReductionDegrader(MultiRunDegrader):
 
     def config(self) -> Dict[str, Any]:
         out: Dict[str, Any] = {"counts": sorted(self._counts), "subset_seed": self._subset_seed}
-        if self._transitions is not None:
+        if self._default_transitions:
+            out = {"transitions": ["all", *sorted(DEFAULT_TRANSITIONS, reverse=True)], "subset_seed": self._subset_seed}
+        elif self._transitions is not None:
             out = {"transitions": sorted(self._transitions), "subset_seed": self._subset_seed}
         return {**out, **self._reference_config()}

@@ -14,56 +14,83 @@ from s3rr_gym.degraders.multi_run import MultiRunDegrader, ReferenceOption
 from s3rr_gym.errors import ConfigError
 
 #: The paper's schedule: 1 … 5 hidden layers → η = 1.0, 0.75, 0.5, 0.25, 0.0.
-DEFAULT_LAYERS = (1, 2, 3, 4, 5)
+PAPER_LAYERS = (1, 2, 3, 4, 5)
+DEFAULT_LAYERS = PAPER_LAYERS
+#: The default schedule: 2 hidden layers of these widths. Measured on HalfCheetah-v4
+#: (the standard profile's demos, seed 0; benchmarks/results/calibrate/): widths 32: 538,
+#: 8: 581, 4: −16, 2: 43, 1: −9 true return; the paper's 1 … 5 layers of width 4 gave
+#: 573, −16, 728, 563, 470 (η = 1 … 0): not monotone.
+DEFAULT_WIDTHS = (32, 8, 4, 2, 1)
+DEFAULT_DEPTH = 2
 #: The paper's width for HalfCheetah (it used 8 for Ant).
 DEFAULT_WIDTH = 4
 
 
 class ModelCapacityDegrader(MultiRunDegrader):
-    """One AIRL run per level whose networks have L hidden layers of a fixed width.
+    """One AIRL run per level with smaller networks: narrower (the default) or fewer
+    hidden layers (the paper's schedule).
 
-    L applies to every network of the level's AIRL run: the PPO policy's actor (pi)
+    A level's sizes apply to every network of its AIRL run: the PPO policy's actor (pi)
     and critic (vf) MLPs, and the discriminator's state-only reward g(s) and shaping
-    potential h(s). η = (L_max − L) / (L_max − L_min): the paper's 1 … 5 layers give
-    η = 1.0, 0.75, 0.5, 0.25, 0.0.
+    potential h(s).
 
-    With ``widths=`` the levels vary the width instead, at ``depth`` hidden layers:
-    η = (ln W_max − ln w) / (ln W_max − ln W_min), log-spaced.
+    * Widths (default, :data:`DEFAULT_WIDTHS` at :data:`DEFAULT_DEPTH` layers):
+      η = (ln W_max − ln w) / (ln W_max − ln W_min), log-spaced; 32, 8, 4, 2, 1 give
+      η = 0, 0.4, 0.6, 0.8, 1.0.
+    * Layers (``layers=``, e.g. the paper's ``layers=(1, 2, 3, 4, 5), width=4``):
+      η = (L_max − L) / (L_max − L_min), at ``width`` units a layer; the paper's give
+      η = 1.0, 0.75, 0.5, 0.25, 0.0. With the fast AIRL round they did not order the
+      true returns on HalfCheetah-v4 (see :data:`DEFAULT_WIDTHS`).
 
     Args:
-        layers: the hidden-layer counts of the levels (distinct positive ints, ≥ 2);
-            ignored when ``widths`` is given.
-        width: units in every hidden layer (the paper: 4 for HalfCheetah, 8 for Ant).
-        widths: the widths of the levels (distinct positive ints, ≥ 2), or None (vary
-            the layer count).
-        depth: hidden layers of every level when ``widths`` is given.
+        layers: the hidden-layer counts of the levels (distinct positive ints, ≥ 2),
+            or None for the width schedule.
+        width: units in every hidden layer of the layer schedule (default 4, the
+            paper's for HalfCheetah; it used 8 for Ant).
+        widths: the widths of the width schedule (distinct positive ints, ≥ 2;
+            default :data:`DEFAULT_WIDTHS`).
+        depth: hidden layers of every level of the width schedule.
         reference: which reward scores all levels (default: the η = 0 run's g(s)).
         shared_discriminator, disc_updates: train the levels' generators against one
             discriminator (see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
+
+    Raises:
+        ConfigError: a bad schedule, or both ``layers`` and ``widths``.
 
     Example:
         >>> deg = ModelCapacityDegrader(layers=(1, 3), width=8)
         >>> [(s.params["layers"], s.eta) for s in deg.levels([])]
         [(3, 0.0), (1, 1.0)]
+        >>> [s.params["hidden_sizes"] for s in ModelCapacityDegrader().levels([])][::2]
+        [[32, 32], [4, 4], [1, 1]]
     """
 
     name = "model_capacity"
-    description = "S3RR: one AIRL run per level with 1..5 hidden layers of width 4 (policy and discriminator)"
+    description = ("S3RR: one AIRL run per level with narrower networks (2 layers of 32, 8, 4, 2, 1 units; "
+                   "the paper's 1..5 layers with layers=...), policy and discriminator")
 
     def __init__(
         self,
         *,
-        layers: Sequence[int] = DEFAULT_LAYERS,
-        width: int = DEFAULT_WIDTH,
+        layers: Optional[Sequence[int]] = None,
+        width: Optional[int] = None,
         widths: Optional[Sequence[int]] = None,
-        depth: int = 2,
+        depth: int = DEFAULT_DEPTH,
         reference: ReferenceOption = "lowest_eta",
         shared_discriminator: bool = False,
         disc_updates: str = "split",
     ):
         super().__init__(reference=reference, shared_discriminator=shared_discriminator, disc_updates=disc_updates)
+        if layers is not None and widths is not None:
+            raise ConfigError("give model_capacity either layers (with width) or widths (with depth), not both")
+        if layers is None and width is not None:
+            raise ConfigError(f"width={width!r} sets the layer schedule's width; pass layers=... with it, "
+                              "or widths=... for the width schedule")
+        if layers is None and widths is None:
+            widths = DEFAULT_WIDTHS
+        width = DEFAULT_WIDTH if width is None else width
         try:
-            values = tuple(layers)
+            values = tuple(DEFAULT_LAYERS if layers is None else layers)
         except TypeError as exc:
             raise ConfigError(f"layers must be a sequence of positive ints, got {layers!r}") from exc
         if any(not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1 for v in values):
@@ -74,7 +101,7 @@ class ModelCapacityDegrader(MultiRunDegrader):
             raise ConfigError(f"width must be a positive int, got {width!r}")
         self._layers = tuple(sorted((int(v) for v in values), reverse=True))
         self._width = int(width)
-        self._widths: Optional[Tuple[int, ...]] = None
+        self._widths: Optional[Tuple[int, ...]] = None  # set below: the width schedule
         if not isinstance(depth, (int, np.integer)) or isinstance(depth, bool) or depth < 1:
             raise ConfigError(f"depth must be a positive int, got {depth!r}")
         self._depth = int(depth)

@@ -46,9 +46,15 @@ SCHEDULES: Dict[str, Tuple[float, ...]] = {
     # about 23,700 optimiser steps): λ = 0.01 left 2.7 % of the actor's weights near zero,
     # λ = 0.3 zeroed all of them (return ≈ random); about geometric in between.
     "calibrated_stock": (0.3, 0.1, 0.03, 0.01, 0.003),
-    # The same total shrinkage for the default fast round (245,760 steps in 16 × 256-step
-    # rounds, batch 256, 5 epochs: 4,800 optimiser steps, 4.9× fewer): λ × 5.
-    "calibrated": (1.5, 0.5, 0.15, 0.05, 0.015),
+    # The default fast round (245,760 steps in 16 × 256-step rounds, batch 256, 5 epochs:
+    # 4,800 optimiser steps). Measured on HalfCheetah-v4 (the standard profile's demos,
+    # seed 0; benchmarks/results/calibrate/): λ ≤ 0.5 returns what λ = 0 does (0.015: 522,
+    # 0.05: 497, 0.15: 543, 0.5: 504), 0.7: 233, 0.9 and above: ≈ 30 (every actor weight
+    # zero). The schedule spans that step.
+    "calibrated": (0.9, 0.8, 0.7, 0.6, 0.5),
+    # The stock schedule × 5 (the same total shrinkage as "calibrated_stock" for 4.9× fewer
+    # optimiser steps): it degrades only its top level on the fast round (above).
+    "calibrated_x5": (1.5, 0.5, 0.15, 0.05, 0.015),
     # The paper's schedule (tuned for its TRPO policy, not for Adam).
     "paper": (100.0, 10.0, 1.0, 0.1, 0.01),
 }
@@ -157,15 +163,16 @@ class WeightSparsityDegrader(MultiRunDegrader):
     |w| < ``sparsity_threshold``). See the module docstring for which weights are
     penalised and how.
 
-    The default schedule, ``"calibrated"`` = λ 1.5, 0.5, 0.15, 0.05, 0.015, follows
-    docs/design.md's measurement with the proximal step under SB3's Adam (with the stock
-    AIRL round, λ = 0.01 left 2.7 % of the actor near zero, λ = 0.3 all of it; that
-    schedule is ``"calibrated_stock"``), scaled by 5 because the default fast round takes
-    4.9× fewer PPO optimiser steps per run; it is *not* the paper's, which is
-    ``lambdas="paper"``.
+    The default schedule, ``"calibrated"`` = λ 0.9, 0.8, 0.7, 0.6, 0.5, is measured with
+    the proximal step under SB3's Adam and the default fast AIRL round on HalfCheetah-v4:
+    below λ ≈ 0.5 the penalty does not change the return, above ≈ 0.9 it zeroes the
+    actor (see :data:`SCHEDULES`). ``"calibrated_stock"`` is the stock round's
+    measurement (docs/design.md), ``"calibrated_x5"`` that one scaled to the fast round's
+    optimiser steps (the previous default: only its top level degraded), and
+    ``lambdas="paper"`` the paper's.
 
     Args:
-        lambdas: a schedule name (``"calibrated"``, ``"calibrated_stock"``, ``"paper"``) or at least two
+        lambdas: a schedule name (``"calibrated"``, ``"calibrated_x5"``, ``"calibrated_stock"``, ``"paper"``) or at least two
             distinct λ ≥ 0.
         penalty: ``"proximal"`` (default) or ``"subgradient"``.
         sparsity_threshold: |w| below this counts as zero in the level stats.
