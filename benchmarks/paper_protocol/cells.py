@@ -153,8 +153,15 @@ def stage_cell(task: Mapping[str, Any]) -> Dict[str, Any]:
                                                     env_kwargs=env_kwargs, checkpoint_dir=ckpt)
         reuse = _candidate_reuse(result.diagnostics, linked, note)
     else:
-        result = learner_for(profile, seed).fit(demos, env_id, degrader=build_degrader(task["degrader"], task["degrader_kwargs"]),
-                                                env_kwargs=env_kwargs, checkpoint_dir=ckpt)
+        try:
+            result = learner_for(profile, seed).fit(demos, env_id, degrader=build_degrader(task["degrader"], task["degrader_kwargs"]),
+                                                    env_kwargs=env_kwargs, checkpoint_dir=ckpt)
+        except CheckpointMismatchError as exc:  # the protocol's own cache, of other settings: start it over
+            print(f"  [{env_id} {cell} s{seed}] phase-1 checkpoint of other settings replaced ({str(exc)[:160]}...)",
+                  flush=True)
+            shutil.rmtree(ckpt)
+            result = learner_for(profile, seed).fit(demos, env_id, degrader=build_degrader(task["degrader"], task["degrader_kwargs"]),
+                                                    env_kwargs=env_kwargs, checkpoint_dir=ckpt)
     run_dir = Path(task["run_dir"])
     result.save(run_dir, overwrite=True)  # the protocol's own folder: a rerun replaces it whole
 
