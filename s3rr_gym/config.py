@@ -491,8 +491,16 @@ class RegressionConfig:
     """Std of the normal weight initialisation (biases start at 0)."""
     use_actions: bool = False
     """Feed (s, a) instead of s alone; the default is a state-only reward."""
-    normalize_inputs: bool = True
-    """Standardise inputs with the dataset's mean and std (stored with the reward)."""
+    normalize_inputs: bool = False
+    """Standardise inputs with a mean and std (stored with the reward); ``normalize_by``
+    says whose. Off by default: on the standard profile's noise cells (held-out Pearson,
+    2 seeds × AIRL / Noisy-AIRL) raw observations beat the dataset's standardisation in
+    8 of 8 fits, HalfCheetah-v4 0.884–0.905 → 0.907–0.932 and Ant-v4 0.407–0.648 →
+    0.758–0.886 (docs/design.md, phase 3)."""
+    normalize_by: str = "dataset"
+    """``"dataset"``: every row phase 3 trains on (degradation data, and the demos when
+    they join); ``"demos"``: the demos' rows only (needs ``use_demos``). Measured worse
+    than both others on the same cells (HalfCheetah-v4 0.861 / 0.880, Ant-v4 0.277 / 0.375)."""
     loss: str = "regression"
     """``"regression"`` (SSRR: snippet sums regressed on σ(η)), ``"ranking"``
     (D-REX/T-REX Bradley-Terry pairs) or ``"both"`` (regression + ``ranking_weight``
@@ -558,6 +566,10 @@ class RegressionConfig:
         _positive("l2", self.l2, allow_zero=True)
         _bool("use_actions", self.use_actions)
         _bool("normalize_inputs", self.normalize_inputs)
+        if self.normalize_by not in ("dataset", "demos"):
+            raise ConfigError(f"normalize_by must be 'dataset' or 'demos', got {self.normalize_by!r}")
+        if self.normalize_by == "demos" and not self.use_demos:
+            raise ConfigError("normalize_by='demos' needs use_demos=True (the demos must reach phase 3)")
         for name in (
             "snippet_min_length", "snippet_max_length", "batch_size", "iterations",
             "ranking_snippet_length",

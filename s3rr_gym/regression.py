@@ -478,9 +478,16 @@ def _regress(reward, dataset, curve, config, seed, progress, demos, started) -> 
     flat = _flatten(reward, dataset, demos, demo_eta)
     demo_info = _demo_setup(flat, curve, config)
     if config.normalize_inputs:
-        mean = flat.x.mean(0)
-        std = flat.x.std(0)
-        std = th.where(std > 1e-6, std, th.ones_like(std))
+        rows = flat.x
+        if config.normalize_by == "demos" and flat.is_demo is not None and flat.is_demo.any():
+            rows = flat.x[th.from_numpy(np.repeat(flat.is_demo, flat.lengths))]
+        mean = rows.mean(0)
+        std = rows.std(0)
+        if config.normalize_by == "demos":  # a dimension the demos hold (nearly) constant: a relative floor
+            floor = max(1e-6, 1e-2 * float(std.mean()))
+            std = th.clamp(std, min=floor)
+        else:
+            std = th.where(std > 1e-6, std, th.ones_like(std))
         reward.input_mean.copy_(mean)
         reward.input_std.copy_(std)
     z = ((flat.x - reward.input_mean) / reward.input_std).contiguous()

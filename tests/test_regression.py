@@ -228,15 +228,27 @@ def test_global_rng_is_left_alone(state_data):
     assert all(th.equal(v, b.state_dict()[k]) for k, v in a.state_dict().items())
 
 
-def test_input_standardisation_comes_from_the_dataset(state_data):
+def test_input_standardisation_comes_from_the_dataset_or_the_demos(state_data):
     ds, curve, cfg = _small(state_data)
-    reward, _ = _fit(ds, curve, cfg)
+    reward, _ = _fit(ds, curve, _config(iterations=20, n_snippets=200, hidden_sizes=(8,), normalize_inputs=True))
     rows = np.concatenate([t.trajectory.obs[1:] for t in ds])  # state-only: r(s')
     np.testing.assert_allclose(reward.input_mean.numpy(), rows.mean(0), rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(reward.input_std.numpy(), rows.std(0, ddof=1), rtol=1e-3)
-    plain, _ = _fit(ds, curve, _config(iterations=5, n_snippets=100, normalize_inputs=False))
+    plain, _ = _fit(ds, curve, _config(iterations=5, n_snippets=100))  # the default: raw inputs
+    assert RegressionConfig().normalize_inputs is False
     np.testing.assert_array_equal(plain.input_mean.numpy(), 0.0)
     np.testing.assert_array_equal(plain.input_std.numpy(), 1.0)
+    # normalize_by="demos": the demos' rows only
+    demos = [d.trajectory for d in ds][:2]
+    by_demos = _config(iterations=5, n_snippets=100, normalize_inputs=True, normalize_by="demos")
+    net = _new_reward(by_demos)
+    regress(net, ds, curve, by_demos, seed=0, demos=demos)
+    demo_rows = np.concatenate([t.obs[1:] for t in demos])
+    np.testing.assert_allclose(net.input_mean.numpy(), demo_rows.mean(0), rtol=1e-4, atol=1e-5)
+    with pytest.raises(ConfigError, match="needs use_demos=True"):
+        RegressionConfig(normalize_inputs=True, normalize_by="demos", use_demos=False)
+    with pytest.raises(ConfigError, match="'dataset' or 'demos'"):
+        RegressionConfig(normalize_by="levels")
 
 
 def test_result_statistics(state_data):
@@ -378,8 +390,12 @@ def test_demos_join_as_the_top_level(state_data):
 
     assert mean_return(without, demos) < mean_return(without, best)
     assert mean_return(with_demos, demos) > mean_return(with_demos, best)
-    # the demos' states enter the input standardisation too
-    assert not th.allclose(with_demos.input_mean, without.input_mean)
+    # with standardisation on, the demos' states enter it too
+    on = {**cfg.__dict__, "normalize_inputs": True}
+    std_with, std_without = _new_reward(cfg), _new_reward(cfg)
+    regress(std_with, ds, curve, cfg.__class__(**on), seed=0, demos=demos)
+    regress(std_without, ds, curve, cfg.__class__(**{**on, "use_demos": False}), seed=0, demos=demos)
+    assert not th.allclose(std_with.input_mean, std_without.input_mean)
     # use_demos=False ignores demos passed in
     ignored = _new_reward(cfg)
     regress(ignored, ds, curve, cfg.__class__(**{**cfg.__dict__, "use_demos": False}), seed=0, demos=demos)

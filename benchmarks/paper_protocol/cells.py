@@ -24,7 +24,9 @@ from benchmarks.paper_protocol.profiles import (
     env_kwargs_for,
 )
 from s3rr_gym import AIRLConfig, PPOConfig, RegressionConfig, RolloutConfig, S3RRRewardLearner
+from s3rr_gym._util import jsonable
 from s3rr_gym.agents import evaluate_agent, plain_hyperparams, train_on_reward
+from s3rr_gym.config import config_to_dict
 from s3rr_gym.degraders import get
 from s3rr_gym.errors import CheckpointMismatchError
 from s3rr_gym.evaluation import reward_correlation
@@ -111,6 +113,13 @@ def _candidate_reuse(diag: Mapping[str, Any], linked: Mapping[str, str], note: s
             "all_reused": bool(out) and all(v["reused_all"] for v in out.values())}
 
 
+def fit_config(profile: Profile, seed: int) -> Dict[str, Any]:
+    """Phases 2 and 3's settings of a cell as the package resolves them today (a changed
+    package default reruns the cell on ``--resume``)."""
+    learner = learner_for(profile, seed)
+    return jsonable({"curve": config_to_dict(learner.curve), "regression": config_to_dict(learner.regression)})
+
+
 def learner_for(profile: Profile, seed: int):
     airl = dict(profile.airl)
     ppo = PPOConfig(**airl.pop("ppo", {}))
@@ -189,6 +198,7 @@ def stage_cell(task: Mapping[str, Any]) -> Dict[str, Any]:
     return {
         "kind": "cell", "status": "ok", "env_id": env_id, "cell": cell, "seed": seed,
         "degrader": diag.get("degrader"), "degrader_config": diag.get("degrader_config"),
+        "fit_config": fit_config(profile, seed),
         "reference_reward": diag.get("reference_reward"),
         "correlation": {k: c.to_dict() for k, c in corr.items()},
         "held_out_returns": {

@@ -25,6 +25,7 @@ from benchmarks.paper_protocol.cells import (
     build_degrader,
     degrader_for,
     expected_cost,
+    fit_config,
     stage_cell,
     stage_policy,
 )
@@ -230,6 +231,10 @@ class Protocol:
             if jsonable(done.get("degrader_config")) != current_config.get((cell, env_id)):
                 print(f"[{self._clock()}] cell {env_id} {cell} seed {seed}: its degrader settings changed "
                       f"since it ran; running it again", flush=True)
+                return False
+            if jsonable(done.get("fit_config")) != fit_config(p, seed):
+                print(f"[{self._clock()}] cell {env_id} {cell} seed {seed}: its phase-2/3 settings changed "
+                      f"since it ran; running it again (phase 1 from its checkpoint)", flush=True)
                 return False
             return True
 
