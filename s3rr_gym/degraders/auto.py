@@ -33,11 +33,16 @@ They were the default score until they were measured on the standard profile
 (HalfCheetah-v4, the fast round): there g ordered demo_reduction's four near-identical
 policies perfectly (its η = 0 run's g prefers its own gait; score 0.94) and inverted
 plain AIRL's noise levels (score 0.07), so auto chose demo_reduction (held-out Pearson
-−0.08) over noise (0.89). The demo-distance criteria score the same cells (order / span): noise, AIRL and
-Noisy-AIRL, 2 seeds each, 0.82–0.85 / 0.81–0.90; demo_reduction 0.00 / 0.00;
-model_capacity 0.00 / 0.00; weight_sparsity 0.10 / 0.05, before those three were
-recalibrated (``python benchmarks/auto_criteria.py benchmarks/results/standard/results.json
---out ...``). A limitation to know:
+−0.08) over noise (0.89). The demo-distance criteria (order / span) on the standard profile after the S3RR
+schedules were recalibrated (``python benchmarks/auto_criteria.py
+benchmarks/results/standard/results.json --out benchmarks/results/auto_criteria.json``):
+HalfCheetah-v4 noise 0.84–0.85 / 0.85–0.90 (AIRL) and 0.82–0.84 / 0.81–0.89 (Noisy-AIRL),
+weight_sparsity 0.94 / 0.14, demo_reduction 0.00 / 0.02, model_capacity 0.00 / 0.00;
+Ant-v4 noise 0.98–0.99 / 0.88–0.90, model_capacity 0.84 / 0.25, demo_reduction 0.73 /
+0.33, weight_sparsity 0.39 / 0.07. Over every cell of that run they pick a noise cell in
+each env and seed (the best cell by held-out Pearson in 1 of 4, within 0.007–0.128 of it
+otherwise); the g criteria picked weight_sparsity with a shared discriminator on
+HalfCheetah-v4 seed 0 (0.30 against the best 0.93). A limitation to know:
 a policy that stands still can sit close to slow demos in state space, so a collapsed
 level can look nearer the demos than its return deserves.
 
