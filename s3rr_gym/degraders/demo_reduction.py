@@ -10,7 +10,7 @@ import numpy as np
 from imitation.data.types import Trajectory, TrajectoryWithRew
 
 from s3rr_gym.degraders.base import DegradationContext, LevelSpec
-from s3rr_gym.degraders.multi_run import MultiRunDegrader, ReferenceOption
+from s3rr_gym.degraders.multi_run import MultiRunDegrader, ReferenceOption, distinct_positive_ints
 from s3rr_gym.errors import ConfigError
 
 #: The paper's schedule: 1, 3, 6, 10 demos → η = 1.0, 0.78, 0.44, 0.0.
@@ -99,30 +99,13 @@ class DemoReductionDegrader(MultiRunDegrader):
         if counts is not None and transitions is not None:
             raise ConfigError("give demo_reduction either counts (whole demos) or transitions, not both")
         self._default_transitions = counts is None and transitions is None
-        try:
-            values = tuple(DEFAULT_DEMO_COUNTS if counts is None else counts)
-        except TypeError as exc:
-            raise ConfigError(f"counts must be a sequence of positive ints, got {counts!r}") from exc
-        if not values or any(not isinstance(c, (int, np.integer)) or isinstance(c, bool) or c < 1 for c in values):
-            raise ConfigError(f"counts must be positive ints, got {counts!r}")
-        values = tuple(int(c) for c in values)
-        if len(values) < 2 or len(set(values)) != len(values):
-            raise ConfigError(f"counts must hold at least 2 distinct demo counts, got {counts!r}")
+        self._counts = distinct_positive_ints("counts", DEFAULT_DEMO_COUNTS if counts is None else counts,
+                                              "demo counts")
         if not isinstance(subset_seed, (int, np.integer)) or isinstance(subset_seed, bool):
             raise ConfigError(f"subset_seed must be an int, got {subset_seed!r}")
-        self._counts = tuple(sorted(values, reverse=True))
         self._subset_seed = int(subset_seed)
-        self._transitions: Optional[Tuple[int, ...]] = None
-        if transitions is not None:
-            try:
-                tv = tuple(transitions)
-            except TypeError as exc:
-                raise ConfigError(f"transitions must be a sequence of positive ints, got {transitions!r}") from exc
-            if any(not isinstance(c, (int, np.integer)) or isinstance(c, bool) or c < 1 for c in tv):
-                raise ConfigError(f"transitions must be positive ints, got {transitions!r}")
-            if len(tv) < 2 or len(set(tv)) != len(tv):
-                raise ConfigError(f"transitions must hold at least 2 distinct counts, got {transitions!r}")
-            self._transitions = tuple(sorted((int(c) for c in tv), reverse=True))
+        self._transitions: Optional[Tuple[int, ...]] = (
+            None if transitions is None else distinct_positive_ints("transitions", transitions, "counts"))
 
     @property
     def counts(self) -> Tuple[int, ...]:

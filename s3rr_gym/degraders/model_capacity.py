@@ -10,7 +10,7 @@ import numpy as np
 from imitation.data.types import Trajectory
 
 from s3rr_gym.degraders.base import DegradationContext, LevelSpec
-from s3rr_gym.degraders.multi_run import MultiRunDegrader, ReferenceOption
+from s3rr_gym.degraders.multi_run import MultiRunDegrader, ReferenceOption, distinct_positive_ints
 from s3rr_gym.errors import ConfigError
 
 #: The paper's schedule: 1 … 5 hidden layers → η = 1.0, 0.75, 0.5, 0.25, 0.0.
@@ -89,32 +89,15 @@ class ModelCapacityDegrader(MultiRunDegrader):
         if layers is None and widths is None:
             widths = DEFAULT_WIDTHS
         width = DEFAULT_WIDTH if width is None else width
-        try:
-            values = tuple(DEFAULT_LAYERS if layers is None else layers)
-        except TypeError as exc:
-            raise ConfigError(f"layers must be a sequence of positive ints, got {layers!r}") from exc
-        if any(not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1 for v in values):
-            raise ConfigError(f"layers must be positive ints, got {layers!r}")
-        if len(values) < 2 or len(set(values)) != len(values):
-            raise ConfigError(f"layers must hold at least 2 distinct layer counts, got {layers!r}")
+        self._layers = distinct_positive_ints("layers", DEFAULT_LAYERS if layers is None else layers, "layer counts")
         if not isinstance(width, (int, np.integer)) or isinstance(width, bool) or width < 1:
             raise ConfigError(f"width must be a positive int, got {width!r}")
-        self._layers = tuple(sorted((int(v) for v in values), reverse=True))
         self._width = int(width)
-        self._widths: Optional[Tuple[int, ...]] = None  # set below: the width schedule
         if not isinstance(depth, (int, np.integer)) or isinstance(depth, bool) or depth < 1:
             raise ConfigError(f"depth must be a positive int, got {depth!r}")
         self._depth = int(depth)
-        if widths is not None:
-            try:
-                wv = tuple(widths)
-            except TypeError as exc:
-                raise ConfigError(f"widths must be a sequence of positive ints, got {widths!r}") from exc
-            if any(not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1 for v in wv):
-                raise ConfigError(f"widths must be positive ints, got {widths!r}")
-            if len(wv) < 2 or len(set(wv)) != len(wv):
-                raise ConfigError(f"widths must hold at least 2 distinct widths, got {widths!r}")
-            self._widths = tuple(sorted((int(v) for v in wv), reverse=True))
+        self._widths: Optional[Tuple[int, ...]] = (
+            None if widths is None else distinct_positive_ints("widths", widths, "widths"))
 
     def levels(self, demos: Sequence[Trajectory]) -> List[LevelSpec]:
         if self._widths is not None:

@@ -62,6 +62,24 @@ def pick_reference(
     return ref, str(source)
 
 
+def distinct_positive_ints(name: str, value: Any, noun: str) -> Tuple[int, ...]:
+    """A level schedule of at least two distinct positive ints, largest first.
+
+    Raises:
+        ConfigError: not a sequence, a non-positive or non-int entry, or fewer than two
+            distinct values (the message names ``name`` and ``noun``).
+    """
+    try:
+        values = tuple(value)
+    except TypeError as exc:
+        raise ConfigError(f"{name} must be a sequence of positive ints, got {value!r}") from exc
+    if not values or any(not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1 for v in values):
+        raise ConfigError(f"{name} must be positive ints, got {value!r}")
+    if len(values) < 2 or len(set(values)) != len(values):
+        raise ConfigError(f"{name} must hold at least 2 distinct {noun}, got {value!r}")
+    return tuple(sorted((int(v) for v in values), reverse=True))
+
+
 def rank_etas(n: int) -> List[float]:
     """η = i / (n − 1) for i = 0 … n − 1 (the paper's equally spaced levels)."""
     return [i / (n - 1) for i in range(n)]
