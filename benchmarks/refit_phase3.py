@@ -1,0 +1,96 @@
+"""Refit phases 2 and 3 of finished protocol cells with other settings, phase 1 reused.
+
+A protocol cell keeps its phase-1 checkpoint (``runs/protocol/<profile>/<env>/phase1/
+s<seed>/<cell>``: the AIRL runs and every level's rollouts). Phases 2 and 3 are not part of
+its fingerprint, so a fit with other ``RegressionConfig`` settings reuses phase 1 and takes
+seconds. This script does that for each (env, cell, seed, variant) and scores the new
+reward on the cell's held-out set, so phase-3 settings can be compared on the exact data
+of a protocol run::
+
+    python benchmarks/refit_phase3.py --profile standard --envs HalfCheetah-v4 Ant-v4 \\
+        --cells noise noise_noisy_airl --seeds 0 1 \\
+        --variants '{"standardised": {"normalize_inputs": true}, "raw": {"normalize_inputs": false}}' \\
+        --out benchmarks/results/refit_phase3.json
+
+A variant is a mapping of ``RegressionConfig`` fields laid over the profile's regression
+settings and the package's defaults. The JSON is rewritten after every fit. The run
+folders and caches are not committed: this runs where the protocol ran.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any, Dict, Optional, Sequence
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.common import jsonable, machine_info, write_atomic  # noqa: E402
+from benchmarks.paper_protocol.cells import build_degrader, learner_for  # noqa: E402
+from benchmarks.paper_protocol.data import load_heldout, load_trajectories  # noqa: E402
+from benchmarks.paper_protocol.profiles import PROFILES, env_kwargs_for  # noqa: E402
+from benchmarks.paper_protocol.runner import Protocol  # noqa: E402
+from s3rr_gym import RegressionConfig, S3RRRewardLearner  # noqa: E402
+from s3rr_gym.config import config_to_dict  # noqa: E402
+from s3rr_gym.evaluation import reward_correlation  # noqa: E402
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--profile", default="standard", choices=sorted(PROFILES))
+    ap.add_argument("--envs", nargs="+", required=True)
+    ap.add_argument("--cells", nargs="+", required=True)
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0])
+    ap.add_argument("--variants", required=True, help="JSON {name: {RegressionConfig field: value}}")
+    ap.add_argument("--results", help="the protocol's results folder (default benchmarks/results/<profile>)")
+    ap.add_argument("--runs", help="its run folders (default runs/protocol/<profile>)")
+    ap.add_argument("--cache", help="its demo cache (default runs/protocol-cache)")
+    ap.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args(argv)
+    profile = PROFILES[args.profile]
+    variants: Dict[str, Dict[str, Any]] = json.loads(args.variants)
+    proto = Protocol(profile, argparse.Namespace(out=args.results, runs=args.runs, cache=args.cache))
+    cells = json.loads((proto.out / "results.json").read_text())["cells"]
+    doc: Dict[str, Any] = {
+        "command": " ".join([Path(sys.argv[0]).name, *(argv if argv is not None else sys.argv[1:])]),
+        "profile": args.profile, "variants": variants, "machine": machine_info(), "fits": [],
+        "started": time.strftime("%F %T"),
+    }
+    for env_id, cell, seed in itertools.product(args.envs, args.cells, args.seeds):
+        spec = cells.get(cell, {}).get(env_id)
+        ckpt = Path(proto.cell_paths(env_id, cell, seed)["checkpoint_dir"])
+        if spec is None or not ckpt.exists():
+            print(f"{env_id} {cell} s{seed}: no such cell or checkpoint; skipped", flush=True)
+            continue
+        paths = proto.stage1_paths(env_id)
+        demos, _ = load_trajectories(Path(paths["demos_path"]))
+        held, _ = load_heldout(paths)
+        base = learner_for(profile, seed)
+        for name, changes in variants.items():
+            regression = RegressionConfig(**{**config_to_dict(base.regression), **changes})
+            learner = S3RRRewardLearner(seed=seed, progress=False, airl=base.airl, rollout=base.rollout,
+                                        curve=base.curve, regression=regression)
+            t0 = time.perf_counter()
+            result = learner.fit(demos, env_id, degrader=build_degrader(spec["degrader"], spec["kwargs"]),
+                                 env_kwargs=env_kwargs_for(env_id, profile), checkpoint_dir=ckpt)
+            corr = reward_correlation(result.reward_net, held)
+            g = reward_correlation(result.reference_reward, held)
+            row = {"env_id": env_id, "cell": cell, "seed": seed, "variant": name, "changes": changes,
+                   "held_out_pearson": corr.pearson, "held_out_spearman": corr.spearman,
+                   "g_held_out_pearson": g.pearson, "wall_s": time.perf_counter() - t0}
+            doc["fits"].append(row)
+            print(f"{env_id} {cell} s{seed} {name}: held-out r={corr.pearson:.3f} rho={corr.spearman:.3f} "
+                  f"(g {g.pearson:.3f}; {row['wall_s']:.0f} s)", flush=True)
+            write_atomic(args.out, json.dumps(jsonable(doc), indent=2))
+    doc["finished"] = time.strftime("%F %T")
+    write_atomic(args.out, json.dumps(jsonable(doc), indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
