@@ -159,3 +159,33 @@ def test_model_capacity_by_width():
     for kwargs in ({"widths": (4,)}, {"widths": (0, 4)}, {"depth": 0}):
         with pytest.raises(ConfigError):
             ModelCapacityDegrader(**kwargs)
+
+
+# -- the random level ------------------------------------------------------------------
+def test_random_level_adds_uniform_random_rollouts_at_eta_one():
+    deg = WeightSparsityDegrader(lambdas=(0.0, 1.0), random_level=True)
+    specs = deg.levels([])
+    assert [(s.eta, s.params.get("random_actions", False)) for s in specs] == [(0.8, False), (0.0, False), (1.0, True)]
+    assert deg.config()["random_level"] is True and "random_level" not in WeightSparsityDegrader().config()
+    result = tiny_learner(airl=airl()).fit(make_demos([40, 40]), ENV, degrader=deg)
+    levels = {round(lv["eta"], 2): lv for lv in result.diagnostics["levels"]}
+    assert set(levels) == {0.0, 0.8, 1.0}
+    assert levels[1.0]["stats"]["random_actions"] is True and levels[1.0]["airl"] is None
+    random_trajs = [d.trajectory for d in result.dataset if d.eta == 1.0]
+    acts = np.concatenate([t.acts for t in random_trajs])
+    assert len(random_trajs) == 1 and np.all(np.abs(acts) <= 2.0) and acts.std() > 0.5  # Pendulum's box is [-2, 2]
+    # the reference reward is still the eta = 0 AIRL run's
+    assert "eta=0" in result.diagnostics["reference_reward"]
+
+
+def test_random_level_with_a_shared_discriminator_and_the_other_degraders():
+    deg = WeightSparsityDegrader(lambdas=(0.0, 1.0), shared_discriminator=True, random_level=True)
+    out = deg.degrade(make_demos([40, 40]), context(airl()))
+    assert [lv.spec.params.get("random_actions", False) for lv in out.levels] == [False, False, True]
+    assert out.levels[2].airl is None and all(lv.airl is not None for lv in out.levels[:2])
+    mc = ModelCapacityDegrader(widths=(8, 2), random_level=True).levels([])
+    assert [round(s.eta, 2) for s in mc] == [0.0, 0.8, 1.0]
+    dr = DemoReductionDegrader(counts=(1, 2), random_level=True).levels(make_demos([5, 5]))
+    assert [s.params.get("n_demos") for s in dr] == [2, 1, None] and dr[-1].eta == 1.0
+    with pytest.raises(ConfigError, match="random_level must be a bool"):
+        ModelCapacityDegrader(random_level="yes")

@@ -68,6 +68,8 @@ class DemoReductionDegrader(MultiRunDegrader):
         subset_seed: seeds the permutation that picks the subsets.
         reference: which reward scores all levels (default: the η = 0 run's g(s);
             see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
+        random_level: add a uniform-random level at η = 1 (see
+            :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
 
     Raises:
         ConfigError: a bad schedule, both ``counts`` and ``transitions``, or (from
@@ -94,8 +96,9 @@ class DemoReductionDegrader(MultiRunDegrader):
         transitions: Optional[Sequence[int]] = None,
         subset_seed: int = 0,
         reference: ReferenceOption = "lowest_eta",
+        random_level: bool = False,
     ):
-        super().__init__(reference=reference)
+        super().__init__(reference=reference, random_level=random_level)
         if counts is not None and transitions is not None:
             raise ConfigError("give demo_reduction either counts (whole demos) or transitions, not both")
         self._default_transitions = counts is None and transitions is None
@@ -119,6 +122,9 @@ class DemoReductionDegrader(MultiRunDegrader):
         return self._transitions
 
     def levels(self, demos: Sequence[Trajectory]) -> List[LevelSpec]:
+        return self.with_random_level(self._schedule(demos))
+
+    def _schedule(self, demos: Sequence[Trajectory]) -> List[LevelSpec]:
         if self._default_transitions:
             total = sum(len(d) for d in demos)
             schedule = (total,) + tuple(n for n in DEFAULT_TRANSITIONS if n < total)

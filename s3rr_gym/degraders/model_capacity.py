@@ -53,6 +53,8 @@ class ModelCapacityDegrader(MultiRunDegrader):
         reference: which reward scores all levels (default: the η = 0 run's g(s)).
         shared_discriminator, disc_updates: train the levels' generators against one
             discriminator (see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
+        random_level: add a uniform-random level at η = 1 (see
+            :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
 
     Raises:
         ConfigError: a bad schedule, or both ``layers`` and ``widths``.
@@ -79,8 +81,10 @@ class ModelCapacityDegrader(MultiRunDegrader):
         reference: ReferenceOption = "lowest_eta",
         shared_discriminator: bool = False,
         disc_updates: str = "split",
+        random_level: bool = False,
     ):
-        super().__init__(reference=reference, shared_discriminator=shared_discriminator, disc_updates=disc_updates)
+        super().__init__(reference=reference, shared_discriminator=shared_discriminator, disc_updates=disc_updates,
+                         random_level=random_level)
         if layers is not None and widths is not None:
             raise ConfigError("give model_capacity either layers (with width) or widths (with depth), not both")
         if layers is None and width is not None:
@@ -100,6 +104,9 @@ class ModelCapacityDegrader(MultiRunDegrader):
             None if widths is None else distinct_positive_ints("widths", widths, "widths"))
 
     def levels(self, demos: Sequence[Trajectory]) -> List[LevelSpec]:
+        return self.with_random_level(self._schedule(demos))
+
+    def _schedule(self, demos: Sequence[Trajectory]) -> List[LevelSpec]:
         if self._widths is not None:
             wide, narrow = math.log(self._widths[0]), math.log(self._widths[-1])
             return [

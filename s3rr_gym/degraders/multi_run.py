@@ -16,6 +16,7 @@ from imitation.data.types import Trajectory
 from s3rr_gym.degraders.base import DegradationContext, Degrader, LevelResult, LevelSpec
 from s3rr_gym.errors import ConfigError
 from s3rr_gym.phase1.airl import AIRLRun, Generator, ReferenceReward, train_airl_shared
+from s3rr_gym.phase1.rollouts import collect_episodes
 
 ReferenceFn = Callable[[Sequence[LevelResult]], Union[ReferenceReward, Tuple[ReferenceReward, str]]]
 ReferenceOption = Union[str, ReferenceReward, ReferenceFn]
@@ -24,6 +25,9 @@ ReferenceOption = Union[str, ReferenceReward, ReferenceFn]
 
 #: Salt of the AIRL seed (the noise degrader's single AIRL run uses the same salt).
 _AIRL_SALT = 1
+#: With ``random_level=True``: the degrader's own levels map to η × this, and a level of
+#: uniform-random actions takes η = 1.
+RANDOM_LEVEL_SQUEEZE = 0.8
 
 
 def check_reference(reference: Any) -> ReferenceOption:
@@ -109,6 +113,11 @@ class MultiRunDegrader(Degrader):
         reference: ``"lowest_eta"`` (default), a fixed
             :class:`~s3rr_gym.phase1.airl.ReferenceReward`, or a callable
             ``fn(level_results) -> ReferenceReward`` (or ``(reward, description)``).
+        random_level: add a level of uniform-random actions at η = 1 (no AIRL run; its
+            rollouts only) and map the degrader's own levels to η × 0.8
+            (:data:`RANDOM_LEVEL_SQUEEZE`). The S3RR levels show no behaviour as bad as
+            random, and rewards learned from them scored held-out random-action episodes
+            highest; see docs/design.md.
         shared_discriminator: train the levels' generators against one discriminator.
         disc_updates: with a shared discriminator, ``"split"`` (the config's
             discriminator updates a round spread over the generators) or ``"each"``
@@ -127,14 +136,25 @@ class MultiRunDegrader(Degrader):
     DISCRIMINATOR_KWARGS = ("reward_hid_sizes", "potential_hid_sizes")
 
     def __init__(self, *, reference: ReferenceOption = "lowest_eta", shared_discriminator: bool = False,
-                 disc_updates: str = "split"):
+                 disc_updates: str = "split", random_level: bool = False):
         self._reference = check_reference(reference)
+        if not isinstance(random_level, bool):
+            raise ConfigError(f"random_level must be a bool, got {random_level!r}")
+        self._random_level = random_level
         if not isinstance(shared_discriminator, bool):
             raise ConfigError(f"shared_discriminator must be a bool, got {shared_discriminator!r}")
         if disc_updates not in ("split", "each"):
             raise ConfigError(f"disc_updates must be 'split' or 'each', got {disc_updates!r}")
         self._shared = shared_discriminator
         self._disc_updates = disc_updates
+
+    def with_random_level(self, specs: Sequence[LevelSpec]) -> List[LevelSpec]:
+        """``specs`` as they are, or (``random_level=True``) squeezed to η × 0.8 with a
+        uniform-random level at η = 1 after them (subclasses' :meth:`levels` end with it)."""
+        if not self._random_level:
+            return list(specs)
+        out = [LevelSpec(eta=s.eta * RANDOM_LEVEL_SQUEEZE, params=dict(s.params)) for s in specs]
+        return out + [LevelSpec(eta=1.0, params={"index": len(out), "random_actions": True})]
 
     @property
     def has_shared_step(self) -> bool:
@@ -147,7 +167,7 @@ class MultiRunDegrader(Degrader):
         :meth:`levels` order); otherwise nothing."""
         if not self._shared:
             return None
-        specs = self.levels(demos)
+        specs = [s for s in self.levels(demos) if not s.params.get("random_actions")]
         generators = []
         for spec in specs:
             level_demos, kwargs = self.level_airl(spec, demos, ctx)
@@ -189,6 +209,8 @@ class MultiRunDegrader(Degrader):
     ) -> LevelResult:
         index = int(spec.params["index"])
         airl_seed = ctx.level_seed(0, salt=_AIRL_SALT)
+        if spec.params.get("random_actions"):
+            return self._random_actions_level(spec, ctx)
         if self._shared:
             if not isinstance(shared, tuple) or not 0 <= index < len(shared):
                 raise ConfigError(f"degrader {self.name!r}: no shared AIRL run for level index {index}")
@@ -208,6 +230,24 @@ class MultiRunDegrader(Degrader):
         stats.update(self.level_stats(spec, run))
         return LevelResult(spec, trajs, run, stats)
 
+    def _random_actions_level(self, spec: LevelSpec, ctx: DegradationContext) -> LevelResult:
+        env_fn = ctx.env_fn()
+        probe = env_fn()
+        space = probe.action_space
+        probe.close()
+        seed = ctx.level_seed(int(spec.params["index"]))
+        rng = np.random.default_rng(seed)
+
+        def act(obs: np.ndarray) -> np.ndarray:
+            return rng.uniform(space.low, space.high, size=(len(obs),) + space.shape).astype(np.float32)
+
+        trajs = tuple(collect_episodes(act, env_fn, ctx.rollout.rollouts_per_level, seed=seed,
+                                       max_episode_steps=ctx.rollout.max_episode_steps))
+        return LevelResult(spec, trajs, None, {
+            "true_return_mean": float(np.mean([float(np.sum(t.rews)) for t in trajs])),
+            "rollout_seed": seed, "random_actions": True,
+        })
+
     def reference_reward(
         self, results: Sequence[LevelResult], shared: Any
     ) -> Tuple[ReferenceReward, str]:
@@ -222,4 +262,6 @@ class MultiRunDegrader(Degrader):
                                else f"custom ({type(self._reference).__name__})"}
         if self._shared:  # absent when off, so earlier fits' settings (and checkpoints) still match
             out.update({"shared_discriminator": True, "disc_updates": self._disc_updates})
+        if self._random_level:
+            out["random_level"] = True
         return out

@@ -179,6 +179,8 @@ class WeightSparsityDegrader(MultiRunDegrader):
         reference: which reward scores all levels (default: the η = 0 run's g(s)).
         shared_discriminator, disc_updates: train the levels' generators against one
             discriminator (see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
+        random_level: add a uniform-random level at η = 1 (see
+            :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
 
     Example:
         >>> deg = WeightSparsityDegrader(lambdas="paper")
@@ -198,8 +200,10 @@ class WeightSparsityDegrader(MultiRunDegrader):
         reference: ReferenceOption = "lowest_eta",
         shared_discriminator: bool = False,
         disc_updates: str = "split",
+        random_level: bool = False,
     ):
-        super().__init__(reference=reference, shared_discriminator=shared_discriminator, disc_updates=disc_updates)
+        super().__init__(reference=reference, shared_discriminator=shared_discriminator, disc_updates=disc_updates,
+                         random_level=random_level)
         if isinstance(lambdas, str):
             if lambdas not in SCHEDULES:
                 raise ConfigError(f"unknown lambda schedule {lambdas!r}; choose one of {sorted(SCHEDULES)}")
@@ -232,6 +236,9 @@ class WeightSparsityDegrader(MultiRunDegrader):
         return self._lambdas
 
     def levels(self, demos: Sequence[Trajectory]) -> List[LevelSpec]:
+        return self.with_random_level(self._schedule(demos))
+
+    def _schedule(self, demos: Sequence[Trajectory]) -> List[LevelSpec]:
         etas = rank_etas(len(self._lambdas))[::-1]
         return [
             LevelSpec(eta=eta, params={"index": i, "l1": lam, "penalty": self._penalty})
