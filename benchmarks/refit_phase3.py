@@ -13,7 +13,15 @@ of a protocol run::
         --out benchmarks/results/refit_phase3.json
 
 A variant is a mapping of ``RegressionConfig`` fields laid over the profile's regression
-settings and the package's defaults. The JSON is rewritten after every fit. The run
+settings and the package's defaults. ``--random-level`` also refits every cell with what
+``random_level=True`` adds to a multi-run degrader: the cell's levels squeezed to η × 0.8
+and a level of uniform-random actions at η = 1 (``rollouts_per_level`` episodes), then
+phases 2–3 on that dataset (variant name suffixed ``+random_level``)::
+
+    python benchmarks/refit_phase3.py --envs HalfCheetah-v4 Ant-v4 \
+        --cells weight_sparsity model_capacity demo_reduction \
+        --variants '{"raw": {}}' --random-level --out benchmarks/results/refit_random_level.json
+ The JSON is rewritten after every fit. The run
 folders and caches are not committed: this runs where the protocol ran.
 """
 
@@ -40,6 +48,45 @@ from s3rr_gym.config import config_to_dict  # noqa: E402
 from s3rr_gym.evaluation import reward_correlation  # noqa: E402
 
 
+def with_random_level(result: Any, learner: S3RRRewardLearner, env_id: str, env_kwargs: Dict[str, Any],
+                      demos: Sequence[Any], seed: int):
+    """Phases 2-3 on ``result``'s dataset with its levels at η × 0.8 and uniform-random
+    rollouts at η = 1, as ``random_level=True`` lays them out; (reward, curve)."""
+    import gymnasium as gym
+    import numpy as np
+
+    from s3rr_gym import DegradationDataset, DegradedTrajectory, LearnedReward
+    from s3rr_gym.curve import fit_curve
+    from s3rr_gym.degraders.multi_run import RANDOM_LEVEL_SQUEEZE
+    from s3rr_gym.phase1.rollouts import collect_episodes
+    from s3rr_gym.regression import regress
+
+    def env_fn():
+        return gym.make(env_id, **env_kwargs)
+
+    probe = env_fn()
+    obs_space, space = probe.observation_space, probe.action_space
+    probe.close()
+    rng = np.random.default_rng(seed)
+    rand = collect_episodes(lambda o: rng.uniform(space.low, space.high, size=(len(o),) + space.shape).astype(np.float32),
+                            env_fn, learner.rollout.rollouts_per_level, seed=seed + 7_000_000,
+                            max_episode_steps=learner.rollout.max_episode_steps)
+    g = result.reference_reward
+    items = [DegradedTrajectory(eta=d.eta * RANDOM_LEVEL_SQUEEZE, trajectory=d.trajectory,
+                                reference_return=d.reference_return, source=d.source) for d in result.dataset]
+    items += [DegradedTrajectory(eta=1.0, trajectory=t, reference_return=float(g.trajectory_return(t)), source="random")
+              for t in rand]
+    dataset = DegradationDataset(items)
+    levels, means = dataset.level_means("reference")
+    curve = fit_curve(levels, means, learner.curve)
+    reward = LearnedReward(obs_space, space, hidden_sizes=learner.regression.hidden_sizes,
+                           ensemble_size=learner.regression.ensemble_size,
+                           use_actions=learner.regression.use_actions, env_id=env_id)
+    regress(reward, dataset, curve, learner.regression, seed=seed,
+            demos=demos if learner.regression.use_demos else None)
+    return reward, curve
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--profile", default="standard", choices=sorted(PROFILES))
@@ -50,6 +97,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--results", help="the protocol's results folder (default benchmarks/results/<profile>)")
     ap.add_argument("--runs", help="its run folders (default runs/protocol/<profile>)")
     ap.add_argument("--cache", help="its demo cache (default runs/protocol-cache)")
+    ap.add_argument("--random-level", action="store_true",
+                    help="also refit with a uniform-random level at eta = 1 (random_level=True's data)")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
     profile = PROFILES[args.profile]
@@ -87,6 +136,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             print(f"{env_id} {cell} s{seed} {name}: held-out r={corr.pearson:.3f} rho={corr.spearman:.3f} "
                   f"(g {g.pearson:.3f}; {row['wall_s']:.0f} s)", flush=True)
             write_atomic(args.out, json.dumps(jsonable(doc), indent=2))
+            if args.random_level:
+                t0 = time.perf_counter()
+                reward, curve = with_random_level(result, learner, env_id, env_kwargs_for(env_id, profile), demos, seed)
+                rc = reward_correlation(reward, held)
+                row = {**row, "variant": f"{name}+random_level", "held_out_pearson": rc.pearson,
+                       "held_out_spearman": rc.spearman, "curve": curve.method, "wall_s": time.perf_counter() - t0}
+                doc["fits"].append(row)
+                print(f"{env_id} {cell} s{seed} {name}+random_level: held-out r={rc.pearson:.3f} "
+                      f"rho={rc.spearman:.3f} ({curve.method} curve)", flush=True)
+                write_atomic(args.out, json.dumps(jsonable(doc), indent=2))
     doc["finished"] = time.strftime("%F %T")
     write_atomic(args.out, json.dumps(jsonable(doc), indent=2))
     return 0
