@@ -53,12 +53,11 @@ def with_random_level(result: Any, learner: S3RRRewardLearner, env_id: str, env_
     """Phases 2-3 on ``result``'s dataset with its levels at η × 0.8 and uniform-random
     rollouts at η = 1, as ``random_level=True`` lays them out; (reward, curve)."""
     import gymnasium as gym
-    import numpy as np
 
     from s3rr_gym import DegradationDataset, DegradedTrajectory, LearnedReward
     from s3rr_gym.curve import fit_curve
     from s3rr_gym.degraders.multi_run import RANDOM_LEVEL_SQUEEZE
-    from s3rr_gym.phase1.rollouts import collect_episodes
+    from s3rr_gym.phase1.rollouts import random_episodes
     from s3rr_gym.regression import regress
 
     def env_fn():
@@ -67,10 +66,8 @@ def with_random_level(result: Any, learner: S3RRRewardLearner, env_id: str, env_
     probe = env_fn()
     obs_space, space = probe.observation_space, probe.action_space
     probe.close()
-    rng = np.random.default_rng(seed)
-    rand = collect_episodes(lambda o: rng.uniform(space.low, space.high, size=(len(o),) + space.shape).astype(np.float32),
-                            env_fn, learner.rollout.rollouts_per_level, seed=seed + 7_000_000,
-                            max_episode_steps=learner.rollout.max_episode_steps)
+    rand = random_episodes(env_fn, learner.rollout.rollouts_per_level, seed=seed + 7_000_000,
+                           max_episode_steps=learner.rollout.max_episode_steps)
     g = result.reference_reward
     items = [DegradedTrajectory(eta=d.eta * RANDOM_LEVEL_SQUEEZE, trajectory=d.trajectory,
                                 reference_return=d.reference_return, source=d.source) for d in result.dataset]

@@ -148,29 +148,31 @@ def stage_cell(task: Mapping[str, Any]) -> Dict[str, Any]:
     if ckpt and task.get("fresh") and task["degrader"] != "auto" and Path(ckpt).exists():
         shutil.rmtree(ckpt)  # not --resume: this run's phase 1 starts from nothing
     reuse = None
+
+    def fit():
+        degrader = build_degrader(task["degrader"], task["degrader_kwargs"])
+        return learner_for(profile, seed).fit(demos, env_id, degrader=degrader, env_kwargs=env_kwargs,
+                                              checkpoint_dir=ckpt)
+
     if task["degrader"] == "auto" and ckpt:
         linked = dict(task.get("candidate_checkpoints") or {})
         _auto_checkpoints(Path(ckpt), linked)
         try:
-            result = learner_for(profile, seed).fit(demos, env_id, degrader=build_degrader(task["degrader"], task["degrader_kwargs"]),
-                                                    env_kwargs=env_kwargs, checkpoint_dir=ckpt)
+            result = fit()
             note = "candidates' phase-1 runs taken from their own cells' checkpoints"
         except CheckpointMismatchError as exc:  # their fingerprints differ: train the candidates afresh
             _auto_checkpoints(Path(ckpt), {})
             note = f"could not reuse the candidate cells' runs ({exc}); trained them again"
-            result = learner_for(profile, seed).fit(demos, env_id, degrader=build_degrader(task["degrader"], task["degrader_kwargs"]),
-                                                    env_kwargs=env_kwargs, checkpoint_dir=ckpt)
+            result = fit()
         reuse = _candidate_reuse(result.diagnostics, linked, note)
     else:
         try:
-            result = learner_for(profile, seed).fit(demos, env_id, degrader=build_degrader(task["degrader"], task["degrader_kwargs"]),
-                                                    env_kwargs=env_kwargs, checkpoint_dir=ckpt)
+            result = fit()
         except CheckpointMismatchError as exc:  # the protocol's own cache, of other settings: start it over
             print(f"  [{env_id} {cell} s{seed}] phase-1 checkpoint of other settings replaced ({str(exc)[:160]}...)",
                   flush=True)
             shutil.rmtree(ckpt)
-            result = learner_for(profile, seed).fit(demos, env_id, degrader=build_degrader(task["degrader"], task["degrader_kwargs"]),
-                                                    env_kwargs=env_kwargs, checkpoint_dir=ckpt)
+            result = fit()
     run_dir = Path(task["run_dir"])
     result.save(run_dir, overwrite=True)  # the protocol's own folder: a rerun replaces it whole
 

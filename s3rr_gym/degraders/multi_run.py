@@ -16,7 +16,7 @@ from imitation.data.types import Trajectory
 from s3rr_gym.degraders.base import DegradationContext, Degrader, LevelResult, LevelSpec
 from s3rr_gym.errors import ConfigError
 from s3rr_gym.phase1.airl import AIRLRun, Generator, ReferenceReward, train_airl_shared
-from s3rr_gym.phase1.rollouts import collect_episodes
+from s3rr_gym.phase1.rollouts import random_episodes
 
 ReferenceFn = Callable[[Sequence[LevelResult]], Union[ReferenceReward, Tuple[ReferenceReward, str]]]
 ReferenceOption = Union[str, ReferenceReward, ReferenceFn]
@@ -231,18 +231,9 @@ class MultiRunDegrader(Degrader):
         return LevelResult(spec, trajs, run, stats)
 
     def _random_actions_level(self, spec: LevelSpec, ctx: DegradationContext) -> LevelResult:
-        env_fn = ctx.env_fn()
-        probe = env_fn()
-        space = probe.action_space
-        probe.close()
         seed = ctx.level_seed(int(spec.params["index"]))
-        rng = np.random.default_rng(seed)
-
-        def act(obs: np.ndarray) -> np.ndarray:
-            return rng.uniform(space.low, space.high, size=(len(obs),) + space.shape).astype(np.float32)
-
-        trajs = tuple(collect_episodes(act, env_fn, ctx.rollout.rollouts_per_level, seed=seed,
-                                       max_episode_steps=ctx.rollout.max_episode_steps))
+        trajs = tuple(random_episodes(ctx.env_fn(), ctx.rollout.rollouts_per_level, seed=seed,
+                                      max_episode_steps=ctx.rollout.max_episode_steps))
         return LevelResult(spec, trajs, None, {
             "true_return_mean": float(np.mean([float(np.sum(t.rews)) for t in trajs])),
             "rollout_seed": seed, "random_actions": True,

@@ -89,3 +89,24 @@ def policy_action_fn(
         return actions
 
     return act
+
+
+def random_episodes(
+    env_fn: Callable[[], gym.Env],
+    n_episodes: int,
+    *,
+    seed: int,
+    max_episode_steps: Optional[int] = None,
+) -> List[TrajectoryWithRew]:
+    """``n_episodes`` of uniform-random actions in the env's action box (the actions from
+    ``np.random.default_rng(seed)``, the resets from ``seed + i``; true rewards)."""
+    probe = env_fn()
+    space = probe.action_space
+    probe.close()
+    rng = np.random.default_rng(seed)
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        return rng.uniform(space.low, space.high, size=(len(obs),) + space.shape).astype(np.float32)
+
+    return collect_episodes(act, env_fn, n_episodes, seed=seed, max_episode_steps=max_episode_steps)
+
