@@ -197,4 +197,4 @@ class DemoReductionDegrader(MultiRunDegrader):
             out = {"transitions": ["all", *sorted(DEFAULT_TRANSITIONS, reverse=True)], "subset_seed": self._subset_seed}
         elif self._transitions is not None:
             out = {"transitions": sorted(self._transitions), "subset_seed": self._subset_seed}
-        return {**out, **self._reference_config()}
+        return {**out, **self._multi_run_config()}

@@ -137,5 +137,5 @@ class ModelCapacityDegrader(MultiRunDegrader):
 
     def config(self) -> Dict[str, Any]:
         if self._widths is not None:
-            return {"widths": sorted(self._widths), "depth": self._depth, **self._reference_config()}
-        return {"layers": sorted(self._layers), "width": self._width, **self._reference_config()}
+            return {"widths": sorted(self._widths), "depth": self._depth, **self._multi_run_config()}
+        return {"layers": sorted(self._layers), "width": self._width, **self._multi_run_config()}

@@ -248,7 +248,9 @@ class MultiRunDegrader(Degrader):
 
         return pick_reference(self._reference, results, default)
 
-    def _reference_config(self) -> Mapping[str, Any]:
+    def _multi_run_config(self) -> Mapping[str, Any]:
+        """The settings every multi-run degrader shares (reference, shared discriminator,
+        random level), for the subclasses' :meth:`config`."""
         out: Dict[str, Any] = {"reference": self._reference if isinstance(self._reference, str)
                                else f"custom ({type(self._reference).__name__})"}
         if self._shared:  # absent when off, so earlier fits' settings (and checkpoints) still match

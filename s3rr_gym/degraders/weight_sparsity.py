@@ -269,5 +269,5 @@ class WeightSparsityDegrader(MultiRunDegrader):
     def config(self) -> Dict[str, Any]:
         return {
             "lambdas": list(self._lambdas), "schedule": self._schedule_name, "penalty": self._penalty,
-            "sparsity_threshold": self._threshold, **self._reference_config(),
+            "sparsity_threshold": self._threshold, **self._multi_run_config(),
         }
