@@ -70,6 +70,9 @@ class DemoReductionDegrader(MultiRunDegrader):
             see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
         random_level: add a uniform-random level at η = 1 (see
             :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
+        procedure, finetune_timesteps: ``"scratch"`` (the paper's: a fresh AIRL run per
+            level) or ``"finetune"`` (each level continues one base run; see
+            :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
 
     Raises:
         ConfigError: a bad schedule, both ``counts`` and ``transitions``, or (from
@@ -97,8 +100,11 @@ class DemoReductionDegrader(MultiRunDegrader):
         subset_seed: int = 0,
         reference: ReferenceOption = "lowest_eta",
         random_level: bool = False,
+        procedure: str = "scratch",
+        finetune_timesteps: Optional[int] = None,
     ):
-        super().__init__(reference=reference, random_level=random_level)
+        super().__init__(reference=reference, random_level=random_level, procedure=procedure,
+                         finetune_timesteps=finetune_timesteps)
         if counts is not None and transitions is not None:
             raise ConfigError("give demo_reduction either counts (whole demos) or transitions, not both")
         self._default_transitions = counts is None and transitions is None

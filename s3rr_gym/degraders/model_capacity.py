@@ -9,9 +9,13 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 from imitation.data.types import Trajectory
 
+import torch as th
+from torch import nn
+
 from s3rr_gym.degraders.base import DegradationContext, LevelSpec
 from s3rr_gym.degraders.multi_run import MultiRunDegrader, ReferenceOption, distinct_positive_ints
 from s3rr_gym.errors import ConfigError
+from s3rr_gym.phase1.airl import AIRLRun
 
 #: The paper's schedule: 1 … 5 hidden layers → η = 1.0, 0.75, 0.5, 0.25, 0.0.
 PAPER_LAYERS = (1, 2, 3, 4, 5)
@@ -24,6 +28,45 @@ DEFAULT_WIDTHS = (32, 8, 4, 2, 1)
 DEFAULT_DEPTH = 2
 #: The paper's width for HalfCheetah (it used 8 for Ant).
 DEFAULT_WIDTH = 4
+
+
+def _linears(module: nn.Module) -> List[nn.Linear]:
+    return [m for m in module.modules() if isinstance(m, nn.Linear)]
+
+
+@th.no_grad()
+def prune_actor(new: nn.Module, old: nn.Module) -> None:
+    """Copy SB3 actor-critic policy ``old`` into ``new``, whose actor MLP has as many
+    layers but fewer (or as many) units a layer: each layer keeps the units with the
+    largest ‖incoming weights‖ · ‖outgoing weights‖ (structured magnitude pruning), in
+    their order; every other tensor (critic, ``log_std``, the input normaliser) is copied.
+
+    Raises:
+        ConfigError: the actors differ in depth, or ``new`` is wider than ``old``.
+    """
+    old_pi, new_pi = _linears(old.mlp_extractor.policy_net), _linears(new.mlp_extractor.policy_net)
+    if len(old_pi) != len(new_pi):
+        raise ConfigError(f"model_capacity fine-tuning prunes units, not layers: the base actor has "
+                          f"{len(old_pi)} hidden layers, the level {len(new_pi)}")
+    state = new.state_dict()
+    for key, value in old.state_dict().items():
+        if not key.startswith(("mlp_extractor.policy_net.", "action_net.")):
+            state[key] = value
+    new.load_state_dict(state)
+    outs = old_pi[1:] + [old.action_net]
+    keep_in = th.arange(old_pi[0].in_features)
+    for o, n, nxt in zip(old_pi, new_pi, outs):
+        if n.out_features > o.out_features:
+            raise ConfigError(f"model_capacity fine-tuning cannot widen the base actor's {o.out_features} "
+                              f"units to {n.out_features}")
+        w = o.weight[:, keep_in]
+        score = w.norm(dim=1) * nxt.weight.norm(dim=0)
+        keep = th.sort(th.topk(score, n.out_features).indices).values
+        n.weight.copy_(w[keep])
+        n.bias.copy_(o.bias[keep])
+        keep_in = keep
+    new.action_net.weight.copy_(old.action_net.weight[:, keep_in])
+    new.action_net.bias.copy_(old.action_net.bias)
 
 
 class ModelCapacityDegrader(MultiRunDegrader):
@@ -55,6 +98,9 @@ class ModelCapacityDegrader(MultiRunDegrader):
             discriminator (see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
         random_level: add a uniform-random level at η = 1 (see
             :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
+        procedure, finetune_timesteps: ``"scratch"`` (the paper's: a fresh AIRL run per
+            level) or ``"finetune"`` (each level continues one base run; see
+            :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
 
     Raises:
         ConfigError: a bad schedule, or both ``layers`` and ``widths``.
@@ -82,9 +128,12 @@ class ModelCapacityDegrader(MultiRunDegrader):
         shared_discriminator: bool = False,
         disc_updates: str = "split",
         random_level: bool = False,
+        procedure: str = "scratch",
+        finetune_timesteps: Optional[int] = None,
     ):
         super().__init__(reference=reference, shared_discriminator=shared_discriminator, disc_updates=disc_updates,
-                         random_level=random_level)
+                         random_level=random_level, procedure=procedure,
+                         finetune_timesteps=finetune_timesteps)
         if layers is not None and widths is not None:
             raise ConfigError("give model_capacity either layers (with width) or widths (with depth), not both")
         if layers is None and width is not None:
@@ -134,6 +183,16 @@ class ModelCapacityDegrader(MultiRunDegrader):
             "reward_hid_sizes": sizes,
             "potential_hid_sizes": sizes,
         }
+
+    def finetune_airl(
+        self, spec: LevelSpec, demos: Sequence[Trajectory], ctx: DegradationContext, base: AIRLRun
+    ) -> Tuple[Sequence[Trajectory], Dict[str, Any]]:
+        # The level's actor is the base actor pruned to its sizes (prune_actor); the critic
+        # and the discriminator keep the base run's sizes and weights, so only the
+        # policy's capacity differs between levels.
+        sizes = [int(h) for h in spec.params["hidden_sizes"]]
+        vf = [int(m.out_features) for m in base.policy.policy.mlp_extractor.value_net if isinstance(m, nn.Linear)]
+        return demos, {"policy_net_arch": {"pi": sizes, "vf": vf}, "init_policy": prune_actor}
 
     def config(self) -> Dict[str, Any]:
         if self._widths is not None:

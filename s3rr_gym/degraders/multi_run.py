@@ -8,7 +8,7 @@ policy) and picks the reference reward that scores every level.
 
 from __future__ import annotations
 
-from typing import Any, Callable, Dict, List, Mapping, Sequence, Tuple, Union
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from imitation.data.types import Trajectory
@@ -25,6 +25,14 @@ ReferenceOption = Union[str, ReferenceReward, ReferenceFn]
 
 #: Salt of the AIRL seed (the noise degrader's single AIRL run uses the same salt).
 _AIRL_SALT = 1
+#: Salt of the seed every level's fine-tuning run shares (common random numbers).
+_FINETUNE_SALT = 2
+#: ``"finetune"``: one base AIRL run, then each level continues it under its degradation;
+#: ``"scratch"``: the paper's, one fresh AIRL run per level.
+PROCEDURES = ("finetune", "scratch")
+#: With ``procedure="finetune"`` and no ``finetune_timesteps``: each level continues the
+#: base run for this share of ``AIRLConfig.total_timesteps`` (whole rounds, at least one).
+DEFAULT_FINETUNE_SHARE = 0.25
 #: With ``random_level=True``: the degrader's own levels map to η × this, and a level of
 #: uniform-random actions takes η = 1.
 RANDOM_LEVEL_SQUEEZE = 0.8
@@ -122,6 +130,14 @@ class MultiRunDegrader(Degrader):
         disc_updates: with a shared discriminator, ``"split"`` (the config's
             discriminator updates a round spread over the generators) or ``"each"``
             (that many per generator, as K separate runs do).
+        procedure: ``"scratch"`` (the paper's: one fresh AIRL run per level) or
+            ``"finetune"``: one base AIRL run on every demo at the config's settings (the
+            shared step), then every level *continues* that run (its generator and its
+            discriminator) for ``finetune_timesteps`` under the level's degradation, all
+            levels from the same seed. The levels then differ by their degradation only,
+            not by AIRL's run-to-run noise, and the base run's g(s) scores every level.
+        finetune_timesteps: generator steps of each level's continuation (default:
+            :data:`DEFAULT_FINETUNE_SHARE` of ``AIRLConfig.total_timesteps``).
 
     Example:
         >>> from s3rr_gym.degraders import get
@@ -136,8 +152,20 @@ class MultiRunDegrader(Degrader):
     DISCRIMINATOR_KWARGS = ("reward_hid_sizes", "potential_hid_sizes")
 
     def __init__(self, *, reference: ReferenceOption = "lowest_eta", shared_discriminator: bool = False,
-                 disc_updates: str = "split", random_level: bool = False):
+                 disc_updates: str = "split", random_level: bool = False, procedure: str = "scratch",
+                 finetune_timesteps: Optional[int] = None):
         self._reference = check_reference(reference)
+        if procedure not in PROCEDURES:
+            raise ConfigError(f"procedure must be one of {PROCEDURES}, got {procedure!r}")
+        if procedure == "finetune" and shared_discriminator:
+            raise ConfigError("procedure='finetune' continues one base run per level; it cannot be combined "
+                              "with shared_discriminator=True (use procedure='scratch')")
+        if finetune_timesteps is not None and (
+                not isinstance(finetune_timesteps, (int, np.integer)) or isinstance(finetune_timesteps, bool)
+                or not 1 <= finetune_timesteps <= 100_000_000):
+            raise ConfigError(f"finetune_timesteps must be an int in [1, 1e8] or None, got {finetune_timesteps!r}")
+        self._procedure = procedure
+        self._finetune_timesteps = None if finetune_timesteps is None else int(finetune_timesteps)
         if not isinstance(random_level, bool):
             raise ConfigError(f"random_level must be a bool, got {random_level!r}")
         self._random_level = random_level
@@ -157,14 +185,31 @@ class MultiRunDegrader(Degrader):
         return out + [LevelSpec(eta=1.0, params={"index": len(out), "random_actions": True})]
 
     @property
+    def procedure(self) -> str:
+        """``"scratch"`` or ``"finetune"`` (see the class docstring)."""
+        return self._procedure
+
+    @property
     def has_shared_step(self) -> bool:
-        """True with a shared discriminator: the joint AIRL run is the shared step."""
-        return self._shared
+        """True with a shared discriminator (the joint AIRL run) or the fine-tune
+        procedure (the base run) as the shared step."""
+        return self._shared or self._procedure == "finetune"
+
+    def finetune_steps(self, ctx: DegradationContext) -> int:
+        """Generator steps of each level's continuation, in whole AIRL rounds."""
+        per = ctx.airl.round_timesteps
+        steps = self._finetune_timesteps
+        if steps is None:
+            steps = int(ctx.airl.total_timesteps * DEFAULT_FINETUNE_SHARE)
+        return max(1, steps // per) * per
 
     def prepare(self, demos: Sequence[Trajectory], ctx: DegradationContext) -> Any:
         """With a shared discriminator: train every level's generator against it
         (a tuple of :class:`~s3rr_gym.phase1.airl.AIRLRun`, one per level in
-        :meth:`levels` order); otherwise nothing."""
+        :meth:`levels` order); with the fine-tune procedure: the base AIRL run on every
+        demo; otherwise nothing."""
+        if self._procedure == "finetune":
+            return self.train_airl(demos, ctx, f"{self.name}: base AIRL", seed=ctx.level_seed(0, salt=_AIRL_SALT))
         if not self._shared:
             return None
         specs = [s for s in self.levels(demos) if not s.params.get("random_actions")]
@@ -200,6 +245,14 @@ class MultiRunDegrader(Degrader):
         """The demos of this level's AIRL run and extra ``train_airl`` keyword arguments."""
         return demos, {}
 
+    def finetune_airl(
+        self, spec: LevelSpec, demos: Sequence[Trajectory], ctx: DegradationContext, base: AIRLRun
+    ) -> Tuple[Sequence[Trajectory], Dict[str, Any]]:
+        """Like :meth:`level_airl`, for a level that continues ``base`` (the fine-tune
+        procedure); the default is :meth:`level_airl`'s. A subclass whose levels change
+        network sizes returns an ``init_policy`` that maps the base's weights."""
+        return self.level_airl(spec, demos, ctx)
+
     def level_stats(self, spec: LevelSpec, run: AIRLRun) -> Dict[str, Any]:
         """Extra plain statistics of a finished level (e.g. the actor's sparsity)."""
         return {}
@@ -211,7 +264,16 @@ class MultiRunDegrader(Degrader):
         airl_seed = ctx.level_seed(0, salt=_AIRL_SALT)
         if spec.params.get("random_actions"):
             return self._random_actions_level(spec, ctx)
-        if self._shared:
+        if self._procedure == "finetune":
+            if not isinstance(shared, AIRLRun):
+                raise ConfigError(f"degrader {self.name!r}: no base AIRL run to fine-tune level index {index}")
+            level_demos, kwargs = self.finetune_airl(spec, demos, ctx, shared)
+            airl_seed = ctx.level_seed(0, salt=_FINETUNE_SALT)
+            run = self.train_airl(
+                level_demos, ctx, f"{self.name}: fine-tune eta={spec.eta:g}", seed=airl_seed,
+                init_from=shared, total_timesteps=self.finetune_steps(ctx), **kwargs,
+            )
+        elif self._shared:
             if not isinstance(shared, tuple) or not 0 <= index < len(shared):
                 raise ConfigError(f"degrader {self.name!r}: no shared AIRL run for level index {index}")
             run = shared[index]
@@ -243,6 +305,8 @@ class MultiRunDegrader(Degrader):
         self, results: Sequence[LevelResult], shared: Any
     ) -> Tuple[ReferenceReward, str]:
         def default() -> Tuple[ReferenceReward, str]:
+            if self._procedure == "finetune" and isinstance(shared, AIRLRun):
+                return shared.reference_reward, "the base AIRL run (before the levels' fine-tuning)"
             ref, source = Degrader.reference_reward(self, results, None)
             return ref, (f"{source} (the shared discriminator of {len(shared)} generators)" if self._shared else source)
 
@@ -257,4 +321,6 @@ class MultiRunDegrader(Degrader):
             out.update({"shared_discriminator": True, "disc_updates": self._disc_updates})
         if self._random_level:
             out["random_level"] = True
+        if self._procedure != "scratch":  # absent for the paper's, so earlier checkpoints still match
+            out.update({"procedure": self._procedure, "finetune_timesteps": self._finetune_timesteps})
         return out

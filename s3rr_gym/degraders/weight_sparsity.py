@@ -181,6 +181,9 @@ class WeightSparsityDegrader(MultiRunDegrader):
             discriminator (see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
         random_level: add a uniform-random level at η = 1 (see
             :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
+        procedure, finetune_timesteps: ``"scratch"`` (the paper's: a fresh AIRL run per
+            level) or ``"finetune"`` (each level continues one base run; see
+            :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
 
     Example:
         >>> deg = WeightSparsityDegrader(lambdas="paper")
@@ -201,9 +204,12 @@ class WeightSparsityDegrader(MultiRunDegrader):
         shared_discriminator: bool = False,
         disc_updates: str = "split",
         random_level: bool = False,
+        procedure: str = "scratch",
+        finetune_timesteps: Optional[int] = None,
     ):
         super().__init__(reference=reference, shared_discriminator=shared_discriminator, disc_updates=disc_updates,
-                         random_level=random_level)
+                         random_level=random_level, procedure=procedure,
+                         finetune_timesteps=finetune_timesteps)
         if isinstance(lambdas, str):
             if lambdas not in SCHEDULES:
                 raise ConfigError(f"unknown lambda schedule {lambdas!r}; choose one of {sorted(SCHEDULES)}")

@@ -37,6 +37,8 @@ from s3rr_gym.phase1.airl_round import FastAIRL, LeanVecEnv, fast_trainer_cls
 
 RoundCallback = Callable[[int, int], None]
 """Called as ``callback(round_done, n_rounds)`` after every AIRL round."""
+PolicyInit = Callable[[th.nn.Module, th.nn.Module], None]
+"""``fn(new_policy, old_policy)``: copies a finished run's policy into a new one."""
 
 
 class ReferenceReward:
@@ -89,6 +91,18 @@ class AIRLRun:
     reference_reward: ReferenceReward
     stats: Mapping[str, Any]
     reward_net_spec: Optional[Mapping[str, Any]] = None
+
+
+def copy_policy(new: th.nn.Module, old: th.nn.Module) -> None:
+    """Copy every parameter and buffer of ``old`` into ``new`` (same architecture).
+
+    Raises:
+        ConfigError: the two policies' tensors differ in names or shapes.
+    """
+    try:
+        new.load_state_dict(old.state_dict())
+    except RuntimeError as exc:
+        raise ConfigError(f"init_from: its policy does not fit this run's policy ({exc})") from None
 
 
 def make_env_fn(env_id: str, env_kwargs: Optional[Mapping[str, Any]]) -> Callable[[], gym.Env]:
@@ -177,6 +191,9 @@ def train_airl(
     round_callback: Optional[RoundCallback] = None,
     log_dir: Optional[str] = None,
     learner_hook: Optional[Callable[[BaseAlgorithm], None]] = None,
+    init_from: Optional[AIRLRun] = None,
+    init_policy: Optional[PolicyInit] = None,
+    total_timesteps: Optional[int] = None,
 ) -> AIRLRun:
     """Run AIRL on ``demos`` and return the generator and the reward.
 
@@ -196,8 +213,18 @@ def train_airl(
         venv_post_wrappers: extra per-env wrappers of the generator env.
         round_callback: progress hook, ``callback(round_done, n_rounds)``.
         log_dir: folder for imitation's logs (a temporary one when ``None``).
-        learner_hook: called with the PPO generator right after it is built, before
-            any training (e.g. to point an L1 optimiser at the actor's weights).
+        learner_hook: called with the PPO generator right after it is built (and
+            initialised from ``init_from``), before any training (e.g. to point an L1
+            optimiser at the actor's weights).
+        init_from: a finished run to continue from (the fine-tune procedure of the S3RR
+            degraders): its discriminator's weights (and normalisation statistics) and its
+            generator's policy weights are copied into the new run before training; the
+            optimisers start fresh. The new run's discriminator must have the same sizes.
+        init_policy: ``fn(new_policy, old_policy)`` that copies ``init_from``'s policy into
+            the new one (default :func:`copy_policy`: every tensor, same shapes); a degrader
+            whose levels change the policy's sizes passes its own (model capacity prunes).
+        total_timesteps: generator steps of this run (default ``config.total_timesteps``;
+            whole rounds of ``config.round_timesteps``).
     """
     started = time.perf_counter()
     rng = np.random.default_rng(seed)
@@ -209,16 +236,23 @@ def train_airl(
     n_transitions = sum(len(t) for t in demos)
     demo_batch = min(config.demo_batch_size, n_transitions)
     learner = _make_ppo(venv, config, seed, policy_net_arch, policy_kwargs)
-    if learner_hook is not None:
-        learner_hook(learner)
     reward_net = build_reward_net(
         venv.observation_space, venv.action_space, config,
         reward_hid_sizes=reward_hid_sizes, potential_hid_sizes=potential_hid_sizes,
     ).to(config.device)
+    if init_from is not None:
+        try:
+            reward_net.load_state_dict(init_from.reward_net.state_dict())
+        except RuntimeError as exc:
+            raise ConfigError(f"init_from: its discriminator does not fit this run's sizes ({exc})") from None
+        (init_policy or copy_policy)(learner.policy, init_from.policy.policy)
+    if learner_hook is not None:
+        learner_hook(learner)
+    steps = config.total_timesteps if total_timesteps is None else int(total_timesteps)
     with tempfile.TemporaryDirectory(prefix="s3rr-airl-") as tmp:
         trainer = _make_trainer(trainer_cls, demos, demo_batch, venv, learner, reward_net, config, seed,
                                 log_dir, tmp, trainer_kwargs, config.n_disc_updates_per_round)
-        n_rounds = config.total_timesteps // config.round_timesteps
+        n_rounds = max(1, steps // config.round_timesteps)
         disc_stats: List[Mapping[str, float]] = []
         for r in range(n_rounds):
             if fast:
@@ -233,6 +267,8 @@ def train_airl(
                 round_callback(r + 1, n_rounds)
     venv.close()
     stats = _run_stats(config, n_rounds, demo_batch, n_transitions, len(demos), started, disc_stats, trainer)
+    if init_from is not None:
+        stats["continued_from_timesteps"] = int(init_from.stats.get("timesteps", 0))
     learner.policy.set_training_mode(False)
     return AIRLRun(
         policy=learner,
@@ -369,8 +405,11 @@ def _make_venv(env_id: str, config: AIRLConfig, rng: np.random.Generator, env_kw
 def _make_ppo(venv: Any, config: AIRLConfig, seed: int, policy_net_arch: Optional[Sequence[int]],
               policy_kwargs: Optional[Mapping[str, Any]]) -> PPO:
     ppo = config.ppo
+    # a mapping {"pi": [...], "vf": [...]} gives the actor and critic their own sizes
+    arch = ({k: [int(h) for h in v] for k, v in policy_net_arch.items()} if isinstance(policy_net_arch, Mapping)
+            else list(policy_net_arch or ppo.net_arch))
     pk: Dict[str, Any] = dict(
-        net_arch=list(policy_net_arch or ppo.net_arch),
+        net_arch=arch,
         features_extractor_class=NormalizeFeaturesExtractor,
         features_extractor_kwargs=dict(normalize_class=networks.RunningNorm),
         log_std_init=float(ppo.log_std_init),

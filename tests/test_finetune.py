@@ -1,0 +1,111 @@
+"""The fine-tune procedure of the S3RR degraders: one base AIRL run, every level continues
+it under its degradation (``procedure="finetune"``), and model capacity's pruning."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from demo_helpers import make_demos
+from stable_baselines3 import PPO
+from test_degraders import ENV, context, n_linear, tiny_airl, tiny_learner
+
+from s3rr_gym import ConfigError, PPOConfig
+from s3rr_gym.degraders import DemoReductionDegrader, ModelCapacityDegrader, WeightSparsityDegrader
+from s3rr_gym.degraders.model_capacity import prune_actor
+from s3rr_gym.phase1.airl import train_airl
+
+
+def _policy(pi, vf=(6, 6), seed=0):
+    th.manual_seed(seed)
+    return PPO("MlpPolicy", gym.make(ENV), policy_kwargs=dict(net_arch=dict(pi=list(pi), vf=list(vf))),
+               seed=seed, device="cpu").policy
+
+
+def test_prune_actor_keeps_the_units_that_matter_and_copies_the_rest():
+    old = _policy((6, 6), seed=1)
+    with th.no_grad():  # units 1, 4 of layer 1 and 0, 5 of layer 2 feed nothing downstream
+        lin = [m for m in old.mlp_extractor.policy_net if isinstance(m, th.nn.Linear)]
+        lin[1].weight[:, [1, 4]] = 0.0
+        old.action_net.weight[:, [0, 5]] = 0.0
+    new = _policy((4, 4), seed=2)
+    prune_actor(new, old)
+    obs = th.as_tensor(np.random.default_rng(0).normal(size=(16, 3)), dtype=th.float32)
+    with th.no_grad():
+        # the pruned units carried nothing, so the pruned actor acts exactly as the old one
+        assert th.allclose(new.get_distribution(obs).distribution.mean, old.get_distribution(obs).distribution.mean,
+                           atol=1e-6)
+        assert th.allclose(new.predict_values(obs), old.predict_values(obs))  # the critic is copied whole
+        assert th.equal(new.log_std, old.log_std)
+    with pytest.raises(ConfigError, match="widen"):
+        prune_actor(_policy((8, 8)), old)
+    with pytest.raises(ConfigError, match="layers"):
+        prune_actor(_policy((4,)), old)
+
+
+def test_train_airl_init_from_continues_the_given_run():
+    demos = make_demos([20, 20])
+    cfg = tiny_airl()
+    base = train_airl(demos, ENV, cfg.replace(total_timesteps=4 * cfg.round_timesteps), seed=0)
+    seen = {}
+
+    def hook(learner):  # called after the copy, before any training
+        seen.update({k: v.clone() for k, v in learner.policy.state_dict().items()})
+
+    again = train_airl(demos, ENV, cfg, seed=3, init_from=base, total_timesteps=cfg.round_timesteps,
+                       learner_hook=hook)
+    assert seen.keys() == base.policy.policy.state_dict().keys()
+    assert all(th.equal(seen[k], v) for k, v in base.policy.policy.state_dict().items())
+    assert again.stats["timesteps"] == cfg.round_timesteps
+    assert again.stats["continued_from_timesteps"] == 4 * cfg.round_timesteps
+    fresh = train_airl(demos, ENV, cfg, seed=3, total_timesteps=cfg.round_timesteps)
+
+    def distance(a, b):
+        sa, sb = a.reward_net.state_dict(), b.reward_net.state_dict()
+        return sum(float(th.norm(sa[k].float() - sb[k].float())) for k in sa)
+
+    # one round of discriminator updates from the base weights stays near them
+    assert distance(again, base) < distance(fresh, base)
+    with pytest.raises(ConfigError, match="discriminator"):
+        train_airl(demos, ENV, cfg, seed=0, init_from=base, reward_hid_sizes=(5,))
+
+
+def test_finetune_levels_continue_one_base_run_scored_by_its_g():
+    demos = make_demos([20, 20])
+    deg = WeightSparsityDegrader(lambdas=(0.0, 50.0), procedure="finetune", finetune_timesteps=128)
+    assert deg.has_shared_step and deg.config()["procedure"] == "finetune"
+    ctx = context()
+    base = deg.prepare(demos, ctx)
+    results = [deg.run_level(s, demos, ctx, base) for s in deg.levels(demos)]
+    assert all(r.airl.stats["continued_from_timesteps"] == base.stats["timesteps"] for r in results)
+    top = next(r for r in results if r.spec.eta == 1.0)
+    assert top.stats["actor_sparsity"] > next(r for r in results if r.spec.eta == 0.0).stats["actor_sparsity"]
+    ref, source = deg.reference_reward(results, base)
+    assert ref is base.reference_reward and "base" in source
+
+
+def test_model_capacity_finetune_prunes_the_actor_only():
+    demos = make_demos([20, 20])
+    deg = ModelCapacityDegrader(widths=(8, 2), procedure="finetune", finetune_timesteps=128)
+    ctx = context(tiny_airl(ppo=PPOConfig(n_steps=64, batch_size=64, n_epochs=1, net_arch=(8, 8))))
+    base = deg.prepare(demos, ctx)
+    for spec in deg.levels(demos):
+        policy = deg.run_level(spec, demos, ctx, base).airl.policy.policy
+        assert n_linear(policy.mlp_extractor.policy_net) == [spec.params["width"]] * 2
+        assert n_linear(policy.mlp_extractor.value_net) == [8, 8]
+
+
+@pytest.mark.parametrize("kwargs", [dict(procedure="fine"), dict(procedure="finetune", finetune_timesteps=0),
+                                    dict(procedure="finetune", shared_discriminator=True)])
+def test_bad_procedure_settings_are_refused(kwargs):
+    with pytest.raises(ConfigError):
+        WeightSparsityDegrader(**kwargs)
+
+
+def test_demo_reduction_finetune_fit_end_to_end():
+    result = tiny_learner().fit(make_demos([20, 20, 20]), ENV,
+                                degrader=DemoReductionDegrader(counts=(1, 3), procedure="finetune",
+                                                               finetune_timesteps=128))
+    assert result.dataset.levels == (0.0, 1.0)
+    assert "base AIRL run" in result.diagnostics["reference_reward"]
