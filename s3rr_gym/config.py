@@ -556,6 +556,12 @@ class RegressionConfig:
     """Snippet length of the ranking loss."""
     ranking_min_eta_gap: float = 0.3
     """Minimum |delta eta| of a ranking pair."""
+    survival_offset: Optional[float] = None
+    """Added to every trajectory's normalised σ target (per step) so the learned reward
+    is positive on every visited state and an episode that ends early (a fall) sums to
+    less than one that runs on. ``None`` (default): 1.0 when some trajectory of the data
+    (degraded or demo) ended by termination before the longest one, else 0 (fixed-length
+    tasks such as HalfCheetah are unchanged). [SSRR] has none (0)."""
     torch_threads: Optional[int] = None
     """``torch.set_num_threads`` during the regression; ``None`` leaves it as is."""
 
@@ -599,6 +605,8 @@ class RegressionConfig:
         _positive("ranking_min_eta_gap", self.ranking_min_eta_gap, allow_zero=True)
         if self.horizon is not None:
             _int_positive("horizon", self.horizon)
+        if self.survival_offset is not None:
+            _number("survival_offset", self.survival_offset, low=0.0, low_open=False, high=100.0, high_open=False)
         if self.torch_threads is not None:
             _int_positive("torch_threads", self.torch_threads)
 

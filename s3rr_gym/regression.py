@@ -66,6 +66,7 @@ class _Flat:
     etas: np.ndarray
     is_demo: Optional[np.ndarray] = None
     sigma: Optional[np.ndarray] = None
+    ended_early: Optional[np.ndarray] = None
 
 
 def _flatten(
@@ -80,6 +81,8 @@ def _flatten(
         offsets=offsets, lengths=lengths,
         etas=np.array([d.eta for d in dataset] + [demo_eta] * len(demos), dtype=np.float64),
         is_demo=np.array([False] * len(dataset) + [True] * len(demos)),
+        ended_early=np.array([bool(getattr(t, "terminal", False)) for t in trajs])
+        & (lengths < int(lengths.max())),
     )
 
 
@@ -425,8 +428,22 @@ def _demo_setup(flat: _Flat, curve: SigmoidCurve, config: RegressionConfig) -> D
         target = hi + config.demo_margin * (hi - lo)
         sigma[flat.is_demo] = target
         info.update(demo_sigma=target, demo_eta=float(flat.etas[flat.is_demo][0]))
-    flat.sigma = sigma
+    offset = survival_offset(flat.ended_early, config)
+    info["survival_offset"] = offset
+    flat.sigma = sigma + offset
     return info
+
+
+def survival_offset(ended_early: Optional[np.ndarray], config: RegressionConfig) -> float:
+    """What is added to every trajectory's σ target (per step): ``config.survival_offset``,
+    or with ``None`` 1.0 when some trajectory ended by termination before the longest one
+    (the body fell) and 0 otherwise. With a positive offset every step of every level earns
+    a positive target, so the learned reward pays for staying alive and an episode that
+    ends early sums to less than one that runs on at the same level; episodes of one
+    length (HalfCheetah) are unchanged (0)."""
+    if config.survival_offset is not None:
+        return float(config.survival_offset)
+    return 1.0 if ended_early is not None and bool(np.any(ended_early)) else 0.0
 
 
 def regress(

@@ -100,29 +100,48 @@ class DegradationOutput:
     shared_stats: Mapping[str, Any] = field(default_factory=dict)
     run_info: Mapping[str, Any] = field(default_factory=dict)
 
+    def reference_returns(self) -> List[np.ndarray]:
+        """Per level (in ``levels`` order), each rollout's reference return Σ_t g(s_t).
+
+        Episodes of different lengths (tasks that end when the body falls): a rollout that
+        ended by termination before the longest rollout is padded to that length with the
+        lowest per-step g seen in any rollout (an absorbing fallen state), so an episode
+        that falls early never scores above one that runs on with the same states.
+        """
+        trajs = [t for lv in self.levels for t in lv.trajectories]
+        per_step = [self.reference_reward(np.asarray(t.obs)[:-1]) for t in trajs]
+        longest = max((len(t) for t in trajs), default=0)
+        floor = min((float(g.min()) for g in per_step if len(g)), default=0.0)
+        out = [float(g.sum()) + (longest - len(t)) * floor if t.terminal and len(t) < longest else float(g.sum())
+               for t, g in zip(trajs, per_step)]
+        sizes = np.cumsum([0] + [len(lv.trajectories) for lv in self.levels])
+        return [np.asarray(out[a:b], dtype=np.float64) for a, b in zip(sizes[:-1], sizes[1:])]
+
     def dataset(self, default_source: str) -> DegradationDataset:
-        """Every rollout with its level's η and its reference return, in level order.
+        """Every rollout with its level's η and its reference return
+        (:meth:`reference_returns`), in level order.
 
         A trajectory's source is its level's ``stats["source"]`` (a composite's child),
         else ``default_source`` (the degrader's name).
         """
         return DegradationDataset([
             DegradedTrajectory(
-                eta=level.spec.eta, trajectory=traj,
-                reference_return=self.reference_reward.trajectory_return(traj),
+                eta=level.spec.eta, trajectory=traj, reference_return=float(ref),
                 source=level.stats.get("source", default_source) if level.stats else default_source,
             )
-            for level in self.levels
-            for traj in level.trajectories
+            for level, refs in zip(self.levels, self.reference_returns())
+            for traj, ref in zip(level.trajectories, refs)
         ])
 
     def level_diagnostics(self, default_source: str) -> List[Dict[str, Any]]:
         """Per level, by η: its params, source, mean reference and true return, AIRL stats."""
+        refs = dict(zip(map(id, self.levels), self.reference_returns()))
         return [
             {
                 "eta": lv.spec.eta, "params": dict(lv.spec.params),
                 "source": lv.stats.get("source", default_source),
-                "reference_return_mean": float(np.mean([self.reference_reward.trajectory_return(t) for t in lv.trajectories])),
+                "reference_return_mean": float(np.mean(refs[id(lv)])),
+                "episode_length_mean": float(np.mean([len(t) for t in lv.trajectories])),
                 "true_return_mean": float(np.mean([np.sum(t.rews) for t in lv.trajectories])),
                 "airl": dict(lv.airl.stats) if lv.airl is not None else None,
                 "stats": dict(lv.stats),
