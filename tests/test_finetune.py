@@ -109,3 +109,32 @@ def test_demo_reduction_finetune_fit_end_to_end():
                                                                finetune_timesteps=128))
     assert result.dataset.levels == (0.0, 1.0)
     assert "base AIRL run" in result.diagnostics["reference_reward"]
+
+
+def test_a_shared_cache_hands_noise_s_airl_run_to_the_finetune_base():
+    from s3rr_gym.degraders import NoiseDegrader
+    from s3rr_gym.degraders.auto import AutoDegrader
+
+    demos = make_demos([20, 20])
+    ctx = context()
+    ws = WeightSparsityDegrader(lambdas=(0.0, 50.0), procedure="finetune", finetune_timesteps=128)
+    noise = NoiseDegrader(levels=(0.0, 1.0))
+    cache = {}
+    first = noise.degrade(demos, ctx, shared_cache=cache)
+    cached = ws.degrade(demos, ctx, shared_cache=cache)
+    alone = ws.degrade(demos, ctx)
+    assert first.run_info["shared_from_cache"] is False and cached.run_info["shared_from_cache"] is True
+    assert "prepare" not in cached.run_info["ran"] and "prepare" in alone.run_info["ran"]
+    # the cached run is the one the degrader trains by itself (same seed, same settings)
+    sa, sb = cached.reference_reward.state_dict(), alone.reference_reward.state_dict()
+    assert sa.keys() == sb.keys() and all(th.equal(sa[k], sb[k]) for k in sa)
+    for la, lb in zip(cached.levels, alone.levels):
+        assert all(np.array_equal(ta.obs, tb.obs) for ta, tb in zip(la.trajectories, lb.trajectories))
+    # Noisy-AIRL's run is another run: it neither takes nor gives the base
+    assert NoiseDegrader(noisy_airl=True).shared_step_key() is None
+    assert WeightSparsityDegrader().shared_step_key() is None  # the paper's procedure has no base run
+
+    out = AutoDegrader([noise, ws]).degrade(demos, ctx)
+    runs = out.run_info["candidates"]
+    assert runs["noise"]["shared_from_cache"] is False
+    assert runs["weight_sparsity"]["shared_from_cache"] is True

@@ -449,9 +449,12 @@ class AutoDegrader(CompositeDegrader):
         *,
         executor: Any = None,
         checkpoint_dir: Any = None,
+        shared_cache: Any = None,
     ) -> DegradationOutput:
         """Run each candidate through its own ``degrade`` (checkpoints in
-        ``checkpoint_dir/<source>``), score them and keep the chosen levels.
+        ``checkpoint_dir/<source>``; candidates whose shared step is the same, such as
+        noise's AIRL run and the S3RR fine-tune procedure's base run, train it once),
+        score them and keep the chosen levels.
 
         The output's levels carry the candidate's own :class:`LevelSpec` and
         ``stats["source"]``; ``shared_stats`` holds the chosen candidate's shared stats
@@ -459,9 +462,11 @@ class AutoDegrader(CompositeDegrader):
         ``run_info["candidates"]`` each candidate's run info.
         """
         outputs: Dict[str, DegradationOutput] = {}
+        shared_cache: Dict[str, Any] = {}  # candidates with the same shared step train it once
         for cand, source in zip(self._children, self._sources):
             sub = None if checkpoint_dir is None else os.path.join(os.fspath(checkpoint_dir), source)
-            outputs[source] = cand.degrade(demos, ctx, executor=executor, checkpoint_dir=sub)
+            outputs[source] = cand.degrade(demos, ctx, executor=executor, checkpoint_dir=sub,
+                                           shared_cache=shared_cache)
         decision = self.select([
             (s, out.levels, out.reference_reward, out.reference_source) for s, out in outputs.items()
         ], demos=demos)

@@ -55,7 +55,7 @@ from __future__ import annotations
 
 import abc
 import os
-from typing import Any, Callable, ClassVar, Dict, List, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, ClassVar, Dict, List, MutableMapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import torch as th
@@ -77,6 +77,12 @@ __all__ = [
 ActionTransform = Callable[[np.ndarray, np.random.Generator], np.ndarray]
 """``transform(actions, rng) -> actions``: how a level changes a batch of the policy's
 actions ``(n, *act_shape)`` before they are played (``rng`` is the level's own)."""
+
+
+#: Salt of the seed of the one AIRL run on every demo (noise's; the S3RR fine-tune base).
+AIRL_SALT = 1
+#: :meth:`Degrader.shared_step_key` of that run.
+AIRL_BASE_KEY = "airl:all-demos"
 
 
 class Degrader(abc.ABC):
@@ -131,6 +137,13 @@ class Degrader(abc.ABC):
     def config(self) -> Dict[str, Any]:
         """Plain settings that identify this degrader (for manifests and checkpoints)."""
         return {}
+
+    def shared_step_key(self) -> Optional[str]:
+        """A name for what :meth:`prepare` computes when another degrader's shared step,
+        given the same demos and context, computes exactly the same (``"airl:all-demos"``:
+        one AIRL run on every demo at the config's settings from the context's seed), so
+        a fit that runs several degraders trains it once; ``None`` (default): not shared."""
+        return None
 
     # -- helpers for subclasses -------------------------------------------------
     def train_airl(
@@ -194,6 +207,7 @@ class Degrader(abc.ABC):
         *,
         executor: Optional[Executor] = None,
         checkpoint_dir: Union[str, os.PathLike, None] = None,
+        shared_cache: Optional[MutableMapping[str, Any]] = None,
     ) -> DegradationOutput:
         """Run :meth:`prepare` (if overridden) and every level as units of work, then
         pick the reference reward.
@@ -205,7 +219,10 @@ class Degrader(abc.ABC):
         ``checkpoint_dir`` (:mod:`s3rr_gym.phase1.store`) and reused by a restarted
         fit (:func:`s3rr_gym.phase1.driver.run_degradation` does the work). Levels come back in
         ``levels()`` order whatever order they finished in. Subclasses implement
+        ``shared_cache`` is :func:`~s3rr_gym.phase1.driver.run_degradation`'s (several
+        degraders of one fit sharing a shared step, see :meth:`shared_step_key`).
         ``levels`` / ``prepare`` / ``run_level`` / ``reference_reward`` / ``config``,
         not this method.
         """
-        return run_degradation(self, demos, ctx, executor=executor, checkpoint_dir=checkpoint_dir)
+        return run_degradation(self, demos, ctx, executor=executor, checkpoint_dir=checkpoint_dir,
+                               shared_cache=shared_cache)

@@ -13,7 +13,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 from imitation.data.types import Trajectory
 
-from s3rr_gym.degraders.base import DegradationContext, Degrader, LevelResult, LevelSpec
+from s3rr_gym.degraders.base import AIRL_BASE_KEY, AIRL_SALT, DegradationContext, Degrader, LevelResult, LevelSpec
 from s3rr_gym.errors import ConfigError
 from s3rr_gym.phase1.airl import AIRLRun, Generator, ReferenceReward, train_airl_shared
 from s3rr_gym.phase1.rollouts import random_episodes
@@ -24,7 +24,7 @@ ReferenceOption = Union[str, ReferenceReward, ReferenceFn]
 ``fn(level_results) -> ReferenceReward | (ReferenceReward, description)``."""
 
 #: Salt of the AIRL seed (the noise degrader's single AIRL run uses the same salt).
-_AIRL_SALT = 1
+_AIRL_SALT = AIRL_SALT
 #: Salt of the seed every level's fine-tuning run shares (common random numbers).
 _FINETUNE_SALT = 2
 #: ``"finetune"``: one base AIRL run, then each level continues it under its degradation;
@@ -194,6 +194,10 @@ class MultiRunDegrader(Degrader):
         """True with a shared discriminator (the joint AIRL run) or the fine-tune
         procedure (the base run) as the shared step."""
         return self._shared or self._procedure == "finetune"
+
+    def shared_step_key(self) -> Optional[str]:
+        # the fine-tune procedure's base run is plain AIRL on every demo: noise's run
+        return AIRL_BASE_KEY if self._procedure == "finetune" else None
 
     def finetune_steps(self, ctx: DegradationContext) -> int:
         """Generator steps of each level's continuation, in whole AIRL rounds."""

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import numbers
-from typing import Any, Dict, Iterable, List, Mapping, Sequence
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence
 
 import numpy as np
 from imitation.data.types import Trajectory
 
-from s3rr_gym.degraders.base import DegradationContext, Degrader, LevelResult, LevelSpec
+from s3rr_gym.degraders.base import AIRL_BASE_KEY, AIRL_SALT, DegradationContext, Degrader, LevelResult, LevelSpec
 from s3rr_gym.errors import ConfigError
 from s3rr_gym.phase1.airl import AIRLRun
 from s3rr_gym.phase1.noisy_airl import SSRR_NOISY_EPSILONS, NoisyAIRL, check_epsilons
@@ -67,7 +67,7 @@ class NoiseDegrader(Degrader):
         return [LevelSpec(eta=e, params={"epsilon": e, "index": i}) for i, e in enumerate(self._levels)]
 
     def prepare(self, demos: Sequence[Trajectory], ctx: DegradationContext) -> AIRLRun:
-        seed = ctx.level_seed(0, salt=1)
+        seed = ctx.level_seed(0, salt=AIRL_SALT)
         if not self._noisy_airl:
             return self.train_airl(demos, ctx, "noise: AIRL", seed=seed)
         # Noisy-AIRL needs exactly one generator env per epsilon.
@@ -79,6 +79,10 @@ class NoiseDegrader(Degrader):
         )
         stats = {**run.stats, "noisy_airl": True, "noisy_epsilons": list(eps), "n_envs": len(eps)}
         return dataclasses.replace(run, stats=stats)
+
+    def shared_step_key(self) -> Optional[str]:
+        # plain AIRL's run is the S3RR fine-tune procedure's base run (same seed salt)
+        return None if self._noisy_airl else AIRL_BASE_KEY
 
     def run_level(
         self, spec: LevelSpec, demos: Sequence[Trajectory], ctx: DegradationContext, shared: Any

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from typing import Dict, List, Optional, Sequence, Union
+from typing import Dict, List, MutableMapping, Optional, Sequence, Union
 
 from imitation.data.types import Trajectory
 
@@ -37,9 +37,16 @@ def run_degradation(
     *,
     executor: Optional[Executor] = None,
     checkpoint_dir: Union[str, os.PathLike, None] = None,
+    shared_cache: Optional[MutableMapping[str, Packed]] = None,
 ) -> DegradationOutput:
     """Phase 1 as units of work: ``prepare()`` (if the degrader has one), then every
     level, on ``executor``, reusing and writing ``checkpoint_dir`` when given.
+
+    ``shared_cache`` lets several degraders of one fit share a shared step: a degrader
+    whose ``shared_step_key()`` names one (e.g. ``"airl:all-demos"``, the base AIRL run
+    that noise and the fine-tune procedure both train) takes it from the cache when an
+    earlier degrader of the same demos and context put it there (``degrader="auto"``
+    passes one cache to all its candidates); ``run_info["shared_from_cache"]`` says so.
 
     Returns:
         A :class:`~s3rr_gym.phase1.levels.DegradationOutput` whose levels are in
@@ -83,10 +90,18 @@ def run_degradation(
     threads = getattr(executor, "torch_threads", 1)
     shared_packed: Optional[Packed] = None
     levels_packed: Dict[int, Packed] = {}
+    key_fn = getattr(degrader, "shared_step_key", None)
+    cache_key = key_fn() if (shared_cache is not None and degrader.has_shared_step and key_fn is not None) else None
+    from_cache = False
     with executor:
         if degrader.has_shared_step:
             prep = UnitTask("prepare", "prepare", 0, f"{name} shared step (prepare)")
             shared_packed = stored(prep.key)
+            if shared_packed is None and cache_key is not None and cache_key in shared_cache:
+                shared_packed = shared_cache[cache_key]
+                from_cache = True
+                if checkpoint is not None:
+                    checkpoint.save(prep.key, shared_packed, {"label": prep.label, "wall_s": 0.0})
             if shared_packed is None:
                 box: List[Packed] = []
 
@@ -96,6 +111,8 @@ def run_degradation(
 
                 executor.map(Job(degrader, demos, plain_ctx, None, threads), [prep], got_shared, report)
                 shared_packed = box[0]
+            if cache_key is not None:
+                shared_cache.setdefault(cache_key, shared_packed)
             if progress is not None:
                 progress(f"{name}: shared step", 1, 1)
         shared_input = None if shared_packed is None else _inner(shared_packed)
@@ -131,6 +148,7 @@ def run_degradation(
         "reused": sorted(reused),
         "unit_wall_s": dict(sorted(wall.items())),
         "checkpoint_dir": None if checkpoint is None else str(checkpoint.path),
+        "shared_from_cache": from_cache,
     }
     return DegradationOutput(tuple(results), ref, source, shared_stats, run_info=run_info)
 
