@@ -24,14 +24,12 @@ from s3rr_gym import (
 from s3rr_gym.degraders import (
     CompositeDegrader,
     DegradationContext,
-    DemoReductionDegrader,
     LevelSpec,
-    ModelCapacityDegrader,
     NoiseDegrader,
-    WeightSparsityDegrader,
     resolve,
 )
 from s3rr_gym.degraders.weight_sparsity import L1Adam, actor_sparsity, actor_weights
+from paper_procedure import DemoReductionDegrader, ModelCapacityDegrader, WeightSparsityDegrader
 
 ENV = "Pendulum-v1"
 
@@ -114,7 +112,7 @@ def test_demo_reduction_refuses_too_few_demos_before_any_work():
     with pytest.raises(ConfigError, match=r"needs 10 demos but 4 were given"):
         deg.levels(make_demos([3] * 4))
     with pytest.raises(ConfigError, match="needs more than 10 demo transitions"):
-        tiny_learner().fit(make_demos([3] * 3), ENV, degrader="demo_reduction")
+        tiny_learner().fit(make_demos([3] * 3), ENV, degrader=DemoReductionDegrader())
     with pytest.raises(ConfigError, match="not both"):
         DemoReductionDegrader(counts=(1, 2), transitions=(10, 20))
 
@@ -288,7 +286,7 @@ def test_larger_lambda_gives_a_sparser_actor_and_leaves_the_critic_alone():
 
 
 def test_weight_sparsity_fit_yields_its_levels_with_sparsity():
-    result = tiny_learner().fit(make_demos([20, 20]), ENV, degrader="weight_sparsity")
+    result = tiny_learner().fit(make_demos([20, 20]), ENV, degrader=WeightSparsityDegrader())
     levels = result.diagnostics["levels"]
     assert [(lv["params"]["l1"], lv["eta"]) for lv in levels] == [
         (0.5, 0.0), (0.6, 0.25), (0.7, 0.5), (0.8, 0.75), (0.9, 1.0)
@@ -310,9 +308,10 @@ def test_fit_with_a_list_pools_levels_and_keeps_each_source():
         by_source.setdefault(d.source, []).append(d.eta)
     assert set(by_source) == {"noise", "demo_reduction"}
     assert sorted(by_source["noise"]) == pytest.approx([round(0.05 * i, 2) for i in range(20)])
-    # the default transition schedule on 120 transitions: 120, 100, 30, 10, log-spaced
+    # the default transition schedule on 120 transitions: 120, 100, 30, 10, log-spaced, at
+    # eta x 0.8 below the default random level at eta = 1
     assert sorted(by_source["demo_reduction"]) == pytest.approx(
-        [0.0, np.log(120 / 100) / np.log(12), np.log(120 / 30) / np.log(12), 1.0])
+        [0.0, 0.8 * np.log(120 / 100) / np.log(12), 0.8 * np.log(120 / 30) / np.log(12), 0.8, 1.0])
     # one reference reward (the first child's) scores every trajectory
     assert result.diagnostics["reference_reward"].startswith("noise:")
     assert result.diagnostics["degrader"] == "composite"

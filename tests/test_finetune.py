@@ -73,7 +73,7 @@ def test_train_airl_init_from_continues_the_given_run():
 
 def test_finetune_levels_continue_one_base_run_scored_by_its_g():
     demos = make_demos([20, 20])
-    deg = WeightSparsityDegrader(lambdas=(0.0, 50.0), procedure="finetune", finetune_timesteps=128)
+    deg = WeightSparsityDegrader(lambdas=(0.0, 50.0), procedure="finetune", finetune_timesteps=128, random_level=False)
     assert deg.has_shared_step and deg.config()["procedure"] == "finetune"
     ctx = context()
     base = deg.prepare(demos, ctx)
@@ -87,7 +87,7 @@ def test_finetune_levels_continue_one_base_run_scored_by_its_g():
 
 def test_model_capacity_finetune_prunes_the_actor_only():
     demos = make_demos([20, 20])
-    deg = ModelCapacityDegrader(widths=(8, 2), procedure="finetune", finetune_timesteps=128)
+    deg = ModelCapacityDegrader(widths=(8, 2), procedure="finetune", finetune_timesteps=128, random_level=False)
     ctx = context(tiny_airl(ppo=PPOConfig(n_steps=64, batch_size=64, n_epochs=1, net_arch=(8, 8))))
     base = deg.prepare(demos, ctx)
     for spec in deg.levels(demos):
@@ -106,7 +106,7 @@ def test_bad_procedure_settings_are_refused(kwargs):
 def test_demo_reduction_finetune_fit_end_to_end():
     result = tiny_learner().fit(make_demos([20, 20, 20]), ENV,
                                 degrader=DemoReductionDegrader(counts=(1, 3), procedure="finetune",
-                                                               finetune_timesteps=128))
+                                                               finetune_timesteps=128, random_level=False))
     assert result.dataset.levels == (0.0, 1.0)
     assert "base AIRL run" in result.diagnostics["reference_reward"]
 
@@ -117,7 +117,7 @@ def test_a_shared_cache_hands_noise_s_airl_run_to_the_finetune_base():
 
     demos = make_demos([20, 20])
     ctx = context()
-    ws = WeightSparsityDegrader(lambdas=(0.0, 50.0), procedure="finetune", finetune_timesteps=128)
+    ws = WeightSparsityDegrader(lambdas=(0.0, 50.0), procedure="finetune", finetune_timesteps=128, random_level=False)
     noise = NoiseDegrader(levels=(0.0, 1.0))
     cache = {}
     first = noise.degrade(demos, ctx, shared_cache=cache)
@@ -132,9 +132,21 @@ def test_a_shared_cache_hands_noise_s_airl_run_to_the_finetune_base():
         assert all(np.array_equal(ta.obs, tb.obs) for ta, tb in zip(la.trajectories, lb.trajectories))
     # Noisy-AIRL's run is another run: it neither takes nor gives the base
     assert NoiseDegrader(noisy_airl=True).shared_step_key() is None
-    assert WeightSparsityDegrader().shared_step_key() is None  # the paper's procedure has no base run
+    assert WeightSparsityDegrader(procedure="scratch").shared_step_key() is None  # the paper's: no base run
 
     out = AutoDegrader([noise, ws]).degrade(demos, ctx)
     runs = out.run_info["candidates"]
     assert runs["noise"]["shared_from_cache"] is False
     assert runs["weight_sparsity"]["shared_from_cache"] is True
+
+
+def test_the_s3rr_defaults_fine_tune_with_a_random_level():
+    for deg in (DemoReductionDegrader(), ModelCapacityDegrader(), WeightSparsityDegrader()):
+        assert deg.procedure == "finetune" and deg.has_shared_step
+        specs = deg.levels(make_demos([20] * 10))
+        assert specs[-1].eta == 1.0 and specs[-1].params.get("random_actions") is True
+        assert max(s.eta for s in specs[:-1]) == pytest.approx(0.8)
+        assert deg.config()["procedure"] == "finetune" and deg.config()["random_level"] is True
+    assert [s.params["width"] for s in ModelCapacityDegrader().levels([])[:-1]] == [32, 16, 8, 4, 2]
+    assert [s.params["l1"] for s in WeightSparsityDegrader().levels([])[:-1]] == [1.2, 1.0, 0.9, 0.6, 0.0]
+    assert WeightSparsityDegrader(procedure="scratch").config()["lambdas"] == [0.9, 0.8, 0.7, 0.6, 0.5]

@@ -22,7 +22,7 @@ VARIANTS = ("weight_sparsity_shared",)
 CELLS = METHODS + VARIANTS + ("auto",)
 #: The cells whose runs ``auto`` chooses between (the names of
 #: ``s3rr_gym.degraders.auto.DEFAULT_CANDIDATES``, each run as its own cell too).
-AUTO_CANDIDATE_CELLS = ("noise", "demo_reduction")
+AUTO_CANDIDATE_CELLS = ("noise", "demo_reduction", "model_capacity", "weight_sparsity")
 CELL_TITLES = {
     "demo_reduction": "S3RR demo_reduction",
     "model_capacity": "S3RR model_capacity",
@@ -81,6 +81,12 @@ ENV_SPECS = {
         env_kwargs={"terminate_when_unhealthy": False}, demo_target=1297.59,
         backward_negate_info="reward_forward", model_capacity_width=8,
         sac_kwargs={"gamma": 0.98, "tau": 0.01},
+    ),
+    # no paper numbers; episodes end when the walker falls (the env's default), so
+    # phase 1-3 see episodes of different lengths (docs/design.md, "Tasks that end early")
+    "Walker2d-v4": EnvSpec(
+        env_kwargs={}, demo_target=1000.0, backward_env_kwargs={"forward_reward_weight": -1.0},
+        model_capacity_width=8,
     ),
 }
 
@@ -195,11 +201,13 @@ PAPER = Profile(
     policy_eval_episodes=10,
 )
 
-# Sized for <= 2.5 h on 2 cores with --jobs 2 once phase 1 runs the fast AIRL round
-# (branch airl-fast: ~4,000 generator steps/s a core on HalfCheetah-v4): `--dry-run` prints
-# the estimate (benchmarks/paper_protocol/estimate.py) from the measured per-step costs.
+# Every cell of three envs over three seeds, Table 2 for every cell (issue 16). Phase 3 is
+# one member of 500 iterations, not the package default of 3 x 3,000: at the default it
+# costs ~3.7x a noise fit's phase 1 (quickstart_seeds.json: regression_s / degradation_s),
+# which would triple the profile's wall time on 2 cores. The S3RR cells run the package's
+# defaults (the fine-tune procedure); weight_sparsity_shared keeps the paper's procedure.
 STANDARD = Profile(
-    name="standard", envs=("HalfCheetah-v4", "Ant-v4"), seeds=(0,), episode_steps=None,
+    name="standard", envs=("HalfCheetah-v4", "Ant-v4", "Walker2d-v4"), seeds=(0, 1, 2), episode_steps=None,
     # demos: HalfCheetah stops early (quick: ~50k steps); Ant takes what 300k steps reach
     n_demos=10, teacher_seed=1000, teacher_max_steps=300_000, teacher_checkpoint_every=10_000,
     teacher_eval_episodes=3, teacher_stop_factor=1.3,
@@ -207,15 +215,12 @@ STANDARD = Profile(
     # baseline "at the same steps", and it runs past the demos (HalfCheetah ~2,000)
     heldout_seed=2000, heldout_steps=200_000, heldout_checkpoints=11, heldout_episodes=2, random_episodes=4,
     backward_steps=50_000, backward_checkpoints=2, backward_episodes=3,
-    # AIRLConfig() defaults (airl-fast: 245,760 steps, where the eta=0 policy reaches the demos)
-    airl=dict(),
+    airl=dict(),  # AIRLConfig() defaults
     rollouts_per_level=5,
-    # SSRR's net and loss; one member of 500 iterations (about 0.22 s an iteration)
     regression=dict(hidden_sizes=(256, 256), ensemble_size=1, iterations=500),
-    noise_levels=None, degrader_kwargs={}, cells=CELLS,
-    policy_algo="ppo", policy_steps={"HalfCheetah-v4": 200_000, "Ant-v4": 200_000}, policy_cells=2,
-    policy_eval_episodes=5,
-    second_pass_seeds=(1,), second_pass_cells=2, target_wall_s=2.5 * 3600,
+    noise_levels=None, degrader_kwargs={"weight_sparsity_shared": {"procedure": "scratch"}}, cells=CELLS,
+    policy_algo="ppo", policy_steps={"HalfCheetah-v4": 200_000, "Ant-v4": 200_000, "Walker2d-v4": 200_000},
+    policy_cells="all", policy_eval_episodes=5,
 )
 
 PROFILES = {p.name: p for p in (TOY, QUICK, STANDARD, PAPER)}

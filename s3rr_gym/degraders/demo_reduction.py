@@ -68,11 +68,12 @@ class DemoReductionDegrader(MultiRunDegrader):
         subset_seed: seeds the permutation that picks the subsets.
         reference: which reward scores all levels (default: the η = 0 run's g(s);
             see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
-        random_level: add a uniform-random level at η = 1 (see
+        random_level: add a uniform-random level at η = 1 (default; see
             :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
-        procedure, finetune_timesteps: ``"scratch"`` (the paper's: a fresh AIRL run per
-            level) or ``"finetune"`` (each level continues one base run; see
-            :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
+        procedure, finetune_timesteps: ``"finetune"`` (default: each level continues one
+            base AIRL run under its degradation, so levels are ordered by it rather than by
+            AIRL's seed noise) or ``"scratch"`` (the paper's: a fresh AIRL run per level;
+            see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
 
     Raises:
         ConfigError: a bad schedule, both ``counts`` and ``transitions``, or (from
@@ -99,8 +100,8 @@ class DemoReductionDegrader(MultiRunDegrader):
         transitions: Optional[Sequence[int]] = None,
         subset_seed: int = 0,
         reference: ReferenceOption = "lowest_eta",
-        random_level: bool = False,
-        procedure: str = "scratch",
+        random_level: bool = True,
+        procedure: str = "finetune",
         finetune_timesteps: Optional[int] = None,
     ):
         super().__init__(reference=reference, random_level=random_level, procedure=procedure,

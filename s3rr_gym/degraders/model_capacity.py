@@ -25,6 +25,9 @@ DEFAULT_LAYERS = PAPER_LAYERS
 #: 8: 581, 4: −16, 2: 43, 1: −9 true return; the paper's 1 … 5 layers of width 4 gave
 #: 573, −16, 728, 563, 470 (η = 1 … 0): not monotone.
 DEFAULT_WIDTHS = (32, 8, 4, 2, 1)
+#: The default of ``procedure="finetune"``: the base actor (2 layers of 32, the PPO
+#: default) pruned to halving widths; measured in benchmarks/results/calibrate/finetune_levels.md.
+DEFAULT_FINETUNE_WIDTHS = (32, 16, 8, 4, 2)
 DEFAULT_DEPTH = 2
 #: The paper's width for HalfCheetah (it used 8 for Ant).
 DEFAULT_WIDTH = 4
@@ -96,11 +99,12 @@ class ModelCapacityDegrader(MultiRunDegrader):
         reference: which reward scores all levels (default: the η = 0 run's g(s)).
         shared_discriminator, disc_updates: train the levels' generators against one
             discriminator (see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
-        random_level: add a uniform-random level at η = 1 (see
+        random_level: add a uniform-random level at η = 1 (default; see
             :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
-        procedure, finetune_timesteps: ``"scratch"`` (the paper's: a fresh AIRL run per
-            level) or ``"finetune"`` (each level continues one base run; see
-            :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
+        procedure, finetune_timesteps: ``"finetune"`` (default: each level continues one
+            base AIRL run under its degradation, so levels are ordered by it rather than by
+            AIRL's seed noise) or ``"scratch"`` (the paper's: a fresh AIRL run per level;
+            see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
 
     Raises:
         ConfigError: a bad schedule, or both ``layers`` and ``widths``.
@@ -127,8 +131,8 @@ class ModelCapacityDegrader(MultiRunDegrader):
         reference: ReferenceOption = "lowest_eta",
         shared_discriminator: bool = False,
         disc_updates: str = "split",
-        random_level: bool = False,
-        procedure: str = "scratch",
+        random_level: bool = True,
+        procedure: str = "finetune",
         finetune_timesteps: Optional[int] = None,
     ):
         super().__init__(reference=reference, shared_discriminator=shared_discriminator, disc_updates=disc_updates,
@@ -140,7 +144,7 @@ class ModelCapacityDegrader(MultiRunDegrader):
             raise ConfigError(f"width={width!r} sets the layer schedule's width; pass layers=... with it, "
                               "or widths=... for the width schedule")
         if layers is None and widths is None:
-            widths = DEFAULT_WIDTHS
+            widths = DEFAULT_FINETUNE_WIDTHS if procedure == "finetune" else DEFAULT_WIDTHS
         width = DEFAULT_WIDTH if width is None else width
         self._layers = distinct_positive_ints("layers", DEFAULT_LAYERS if layers is None else layers, "layer counts")
         if not isinstance(width, (int, np.integer)) or isinstance(width, bool) or width < 1:

@@ -38,6 +38,8 @@ from s3rr_gym.degraders.multi_run import MultiRunDegrader, ReferenceOption, rank
 from s3rr_gym.errors import ConfigError
 from s3rr_gym.phase1.airl import AIRLRun
 
+#: The default schedule of ``procedure="finetune"``.
+FINETUNE_LAMBDAS = (1.2, 1.0, 0.9, 0.6, 0.0)
 #: λ schedules by name, most degraded (η = 1) first.
 SCHEDULES: Dict[str, Tuple[float, ...]] = {
     # The proximal step shrinks every actor weight by lr·λ per PPO optimiser step, so a
@@ -57,6 +59,11 @@ SCHEDULES: Dict[str, Tuple[float, ...]] = {
     "calibrated_x5": (1.5, 0.5, 0.15, 0.05, 0.015),
     # The paper's schedule (tuned for its TRPO policy, not for Adam).
     "paper": (100.0, 10.0, 1.0, 0.1, 0.01),
+    # procedure="finetune" (levels continue the base run under the penalty): λ = 0 keeps
+    # the base policy's skill, and the proximal shrink of lr·λ a step overtakes Adam's
+    # step (at most about lr) near λ = 1, where the actor collapses to its biases;
+    # measured in benchmarks/results/calibrate/finetune_levels.md.
+    "finetune": FINETUNE_LAMBDAS,
 }
 PENALTIES = ("proximal", "subgradient")
 #: A weight with |w| below this counts as zero in the sparsity statistic.
@@ -172,18 +179,20 @@ class WeightSparsityDegrader(MultiRunDegrader):
     ``lambdas="paper"`` the paper's.
 
     Args:
-        lambdas: a schedule name (``"calibrated"``, ``"calibrated_x5"``, ``"calibrated_stock"``, ``"paper"``) or at least two
-            distinct λ ≥ 0.
+        lambdas: a schedule name (``"calibrated"``, ``"finetune"``, ``"calibrated_x5"``,
+            ``"calibrated_stock"``, ``"paper"``) or at least two distinct λ ≥ 0; default
+            ``None``: ``"finetune"`` with ``procedure="finetune"``, else ``"calibrated"``.
         penalty: ``"proximal"`` (default) or ``"subgradient"``.
         sparsity_threshold: |w| below this counts as zero in the level stats.
         reference: which reward scores all levels (default: the η = 0 run's g(s)).
         shared_discriminator, disc_updates: train the levels' generators against one
             discriminator (see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
-        random_level: add a uniform-random level at η = 1 (see
+        random_level: add a uniform-random level at η = 1 (default; see
             :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
-        procedure, finetune_timesteps: ``"scratch"`` (the paper's: a fresh AIRL run per
-            level) or ``"finetune"`` (each level continues one base run; see
-            :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
+        procedure, finetune_timesteps: ``"finetune"`` (default: each level continues one
+            base AIRL run under its degradation, so levels are ordered by it rather than by
+            AIRL's seed noise) or ``"scratch"`` (the paper's: a fresh AIRL run per level;
+            see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
 
     Example:
         >>> deg = WeightSparsityDegrader(lambdas="paper")
@@ -197,19 +206,21 @@ class WeightSparsityDegrader(MultiRunDegrader):
     def __init__(
         self,
         *,
-        lambdas: Union[str, Sequence[float]] = "calibrated",
+        lambdas: Union[str, Sequence[float], None] = None,
         penalty: str = "proximal",
         sparsity_threshold: float = DEFAULT_SPARSITY_THRESHOLD,
         reference: ReferenceOption = "lowest_eta",
         shared_discriminator: bool = False,
         disc_updates: str = "split",
-        random_level: bool = False,
-        procedure: str = "scratch",
+        random_level: bool = True,
+        procedure: str = "finetune",
         finetune_timesteps: Optional[int] = None,
     ):
         super().__init__(reference=reference, shared_discriminator=shared_discriminator, disc_updates=disc_updates,
                          random_level=random_level, procedure=procedure,
                          finetune_timesteps=finetune_timesteps)
+        if lambdas is None:  # each procedure's own calibrated schedule
+            lambdas = "finetune" if procedure == "finetune" else "calibrated"
         if isinstance(lambdas, str):
             if lambdas not in SCHEDULES:
                 raise ConfigError(f"unknown lambda schedule {lambdas!r}; choose one of {sorted(SCHEDULES)}")
