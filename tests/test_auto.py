@@ -21,7 +21,7 @@ from imitation.rewards.reward_nets import RewardNet
 from scipy.stats import spearmanr
 
 from s3rr_gym import AIRLConfig, ConfigError, RegressionConfig, RolloutConfig, S3RRRewardLearner
-from s3rr_gym.degraders import DegradationContext, Degrader, LevelResult, LevelSpec
+from s3rr_gym.degraders import DegradationContext, Degrader, LevelResult, LevelSpec, WeightSparsityDegrader
 from s3rr_gym.degraders.auto import (
     CRITERIA,
     DEFAULT_WEIGHTS,
@@ -278,9 +278,34 @@ def test_bad_arguments_raise(kwargs, match):
 
 
 def test_defaults_and_registry_name():
+    from s3rr_gym.degraders import available
+
     auto = AutoDegrader()
-    assert auto.sources == ("noise", "demo_reduction")
+    # every installed degrader but auto: the built-ins first, then plugins
+    assert auto.sources[:4] == ("noise", "weight_sparsity", "model_capacity", "demo_reduction")
+    assert set(auto.sources) == set(available()) - {"auto"}
     cfg = auto.config()
     assert cfg["mode"] == "select" and cfg["weights"] == DEFAULT_WEIGHTS
     assert {k for k, w in DEFAULT_WEIGHTS.items() if w > 0} == {"distance_order", "distance_span"}
     assert [lv.params["source"] for lv in auto.levels(make_demos([20] * 10))][:1] == ["noise"]
+
+
+def test_candidates_stay_within_the_cost_limit_and_the_skipped_are_listed():
+    from s3rr_gym import AIRLConfig, RolloutConfig
+    from s3rr_gym.degraders import DegradationContext
+
+    demos = make_demos([20] * 10)
+    ctx = DegradationContext(env_id="Pendulum-v1", env_kwargs={}, airl=AIRLConfig(), rollout=RolloutConfig(), seed=0)
+    auto = AutoDegrader(["noise", "weight_sparsity", "model_capacity", "demo_reduction"])
+    kept, skipped = auto.within_cost(demos, ctx)
+    # noise pays the base run; each fine-tune candidate adds its levels x 0.25 runs (demo_reduction
+    # has 4 levels on 200 transitions: all, 100, 30, 10)
+    assert [s for _, s in kept] == ["noise", "weight_sparsity", "model_capacity", "demo_reduction"] and not skipped
+    assert auto._costs == {"noise": 1.0, "weight_sparsity": 1.25, "model_capacity": 1.25, "demo_reduction": 1.0}
+    # the paper's procedure: a fresh run per level, so a limit of 6 keeps noise + one S3RR degrader
+    paper = AutoDegrader(["noise", WeightSparsityDegrader(procedure="scratch"), "model_capacity"], cost_limit=6.0)
+    kept, skipped = paper.within_cost(demos, ctx)
+    assert [s for _, s in kept] == ["noise", "weight_sparsity"]
+    assert skipped == [{"source": "model_capacity", "cost": 1.25}]
+    with pytest.raises(ConfigError, match="cost_limit"):
+        AutoDegrader(cost_limit=0)

@@ -53,10 +53,13 @@ levels and reference reward; ``mode="pool"`` keeps every candidate scoring at le
 Every candidate's criteria, score and the decision are in the output's
 ``shared_stats["auto"]`` (the learner's ``diagnostics["shared_airl"]["auto"]``).
 
-Default candidates, by cost: ``("noise", "demo_reduction")``. Phase 1 is AIRL-bound:
-noise trains 1 AIRL run, demo_reduction 4, weight_sparsity and model_capacity 5 each.
-Add ``"weight_sparsity"`` (the paper's HalfCheetah winner) when 5 more AIRL runs are
-affordable.
+Default candidates: every installed degrader (the built-ins and plugins), in the
+registry's order, within a cost limit of :data:`DEFAULT_COST_LIMIT` AIRL runs (each
+candidate's :meth:`~s3rr_gym.degraders.Degrader.airl_cost`). Phase 1 is AIRL-bound:
+noise trains 1 AIRL run; the S3RR degraders' fine-tune procedure continues *that same*
+run (``shared_step_key``), so beside noise each costs its levels' fine-tuning only
+(5 × 0.25 runs); the paper's procedure costs a run per level. Candidates that would pass
+the limit are skipped and listed in the decision with their cost.
 """
 
 from __future__ import annotations
@@ -79,7 +82,7 @@ from s3rr_gym.degraders.base import (
     LevelSpec,
 )
 from s3rr_gym.degraders.composite import CompositeDegrader
-from s3rr_gym.degraders.registry import resolve
+from s3rr_gym.degraders.registry import available, resolve
 from s3rr_gym.errors import ConfigError
 
 #: The criteria of a candidate's score, in the order they are reported.
@@ -90,8 +93,18 @@ DEFAULT_WEIGHTS = {"distance_order": 1.0, "distance_span": 1.0, "monotonicity": 
 #: Caps of :func:`demo_distances` (a random subsample beyond them, fixed seed).
 MAX_DEMO_STATES = 5000
 MAX_STATES_PER_TRAJECTORY = 500
-#: Default candidates: the two cheapest degraders (1 and 4 AIRL runs), see the module docstring.
-DEFAULT_CANDIDATES = ("noise", "demo_reduction")
+#: Default candidates: every installed degrader (built-ins and plugins) but ``auto``, in the
+#: registry's order, within :data:`DEFAULT_COST_LIMIT`.
+DEFAULT_CANDIDATES = "installed"
+#: The default cost limit, in AIRL runs of ``AIRLConfig.total_timesteps`` (a candidate's
+#: :meth:`~s3rr_gym.degraders.Degrader.airl_cost`; a shared step that several candidates
+#: name alike is paid once): 6 = what noise plus the paper's demo_reduction (five fresh
+#: runs) cost, the previous default. The fine-tune S3RR degraders cost 1.25 runs each
+#: beside noise's base run, so the four built-ins fit with one more run to spare.
+DEFAULT_COST_LIMIT = 6.0
+#: With ``candidates="installed"``: the built-ins first, cheapest first (noise pays the
+#: AIRL run the fine-tune degraders continue), then plugins in the registry's order.
+INSTALLED_ORDER = ("noise", "weight_sparsity", "model_capacity", "demo_reduction")
 MODES = ("select", "pool")
 
 
@@ -314,8 +327,12 @@ class AutoDegrader(CompositeDegrader):
     orders best (see the module docstring for the criteria and the default).
 
     Args:
-        candidates: registered names or :class:`Degrader` instances (a list inside
-            the list becomes a composite candidate).
+        candidates: ``"installed"`` (default: every registered degrader but ``auto``,
+            plugins included) or registered names / :class:`Degrader` instances (a list
+            inside the list becomes a composite candidate).
+        cost_limit: the most AIRL runs (units of ``AIRLConfig.total_timesteps``) the
+            candidates may cost together; a candidate that would pass it is skipped and
+            listed in the decision (``None``: no limit). Default :data:`DEFAULT_COST_LIMIT`.
         mode: ``"select"`` (keep the best candidate) or ``"pool"`` (keep every
             candidate scoring at least ``pool_fraction`` of the best, all scored by the
             best candidate's reference reward).
@@ -328,11 +345,13 @@ class AutoDegrader(CompositeDegrader):
         >>> auto = AutoDegrader(["noise", "demo_reduction"])
         >>> auto.sources
         ('noise', 'demo_reduction')
+        >>> {"noise", "weight_sparsity"} <= set(AutoDegrader().sources)  # every installed one
+        True
     """
 
     name = "auto"
-    description = ("runs candidate degraders (default noise, demo_reduction) and keeps the one whose "
-                   "reference-scored levels follow eta best (no ground truth)")
+    description = ("runs candidate degraders (default: every installed one within a cost limit) and keeps the "
+                   "one whose levels step away from the demos as eta grows (no ground truth)")
 
     def __init__(
         self,
@@ -342,9 +361,18 @@ class AutoDegrader(CompositeDegrader):
         weights: Optional[Mapping[str, float]] = None,
         curve: Optional[CurveConfig] = None,
         pool_fraction: float = 0.8,
+        cost_limit: Optional[float] = DEFAULT_COST_LIMIT,
     ):
+        self._costs: Dict[str, float] = {}
+        if isinstance(candidates, str) and candidates == "installed":
+            names = [n for n in available() if n != self.name]
+            candidates = [n for n in INSTALLED_ORDER if n in names] + [n for n in names if n not in INSTALLED_ORDER]
         if isinstance(candidates, (str, Degrader)):
-            raise ConfigError("AutoDegrader takes a list of candidate degraders, got a single one")
+            raise ConfigError("AutoDegrader takes a list of candidate degraders or 'installed', got a single one")
+        if cost_limit is not None and (isinstance(cost_limit, bool) or not isinstance(cost_limit, (int, float))
+                                       or not 0 < cost_limit < math.inf):
+            raise ConfigError(f"cost_limit must be a finite number > 0 or None, got {cost_limit!r}")
+        self._cost_limit = None if cost_limit is None else float(cost_limit)
         resolved: List[Degrader] = []
         for c in candidates:
             d = resolve(c)
@@ -407,8 +435,36 @@ class AutoDegrader(CompositeDegrader):
                 {"name": c.name, "source": s, "config": c.config()} for c, s in zip(self._children, self._sources)
             ],
             "mode": self._mode, "weights": dict(self._weights), "pool_fraction": self._pool_fraction,
+            "cost_limit": self._cost_limit,
             "curve": {f: getattr(self._curve, f) for f in ("method", "normalize", "min_r2", "max_spearman")},
         }
+
+    def within_cost(
+        self, demos: Sequence[Trajectory], ctx: DegradationContext
+    ) -> Tuple[List[Tuple[Degrader, str]], List[Dict[str, Any]]]:
+        """The candidates run, in order, while their AIRL cost (a shared step that an
+        earlier kept candidate names alike paid once) stays within the cost limit, and the
+        ones skipped with their cost. The first candidate always runs."""
+        kept: List[Tuple[Degrader, str]] = []
+        skipped: List[Dict[str, Any]] = []
+        paid: set = set()
+        total = 0.0
+        self._costs: Dict[str, float] = {}
+        for cand, source in zip(self._children, self._sources):
+            cost = cand.airl_cost(list(demos), ctx)
+            cost = 1.0 if cost is None else float(cost)
+            key = cand.shared_step_key() if cand.has_shared_step else None
+            if key is not None and key in paid:
+                cost = max(0.0, cost - 1.0)
+            self._costs[source] = cost
+            if kept and self._cost_limit is not None and total + cost > self._cost_limit + 1e-9:
+                skipped.append({"source": source, "cost": cost})
+                continue
+            kept.append((cand, source))
+            total += cost
+            if key is not None:
+                paid.add(key)
+        return kept, skipped
 
     # -- selection ----------------------------------------------------------------------
     def select(
@@ -463,13 +519,19 @@ class AutoDegrader(CompositeDegrader):
         """
         outputs: Dict[str, DegradationOutput] = {}
         shared_cache: Dict[str, Any] = {}  # candidates with the same shared step train it once
-        for cand, source in zip(self._children, self._sources):
+        kept, skipped = self.within_cost(demos, ctx)
+        for cand, source in kept:
             sub = None if checkpoint_dir is None else os.path.join(os.fspath(checkpoint_dir), source)
             outputs[source] = cand.degrade(demos, ctx, executor=executor, checkpoint_dir=sub,
                                            shared_cache=shared_cache)
         decision = self.select([
             (s, out.levels, out.reference_reward, out.reference_source) for s, out in outputs.items()
         ], demos=demos)
+        decision["costs"] = {s: c for s, c in self._costs.items()}
+        decision["skipped"] = skipped
+        if skipped:
+            decision["reason"] += "; skipped over the cost limit: " + ", ".join(
+                f"{k['source']} ({k['cost']:g} runs)" for k in skipped)
         chosen = outputs[decision["chosen"]]
         levels = tuple(
             LevelResult(lv.spec, lv.trajectories, lv.airl, {**dict(lv.stats or {}), "source": s})

@@ -138,6 +138,13 @@ class Degrader(abc.ABC):
         """Plain settings that identify this degrader (for manifests and checkpoints)."""
         return {}
 
+    def airl_cost(self, demos: Sequence[Trajectory], ctx: DegradationContext) -> Optional[float]:
+        """AIRL generator steps this degrader trains, in units of
+        ``ctx.airl.total_timesteps``, its shared step included (``degrader="auto"``
+        keeps its candidates within a cost limit with it); ``None``: unknown (auto
+        counts one run)."""
+        return None
+
     def shared_step_key(self) -> Optional[str]:
         """A name for what :meth:`prepare` computes when another degrader's shared step,
         given the same demos and context, computes exactly the same (``"airl:all-demos"``:

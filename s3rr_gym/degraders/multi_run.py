@@ -195,6 +195,12 @@ class MultiRunDegrader(Degrader):
         procedure (the base run) as the shared step."""
         return self._shared or self._procedure == "finetune"
 
+    def airl_cost(self, demos: Sequence[Trajectory], ctx: DegradationContext) -> Optional[float]:
+        n = len([s for s in self.levels(demos) if not s.params.get("random_actions")])
+        if self._procedure == "finetune":  # the base run, then a share of it per level
+            return 1.0 + n * self.finetune_steps(ctx) / ctx.airl.total_timesteps
+        return float(n)  # a run per level (or one generator per level against one discriminator)
+
     def shared_step_key(self) -> Optional[str]:
         # the fine-tune procedure's base run is plain AIRL on every demo: noise's run
         return AIRL_BASE_KEY if self._procedure == "finetune" else None

@@ -80,6 +80,9 @@ class NoiseDegrader(Degrader):
         stats = {**run.stats, "noisy_airl": True, "noisy_epsilons": list(eps), "n_envs": len(eps)}
         return dataclasses.replace(run, stats=stats)
 
+    def airl_cost(self, demos: Sequence[Trajectory], ctx: DegradationContext) -> Optional[float]:
+        return 1.0  # its one AIRL run
+
     def shared_step_key(self) -> Optional[str]:
         # plain AIRL's run is the S3RR fine-tune procedure's base run (same seed salt)
         return None if self._noisy_airl else AIRL_BASE_KEY
