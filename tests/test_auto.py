@@ -32,6 +32,8 @@ from s3rr_gym.degraders.auto import (
     score_candidate,
     weighted_concordance,
 )
+from s3rr_gym.degraders.registry import available as available_degraders
+from s3rr_gym.degraders.registry import get as get_degrader
 from s3rr_gym.phase1.airl import ReferenceReward
 from s3rr_gym.phase1.rollouts import collect_episodes
 
@@ -281,6 +283,13 @@ def test_defaults_and_registry_name():
     auto = AutoDegrader()
     assert auto.sources == ("noise", "demo_reduction")
     cfg = auto.config()
-    assert cfg["mode"] == "select" and cfg["weights"] == DEFAULT_WEIGHTS
-    assert {k for k, w in DEFAULT_WEIGHTS.items() if w > 0} == {"distance_order", "distance_span"}
+    # the documented defaults, written out (not read back from the constant)
+    assert cfg["mode"] == "select"
+    assert cfg["weights"] == {"distance_order": 1.0, "distance_span": 1.0, "monotonicity": 0.0,
+                              "concordance": 0.0, "fit": 0.0, "separation": 0.0}
+    assert cfg["weights"] is not DEFAULT_WEIGHTS  # a copy: the caller cannot change the default
+    # the registry name: the entry point "auto" builds this class, with the same defaults
+    from_registry = get_degrader("auto")
+    assert type(from_registry) is AutoDegrader and from_registry.config() == cfg
+    assert "auto" in available_degraders()
     assert [lv.params["source"] for lv in auto.levels(make_demos([20] * 10))][:1] == ["noise"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -128,7 +129,14 @@ def test_validate_demos_refuses(kind):
 
 
 def test_validate_demos_accepts_good_demos():
-    validate_demos([_traj(), _traj(rews=False)], OBS, ACT)
+    demos = [_traj(), _traj(rews=False)]
+    before = [(d.obs.copy(), d.acts.copy()) for d in demos]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # inside the bounds: not even a warning
+        assert validate_demos(demos, OBS, ACT) is None
+        validate_demos(demos, OBS, ACT, bounds="error")
+    # validation only reads the demos
+    assert all(np.array_equal(d.obs, o) and np.array_equal(d.acts, a) for d, (o, a) in zip(demos, before))
 
 
 @pytest.mark.parametrize(

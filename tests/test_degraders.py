@@ -80,8 +80,15 @@ def test_demo_reduction_default_schedule_counts_transitions():
     # log-spaced between every transition (1000) and the fewest (10)
     assert [s.eta for s in specs] == pytest.approx([0.0, np.log(1000 / 300) / np.log(100), 0.5,
                                                     np.log(1000 / 30) / np.log(100), 1.0])
-    assert specs[0].params["demo_indices"] == sorted(specs[0].params["demo_indices"], key=specs[0].params["demo_indices"].index)
-    assert sorted(specs[0].params["demo_indices"]) == list(range(10))
+    # every level walks one permutation of the demos (seeded by subset_seed, default 0)
+    # in its order, taking whole demos and a prefix of the last one it needs
+    perm = [int(j) for j in np.random.default_rng(0).permutation(10)]
+    assert perm != sorted(perm)  # the order below is the permutation's, not the demos'
+    for s in specs:
+        n = s.params["transitions"]
+        k = -(-n // 100)  # ceil: demos of 100 transitions each
+        assert s.params["demo_indices"] == perm[:k]
+        assert s.params["lengths"] == [100] * (k - 1) + [n - 100 * (k - 1)]
     # fewer transitions than a level: that level is left out
     assert [s.params["transitions"] for s in DemoReductionDegrader().levels(make_demos([50, 40]))] == [90, 30, 10]
 

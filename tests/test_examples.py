@@ -65,19 +65,29 @@ def test_rl_zoo_yaml_names_an_importable_wrapper(run_folder):
     """What rl-zoo does with the file: import the dotted name, call it on an env."""
     import importlib
 
-    from s3rr_gym import LearnedRewardWrapper
+    from s3rr_gym.errors import SpaceMismatchError
+    from s3rr_gym.wrappers import LearnedRewardWrapper, rl_zoo_wrapper
 
     conf = yaml.safe_load((EXAMPLES / "rl_zoo_hyperparams.yml").read_text())
+    assert set(conf) == {"HalfCheetah-v4", "Pendulum-v1"}
     for env_id, hp in conf.items():
         (name, kwargs), = hp["env_wrapper"][0].items()
         module, _, attr = name.rpartition(".")
         factory = getattr(importlib.import_module(module), attr)
-        if env_id == "Pendulum-v1":
-            env = factory(gym.make(env_id), **{**kwargs, "reward_path": str(run_folder)})
-            assert isinstance(env, LearnedRewardWrapper) and env.normalize is True
-            env.reset(seed=0)
-            _, r, *_, info = env.step(env.action_space.sample())
-            assert "original_reward" in info and r != info["original_reward"]
+        assert factory is rl_zoo_wrapper, f"{env_id}: {name}"
+        assert set(kwargs) == {"reward_path", "normalize"} and kwargs["normalize"] is True
+        # every entry is called the way rl-zoo calls it, on the session's Pendulum reward
+        env = gym.make(env_id)
+        if env_id != "Pendulum-v1":
+            # a Pendulum reward around another env is refused, naming the mismatch
+            with pytest.raises(SpaceMismatchError, match=r"shape \(3,\) but .* shape \(17,\)"):
+                factory(env, **{**kwargs, "reward_path": str(run_folder)})
+            continue
+        env = factory(env, **{**kwargs, "reward_path": str(run_folder)})
+        assert isinstance(env, LearnedRewardWrapper) and env.normalize is True
+        env.reset(seed=0)
+        _, r, *_, info = env.step(env.action_space.sample())
+        assert "original_reward" in info and r != info["original_reward"]
 
 
 @pytest.mark.slow

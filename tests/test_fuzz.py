@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import warnings
 from pathlib import Path
 from typing import Any, Callable, List, NamedTuple, Type
 
@@ -317,14 +318,18 @@ def test_reward_without_env_id_skips_the_id_check_but_not_the_bounds():
 def test_demos_outside_the_bounds_warn_with_the_fraction_by_default():
     env = gym.make("Pendulum-v1")
     demos = as_trajectories(_raw("Pendulum-v1"))
-    validate_demos(demos, env.observation_space, env.action_space)  # inside: no warning expected
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DemoBoundsWarning)  # inside the bounds: no warning
+        validate_demos(demos, env.observation_space, env.action_space)
     far = as_trajectories([{**d, "acts": np.asarray(d["acts"]) * 10} for d in _raw("Pendulum-v1")])
     with pytest.warns(DemoBoundsWarning, match=r"\d+\.\d% of the demo actions .* lie outside Pendulum-v1's action bounds \[-2, 2\], by up to"):
         validate_demos(far, env.observation_space, env.action_space, env_id="Pendulum-v1")
     with pytest.warns(DemoBoundsWarning) as caught:
         validate_demos(far, env.observation_space, env.action_space)
     assert "observations" not in str(caught[0].message)  # only the actions are outside
-    validate_demos(far, env.observation_space, env.action_space, bounds="ignore")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DemoBoundsWarning)  # "ignore": no warning
+        validate_demos(far, env.observation_space, env.action_space, bounds="ignore")
 
 
 def test_accepted_neighbours_of_refused_values():

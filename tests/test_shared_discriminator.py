@@ -57,6 +57,11 @@ def test_the_same_seed_gives_the_same_runs():
             assert th.equal(p, q)
     obs = np.asarray(demos[0].obs, dtype=np.float32)
     assert np.array_equal(a[0].reference_reward(obs), b[0].reference_reward(obs))
+    # the control: another seed gives other runs (else the equalities above prove nothing)
+    c = train_airl_shared(demos, ENV, airl(), [Generator(), Generator()], seed=2)
+    for x, z in zip(a, c):
+        assert not all(th.equal(p, q) for p, q in zip(x.policy.policy.parameters(), z.policy.policy.parameters()))
+    assert not np.array_equal(a[0].reference_reward(obs), c[0].reference_reward(obs))
 
 
 @pytest.mark.parametrize("kwargs, match", [
