@@ -18,6 +18,7 @@ import dataclasses
 import math
 import numbers
 import os
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Optional, Tuple
@@ -268,8 +269,32 @@ def _sizes(name: str, value: Any, *, allow_empty: bool = True) -> Tuple[int, ...
     return tuple(sizes)
 
 
+class Replaceable:
+    """``replace()`` for the frozen config dataclasses (mixed into each of them)."""
+
+    def replace(self, **changes: Any) -> Any:
+        """A copy with ``changes`` applied (validated again, as a new config is).
+
+        Raises:
+            ConfigError: a name that is not one of the config's fields (the valid ones
+                are listed), or a value the config refuses.
+
+        Example:
+            >>> RolloutConfig().replace(rollouts_per_level=2).rollouts_per_level
+            2
+        """
+        names = [f.name for f in dataclasses.fields(self)]  # type: ignore[arg-type]
+        unknown = sorted(set(changes) - set(names))
+        if unknown:
+            raise ConfigError(
+                f"{type(self).__name__} has no field(s) {', '.join(map(repr, unknown))}; "
+                f"valid: {', '.join(names)}"
+            )
+        return dataclasses.replace(self, **changes)  # type: ignore[type-var]
+
+
 @dataclass(frozen=True, kw_only=True)
-class PPOConfig:
+class PPOConfig(Replaceable):
     """The PPO generator of AIRL.
 
     imitation's tuned seals-HalfCheetah values, except ``n_steps`` (1024 -> 256, with
@@ -327,7 +352,7 @@ class PPOConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
-class AIRLConfig:
+class AIRLConfig(Replaceable):
     """One AIRL run through ``imitation`` with an SB3 PPO generator."""
 
     total_timesteps: int = 245_760
@@ -417,13 +442,9 @@ class AIRLConfig:
         """Generator steps in one AIRL round."""
         return self.ppo.n_steps * self.n_envs
 
-    def replace(self, **changes: Any) -> "AIRLConfig":
-        """A copy with ``changes`` applied (validated again)."""
-        return dataclasses.replace(self, **changes)
-
 
 @dataclass(frozen=True, kw_only=True)
-class RolloutConfig:
+class RolloutConfig(Replaceable):
     """Rollouts of the degraded policies."""
 
     rollouts_per_level: int = 5
@@ -438,7 +459,7 @@ class RolloutConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
-class CurveConfig:
+class CurveConfig(Replaceable):
     """Phase 2: the fit of the degradation-performance curve (see :mod:`s3rr_gym.curve`)."""
 
     method: str = "sigmoid"
@@ -482,7 +503,7 @@ class CurveConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
-class RegressionConfig:
+class RegressionConfig(Replaceable):
     """Phase 3: snippet regression of an ensemble of reward nets ([SSRR] defaults)."""
 
     hidden_sizes: Tuple[int, ...] = (256, 256)
@@ -557,7 +578,9 @@ class RegressionConfig:
     ranking_min_eta_gap: float = 0.3
     """Minimum |delta eta| of a ranking pair."""
     torch_threads: Optional[int] = None
-    """``torch.set_num_threads`` during the regression; ``None`` leaves it as is."""
+    """Deprecated: use ``S3RRRewardLearner(torch_threads=...)``, the one torch-threads
+    setting of a fit. Still honoured (``torch.set_num_threads`` during the regression)
+    when the learner's is left at ``"auto"``; setting it warns (``FutureWarning``)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden_sizes", _sizes("hidden_sizes", self.hidden_sizes))
@@ -601,6 +624,12 @@ class RegressionConfig:
             _int_positive("horizon", self.horizon)
         if self.torch_threads is not None:
             _int_positive("torch_threads", self.torch_threads)
+            warnings.warn(
+                "RegressionConfig(torch_threads=...) is deprecated and will be removed; pass "
+                "S3RRRewardLearner(torch_threads=...) (or torch_threads in a fit config file), "
+                "which sets the threads of phase 1's levels and of the regression",
+                FutureWarning, stacklevel=3,
+            )
 
 
 def config_to_dict(config: Any) -> Mapping[str, Any]:

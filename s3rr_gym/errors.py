@@ -1,7 +1,14 @@
 """The package's error classes.
 
-Every error the package raises on bad input subclasses :class:`S3RRError` and one
-of the built-in ``ValueError`` / ``TypeError``, so callers can catch either.
+Every error class of the package lives here and subclasses :class:`S3RRError`, the
+one base class, and a built-in one (``ValueError`` / ``TypeError`` for bad input,
+``RuntimeError`` / ``ImportError`` / ``FileExistsError`` where that is what happened),
+so callers can catch either. The warnings subclass :class:`S3RRWarning`.
+
+Example:
+    >>> from s3rr_gym import errors
+    >>> issubclass(errors.ConfigError, (errors.S3RRError, ValueError))
+    True
 """
 
 from __future__ import annotations
@@ -85,9 +92,23 @@ class NonFiniteWeightsError(S3RRError, ValueError):
     regression that diverged); such a reward would predict NaN everywhere."""
 
 
+class ResetNeeded(S3RRError, RuntimeError):
+    """A learned-reward wrapper was stepped before it was reset (also importable from
+    :mod:`s3rr_gym.wrappers`, where it was defined before)."""
+
+
 class S3RRWarning(UserWarning):
     """Base class of the package's warnings."""
 
 
 class DemoBoundsWarning(S3RRWarning):
     """Demonstrations lie (partly) outside the env's observation or action bounds."""
+
+
+__all__ = [
+    "ArtifactError", "CheckpointMismatchError", "ConfigError", "DemoBoundsWarning", "EnvironmentMismatchError",
+    "EvaluationError", "InvalidDemonstrationsError", "MissingDependencyError", "NonFiniteWeightsError",
+    "OutputExistsError", "ParallelExecutionError", "ResetNeeded", "S3RRError", "S3RRWarning", "SerializationError",
+    "SpaceMismatchError", "UnknownDegraderError", "UnknownEnvironmentError", "UnsupportedRewardError",
+    "UnsupportedSpaceError",
+]

@@ -118,9 +118,14 @@ class S3RRRewardLearner:
             ``n_jobs != 1``, else ``"serial"``.
         ray_address: the Ray cluster for ``executor="ray"`` (``None``: the Ray this
             process is connected to, else a local one started for the fit).
-        torch_threads: torch threads of each level, in this process or a worker
-            (default 1, so parallel levels do not oversubscribe the cores and every
-            executor gives the same numbers); ``None`` leaves torch's default.
+        torch_threads: the fit's one torch-threads setting. ``"auto"`` (default): 1
+            thread for each phase-1 level, in this process or a worker (so parallel
+            levels do not oversubscribe the cores and every executor gives the same
+            numbers), and the phase-3 regression with torch's setting as it is; an int:
+            that many threads for each level and for the regression; ``None``: torch's
+            setting left as it is everywhere (in a worker: torch's default).
+            (``RegressionConfig.torch_threads`` is deprecated; it still sets the
+            regression's threads when this is not an int.)
 
     Example:
         >>> learner = S3RRRewardLearner(seed=0, airl_timesteps=100_000)
@@ -144,7 +149,7 @@ class S3RRRewardLearner:
         n_jobs: int = 1,
         executor: Optional[str] = None,
         ray_address: Optional[str] = None,
-        torch_threads: Optional[int] = 1,
+        torch_threads: Union[int, None, str] = "auto",
     ):
         self.seed = check_seed(seed)
         for name, value, cls in (("airl", airl, AIRLConfig), ("rollout", rollout, RolloutConfig),
@@ -156,10 +161,10 @@ class S3RRRewardLearner:
             airl = airl.replace(total_timesteps=airl_timesteps)
         rollout = rollout or RolloutConfig()
         if rollouts_per_level is not None:
-            rollout = RolloutConfig(**{**config_to_dict(rollout), "rollouts_per_level": rollouts_per_level})
+            rollout = rollout.replace(rollouts_per_level=rollouts_per_level)
         regression = regression or RegressionConfig()
         if regression_iterations is not None:
-            regression = RegressionConfig(**{**config_to_dict(regression), "iterations": regression_iterations})
+            regression = regression.replace(iterations=regression_iterations)
         self.airl, self.rollout, self.curve, self.regression = airl, rollout, curve or CurveConfig(), regression
         check_device_available(self.airl.device, "airl.device")
         if not isinstance(progress, (bool, np.bool_)):
@@ -168,7 +173,11 @@ class S3RRRewardLearner:
         if tensorboard_log is not None:
             check_folder_path(tensorboard_log, "tensorboard_log")
         self.tensorboard_log = None if tensorboard_log is None else str(tensorboard_log)
-        self.executor = make_executor(executor, n_jobs=n_jobs, torch_threads=torch_threads, ray_address=ray_address)
+        if isinstance(torch_threads, str) and torch_threads != "auto":
+            raise ConfigError(f"torch_threads must be 'auto', a positive int or None, got {torch_threads!r}")
+        self.executor = make_executor(executor, n_jobs=n_jobs, torch_threads=1 if torch_threads == "auto" else
+                                      torch_threads, ray_address=ray_address)
+        self.torch_threads = torch_threads if torch_threads is None or torch_threads == "auto" else int(torch_threads)
 
     def fit(
         self,
@@ -248,7 +257,8 @@ class S3RRRewardLearner:
                     use_actions=self.regression.use_actions, env_id=env_id,
                 )
                 reg = regress(reward, dataset, curve, self.regression, seed=self.seed, progress=progress,
-                              demos=trajs if self.regression.use_demos else None)
+                              demos=trajs if self.regression.use_demos else None,
+                              torch_threads=self.torch_threads if isinstance(self.torch_threads, int) else None)
                 reg.reward.check_finite("after phase 3 (the regression diverged)")
                 timings["regression_s"] = time.perf_counter() - t
                 log.info("phase 3 done: %d reward net(s) regressed (%.1f s)",

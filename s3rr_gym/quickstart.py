@@ -29,7 +29,7 @@ import gymnasium as gym
 import numpy as np
 
 from s3rr_gym.agents import ActionFn, plain_hyperparams, rollouts, train_on_reward, train_ppo
-from s3rr_gym.config import AIRLConfig, RegressionConfig, config_to_dict
+from s3rr_gym.config import AIRLConfig, RegressionConfig, Replaceable, config_to_dict
 from s3rr_gym.errors import ConfigError
 from s3rr_gym.evaluation import reward_correlation
 from s3rr_gym.learner import S3RRRewardLearner
@@ -40,7 +40,7 @@ OPTIONAL_FIELDS = ("airl_timesteps", "airl_n_envs", "regression_iterations", "en
 
 
 @dataclass(frozen=True, kw_only=True)
-class QuickstartBudget:
+class QuickstartBudget(Replaceable):
     """Budgets of one quickstart run (the default: HalfCheetah-v4 in about 10 minutes on
     2 busy cores, the fit at the package's defaults; :data:`TINY`: a seconds-long smoke
     run)."""

@@ -438,6 +438,7 @@ def regress(
     seed: int,
     progress: Optional[ProgressFn] = None,
     demos: Optional[Sequence[Any]] = None,
+    torch_threads: Optional[int] = None,
 ) -> RegressionResult:
     """Train every member of ``reward`` in place and return it with statistics.
 
@@ -455,13 +456,17 @@ def regress(
         demos: the user's demos (imitation ``Trajectory`` objects). They join the
             regression as an extra level above every degraded one when
             ``config.use_demos``; otherwise they are ignored.
+        torch_threads: ``torch.set_num_threads`` during the regression (the caller's
+            setting is restored); ``None``: the deprecated ``config.torch_threads``,
+            else torch's setting as it is.
     """
     if len(dataset) == 0:
         raise ConfigError("the degradation dataset is empty")
     started = time.perf_counter()
     old_threads = th.get_num_threads()
-    if config.torch_threads is not None:
-        th.set_num_threads(config.torch_threads)
+    threads = torch_threads if torch_threads is not None else config.torch_threads  # the latter deprecated
+    if threads is not None:
+        th.set_num_threads(int(threads))
     try:
         with flush_denormals(config.flush_denormal):
             return _regress(reward, dataset, curve, config, seed, progress,

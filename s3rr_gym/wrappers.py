@@ -14,7 +14,12 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from s3rr_gym.errors import ConfigError, EnvironmentMismatchError, S3RRError, UnsupportedRewardError
+from s3rr_gym.errors import (  # noqa: F401  (ResetNeeded: re-exported, its old home)
+    ConfigError,
+    EnvironmentMismatchError,
+    ResetNeeded,
+    UnsupportedRewardError,
+)
 from s3rr_gym.reward import LearnedReward
 
 
@@ -38,10 +43,6 @@ class RunningRewardScale:
         # first reward up 1e4-fold, so leave rewards unscaled until there are two
         var = self.var if self.count >= 2 else 1.0
         return np.asarray(x) / np.sqrt(var + self.epsilon)
-
-
-class ResetNeeded(S3RRError, RuntimeError):
-    """The wrapped env was stepped before it was reset."""
 
 
 def _check_reward(reward: Any) -> LearnedReward:

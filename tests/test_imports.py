@@ -25,22 +25,26 @@ ROOT = Path(__file__).resolve().parent.parent / PACKAGE
 #: Lowest layer first. A module belongs to the layer of its longest matching prefix.
 #: A module may import from its own layer and the layers below it, never above.
 LAYERS: Tuple[Tuple[str, ...], ...] = (
-    ("s3rr_gym.errors", "s3rr_gym._util", "s3rr_gym._io"),
+    # the base: errors and helpers import nothing of the package above them
+    ("s3rr_gym.errors", "s3rr_gym._util"),
     ("s3rr_gym.config", "s3rr_gym.logs", "s3rr_gym.progress"),
+    # demos in: conversion, validation, files; the degradation dataset
     ("s3rr_gym.demo_io", "s3rr_gym.data"),
     # phase 2 is numbers in, numbers out (config + errors only): below the degraders,
     # so degrader="auto" can judge candidates with the curve phase 2 would fit
     ("s3rr_gym.curve",),
-    # phase 1: AIRL, rollouts, units of work, executors, the driver (the old flat names too)
-    ("s3rr_gym.phase1", "s3rr_gym.airl", "s3rr_gym.noisy_airl", "s3rr_gym.rollouts",
-     "s3rr_gym.checkpoint", "s3rr_gym.executors"),
+    # phase 1's plumbing: AIRL, rollouts, units of work, executors, checkpoints, the driver
+    ("s3rr_gym.phase1",),
+    # phase 1: the degraders and their registry
     ("s3rr_gym.degraders",),
+    # the learned reward (phase 3's model), then phase 3 and what uses a reward
     ("s3rr_gym.reward",),
-    ("s3rr_gym.regression", "s3rr_gym.wrappers", "s3rr_gym.evaluation", "s3rr_gym.plots",
-     "s3rr_gym.report"),
+    ("s3rr_gym.regression", "s3rr_gym.wrappers", "s3rr_gym.evaluation"),
     ("s3rr_gym.run_folder", "s3rr_gym.agents"),
+    # the phases in order
     ("s3rr_gym.learner",),
     ("s3rr_gym.demos", "s3rr_gym.quickstart"),
+    # the front ends
     ("s3rr_gym.cli", "s3rr_gym.__main__", "s3rr_gym"),
 )
 
@@ -212,6 +216,14 @@ def test_the_checker_finds_a_cycle_and_an_upward_import(tmp_path):
                                        ["s3rr_gym.learner", "s3rr_gym.phase1.driver"]]
     assert len(s["upward_imports"]) == 2  # errors -> config, phase1.driver -> learner
     assert s["function_level_imports_outside_cli"] == ["s3rr_gym.phase1.driver:2 -> s3rr_gym.learner (function-level)"]
+
+
+def test_every_layer_names_a_real_module():
+    """A stale entry (a module moved or renamed) would hide the layer it was meant to keep."""
+    mods = discover()
+    stale = [p for prefixes in LAYERS for p in prefixes
+             if p not in mods and not any(m.startswith(p + ".") for m in mods)]
+    assert stale == [], f"LAYERS names modules that do not exist: {stale}"
 
 
 def test_every_module_has_a_layer():
