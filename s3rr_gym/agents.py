@@ -20,9 +20,16 @@ benchmarks share one set of settings and one training loop:
 Example:
     >>> ppo_hyperparams("HalfCheetah-v4")["normalize"], ppo_hyperparams("Pendulum-v1")["n_envs"]
     (True, 4)
-    >>> # agent = train_ppo("HalfCheetah-v4", 30_000, checkpoint_every=5_000, eval_episodes=3,
-    >>> #                   target_return=1000)
-    >>> # demos = agent.rollouts(10, seed=1, snapshot=agent.closest(1000))
+
+    PPO on the true reward with snapshots, then demos from the snapshot closest to a
+    target return (a budget of seconds here; the quickstart trains HalfCheetah-v4 the
+    same way for tens of thousands of steps):
+
+    >>> agent = train_ppo("Pendulum-v1", 256, hyperparams={"n_steps": 64, "batch_size": 64}, n_envs=2,
+    ...                   checkpoint_every=128, eval_episodes=1, max_episode_steps=50)
+    >>> demos = agent.rollouts(2, seed=1, snapshot=agent.closest(-200), max_episode_steps=50)
+    >>> len(demos), len(demos[0]), "true reward" if demos[0].rews is not None else None
+    (2, 50, 'true reward')
 """
 
 from __future__ import annotations

@@ -9,8 +9,16 @@ out a checkpoint you already have (``checkpoint="agent.zip"``, any SB3 algorithm
 rl-zoo's ``vecnormalize.pkl`` is found next to it).
 
 Example:
-    >>> # demos = make_demos("HalfCheetah-v4", target_return=1000, n_episodes=10, seed=0)
-    >>> # save_demos("demos.npz", demos); S3RRRewardLearner().fit("demos.npz", "HalfCheetah-v4")
+    A budget of seconds (Pendulum; for HalfCheetah-v4 the quickstart asks for
+    ``target_return`` near the demos it wants and tens of thousands of steps):
+
+    >>> demos = make_demos("Pendulum-v1", target_return=-1000, n_episodes=2, max_timesteps=256,
+    ...                    eval_every=128, eval_episodes=1, hyperparams={"n_steps": 64, "batch_size": 64},
+    ...                    max_episode_steps=50, progress=False)
+    >>> len(demos.trajectories), demos.returns.shape, demos.info["source"]
+    (2, (2,), 'ppo')
+    >>> save_demos("demos.npz", demos).name   # then: S3RRRewardLearner().fit("demos.npz", env_id)
+    'demos.npz'
 """
 
 from __future__ import annotations

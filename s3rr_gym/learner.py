@@ -50,10 +50,21 @@ class S3RRResult:
         curve: the fitted degradation curve (``curve.degenerate`` flags bad fits).
         diagnostics: per-phase wall times, AIRL stats, per-level returns, fit quality.
 
-    Example:
-        >>> result = S3RRRewardLearner(seed=0).fit(demos, "HalfCheetah-v4")  # doctest: +SKIP
-        >>> result.save("runs/cheetah")  # doctest: +SKIP
-        >>> LearnedReward.load("runs/cheetah")  # doctest: +SKIP
+    Example (a budget of seconds on Pendulum-v1; ``S3RRRewardLearner(seed=0)`` alone is
+    the package's real budget):
+        >>> from s3rr_gym.config import PPOConfig
+        >>> from s3rr_gym.degraders.noise import NoiseDegrader
+        >>> from s3rr_gym.phase1.rollouts import random_episodes
+        >>> demos = random_episodes(lambda: gym.make("Pendulum-v1"), 2, seed=0)
+        >>> tiny = AIRLConfig(total_timesteps=256, n_envs=2, demo_batch_size=64,
+        ...                   ppo=PPOConfig(n_steps=64, batch_size=64))
+        >>> learner = S3RRRewardLearner(seed=0, airl=tiny, rollouts_per_level=1, progress=False,
+        ...                             regression=RegressionConfig(iterations=20, ensemble_size=1, n_snippets=100))
+        >>> result = learner.fit(demos, "Pendulum-v1", degrader=NoiseDegrader(levels=[0.0, 1.0]))
+        >>> result.dataset.levels, result.reward_net.ensemble_size
+        ((0.0, 1.0), 1)
+        >>> LearnedReward.load(result.save("runs/pendulum", report=False)).env_id
+        'Pendulum-v1'
     """
 
     reward_net: LearnedReward

@@ -77,8 +77,9 @@ class MetricsLog:
         MissingDependencyError: the ``tensorboard`` package is not installed.
 
     Example:
-        >>> with MetricsLog("runs/x/tb") as m:  # doctest: +SKIP
-        ...     m.scalar("regression/loss", 0.5, step=10)
+        >>> if tensorboard_available():  # the optional dependency
+        ...     with MetricsLog("runs/x/tb") as m:
+        ...         m.scalar("regression/loss", 0.5, step=10)
     """
 
     def __init__(self, folder: Union[str, Path]):

@@ -34,8 +34,24 @@ then) is there.
 then; writers call it before any work starts.
 
 Example:
-    >>> # save_run(result, "runs/cheetah")            # = result.save("runs/cheetah")
-    >>> # run = read_run("runs/cheetah"); run.env_kwargs, run.reward(), run.dataset()
+    A fit's result saved (``save_run(result, path)`` is ``result.save(path)``) and read back;
+    the fit is the one of :class:`~s3rr_gym.learner.S3RRResult`'s example:
+
+    >>> import gymnasium as gym
+    >>> from s3rr_gym.config import AIRLConfig, PPOConfig, RegressionConfig
+    >>> from s3rr_gym.degraders.noise import NoiseDegrader
+    >>> from s3rr_gym.learner import S3RRRewardLearner
+    >>> from s3rr_gym.phase1.rollouts import random_episodes
+    >>> demos = random_episodes(lambda: gym.make("Pendulum-v1"), 2, seed=0)
+    >>> tiny = AIRLConfig(total_timesteps=256, n_envs=2, demo_batch_size=64,
+    ...                   ppo=PPOConfig(n_steps=64, batch_size=64))
+    >>> learner = S3RRRewardLearner(seed=0, airl=tiny, rollouts_per_level=1, progress=False,
+    ...                             regression=RegressionConfig(iterations=20, ensemble_size=1, n_snippets=100))
+    >>> result = learner.fit(demos, "Pendulum-v1", degrader=NoiseDegrader(levels=[0.0, 1.0]))
+    >>> path = save_run(result, "runs/pendulum", report=False)
+    >>> run = read_run(path)
+    >>> run.env_id, run.env_kwargs, run.reward().env_id, len(run.dataset()) == len(result.dataset)
+    ('Pendulum-v1', {}, 'Pendulum-v1', True)
 """
 
 from __future__ import annotations
@@ -225,10 +241,17 @@ class RunWriter:
     Attributes:
         staging: the temporary folder; write extra files there (e.g. ``tb/``).
 
-    Example:
-        >>> # with RunWriter("runs/x") as w:
-        >>> #     result = learner.fit(...)          # the target was checked before this
-        >>> #     w.write_result(result)
+    Example: ``with RunWriter(path) as w:`` then the fit and ``w.write_result(result)``
+    in the block (the target was checked before the fit). A block that raises leaves
+    nothing behind:
+
+        >>> try:
+        ...     with RunWriter("tries/x") as w:
+        ...         raise RuntimeError("the fit failed")
+        ... except RuntimeError:
+        ...     pass
+        >>> Path("tries/x").exists(), sorted(p.name for p in Path("tries").iterdir())
+        (False, [])
     """
 
     def __init__(self, path: PathLike, *, overwrite: bool = False, hint: str = "pass overwrite=True"):

@@ -160,7 +160,9 @@ class LearnedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         >>> obs, r, terminated, truncated, info = env.step(env.action_space.sample())
         >>> isinstance(r, float)
         True
-        >>> # training: SAC("MlpPolicy", env).learn(10_000)
+        >>> from stable_baselines3 import SAC
+        >>> SAC("MlpPolicy", env, learning_starts=0, batch_size=8, seed=0).learn(16)  # any SB3 agent
+        <stable_baselines3.sac.sac.SAC object at ...>
     """
 
     def __init__(
@@ -234,7 +236,9 @@ class LearnedRewardVecWrapper(VecEnvWrapper):
         >>> obs, rewards, dones, infos = venv.step(np.stack([venv.action_space.sample()] * 2))
         >>> rewards.shape
         (2,)
-        >>> # training: PPO("MlpPolicy", venv).learn(100_000)
+        >>> from stable_baselines3 import PPO
+        >>> PPO("MlpPolicy", venv, n_steps=32, batch_size=32, seed=0).learn(64)  # any SB3 agent
+        <stable_baselines3.ppo.ppo.PPO object at ...>
     """
 
     def __init__(

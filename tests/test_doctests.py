@@ -1,7 +1,8 @@
 """The package's docstring examples run as tests (``doctest``), so they stay correct.
 
-Examples that need a long fit are marked ``# doctest: +SKIP`` in the source; every
-other one runs here, on small inputs.
+Every example runs here, on small inputs (a fit of a few seconds on Pendulum-v1 where
+one is needed); none is commented out, and only the one that needs a Ray cluster is
+skipped (:data:`SKIP_ALLOWED`).
 """
 
 from __future__ import annotations
@@ -19,6 +20,23 @@ MODULES = sorted(
     for p in ROOT.rglob("*.py")
     if p.name != "__main__.py"
 )
+
+
+#: The only examples allowed ``# doctest: +SKIP``: (module file, why).
+SKIP_ALLOWED = {"phase1/executors.py": "connects to a running Ray cluster (ray_address='auto')"}
+
+
+def test_no_example_is_commented_out_or_skipped():
+    commented, skipped = [], []
+    for path in sorted(ROOT.rglob("*.py")):
+        rel = path.relative_to(ROOT).as_posix()
+        for i, line in enumerate(path.read_text().splitlines(), 1):
+            if line.lstrip().startswith(">>> #"):
+                commented.append(f"{rel}:{i}")
+            if "doctest: +SKIP" in line and rel not in SKIP_ALLOWED:
+                skipped.append(f"{rel}:{i}")
+    assert commented == [], f"commented-out examples (make them run on a small budget): {commented}"
+    assert skipped == [], f"skipped examples: {skipped}"
 
 
 def test_there_are_examples_to_run():

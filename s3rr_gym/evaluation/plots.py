@@ -4,11 +4,10 @@ Needs matplotlib (``pip install 's3rr-gym[plots]'``). Figures are drawn on
 ``matplotlib.figure.Figure`` objects with the Agg canvas, never through ``pyplot``, so
 plotting neither needs a display nor touches pyplot's global state or backend.
 
-Example (``result`` of :meth:`s3rr_gym.S3RRRewardLearner.fit`; small runnable
-examples are on each function):
-    >>> plot_return_scatter(result.reward_net, "scatter.png", demos=demos,  # doctest: +SKIP
-    ...                     dataset=result.dataset, held_out=held_out)
-    >>> plot_degradation_curve(result.dataset, result.curve, "curve.png")  # doctest: +SKIP
+With ``result`` of :meth:`s3rr_gym.S3RRRewardLearner.fit`, the two figures are
+``plot_return_scatter(result.reward_net, "scatter.png", demos=demos,
+dataset=result.dataset, held_out=held_out)`` and ``plot_degradation_curve(result.dataset,
+result.curve, "curve.png")``; each function carries a small runnable example.
 """
 
 from __future__ import annotations

@@ -10,10 +10,21 @@
 * ``plots/degradation_curve.png`` and ``plots/return_scatter.png`` (learned vs true
   return; needs matplotlib, skipped with a warning without it).
 
-Example:
-    >>> result = S3RRRewardLearner(seed=0).fit(demos, "HalfCheetah-v4")  # doctest: +SKIP
-    >>> result.save("runs/x")  # report.json and plots/ included  # doctest: +SKIP
-    >>> read_report("runs/x")["correlation"]["degradation_data"]["pearson"]  # doctest: +SKIP
+Example (the tiny fit of :class:`~s3rr_gym.learner.S3RRResult`'s example):
+    >>> import gymnasium as gym
+    >>> from s3rr_gym.config import AIRLConfig, PPOConfig, RegressionConfig
+    >>> from s3rr_gym.degraders.noise import NoiseDegrader
+    >>> from s3rr_gym.learner import S3RRRewardLearner
+    >>> from s3rr_gym.phase1.rollouts import random_episodes
+    >>> demos = random_episodes(lambda: gym.make("Pendulum-v1"), 2, seed=0)
+    >>> tiny = AIRLConfig(total_timesteps=256, n_envs=2, demo_batch_size=64,
+    ...                   ppo=PPOConfig(n_steps=64, batch_size=64))
+    >>> learner = S3RRRewardLearner(seed=0, airl=tiny, rollouts_per_level=1, progress=False,
+    ...                             regression=RegressionConfig(iterations=20, ensemble_size=1, n_snippets=100))
+    >>> result = learner.fit(demos, "Pendulum-v1", degrader=NoiseDegrader(levels=[0.0, 1.0]))
+    >>> path = result.save("runs/x")  # report.json and plots/ included
+    >>> -1.0 <= read_report(path)["correlation"]["degradation_data"]["pearson"] <= 1.0
+    True
     >>> read_report("no/such/run")  # a folder without a report
     {}
 """

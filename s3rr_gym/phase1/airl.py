@@ -45,9 +45,16 @@ class ReferenceReward:
     Wraps the base term of AIRL's shaped reward net, in eval mode, so scoring never
     updates its input normalisation.
 
-    Example:
-        >>> run = train_airl(demos, "HalfCheetah-v4", AIRLConfig(), seed=0)  # doctest: +SKIP
-        >>> run.reference_reward.trajectory_return(traj)  # doctest: +SKIP
+    Example (a budget of seconds on Pendulum-v1):
+        >>> from s3rr_gym.config import PPOConfig
+        >>> from s3rr_gym.phase1.rollouts import random_episodes
+        >>> demos = random_episodes(lambda: gym.make("Pendulum-v1"), 2, seed=0)
+        >>> config = AIRLConfig(total_timesteps=256, n_envs=2, demo_batch_size=64,
+        ...                     ppo=PPOConfig(n_steps=64, batch_size=64))
+        >>> run = train_airl(demos, "Pendulum-v1", config, seed=0)
+        >>> g = run.reference_reward
+        >>> g(demos[0].obs).shape == (len(demos[0].obs),), type(g.trajectory_return(demos[0])).__name__
+        (True, 'float')
     """
 
     def __init__(self, net: reward_nets.RewardNet):

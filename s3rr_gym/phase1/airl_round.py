@@ -37,11 +37,22 @@ of the stock round removed:
 ``AIRLConfig(fast_round=False)``; AIRL subclasses (Noisy-AIRL) are combined with
 :class:`FastAIRL` by :func:`fast_trainer_cls`.
 
-Example:
-    >>> # trainer = FastAIRL(demonstrations=demos, demo_batch_size=2048, venv=venv,
-    >>> #     gen_algo=ppo, reward_net=net, n_disc_updates_per_round=16,
-    >>> #     round_order="algorithm1", sample_seed=0)
-    >>> # trainer.train(300_000)
+Example (a budget of seconds; ``train_airl`` builds all of this from an
+:class:`~s3rr_gym.config.AIRLConfig`):
+    >>> from imitation.rewards.reward_nets import BasicShapedRewardNet
+    >>> from imitation.util.logger import configure
+    >>> from stable_baselines3 import PPO
+    >>> from s3rr_gym.phase1.rollouts import random_episodes
+    >>> demos = random_episodes(lambda: gym.make("Pendulum-v1"), 2, seed=0)
+    >>> venv = LeanVecEnv([gym.make("Pendulum-v1") for _ in range(2)])
+    >>> net = BasicShapedRewardNet(venv.observation_space, venv.action_space)
+    >>> ppo = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, seed=0)
+    >>> trainer = FastAIRL(demonstrations=demos, demo_batch_size=64, venv=venv, gen_algo=ppo,
+    ...                    reward_net=net, n_disc_updates_per_round=2, round_order="algorithm1",
+    ...                    sample_seed=0, custom_logger=configure(format_strs=[]))
+    >>> trainer.train(256)
+    >>> ppo.num_timesteps
+    256
 """
 
 from __future__ import annotations
@@ -334,8 +345,7 @@ class FastAIRL(AIRL):
             ``custom_logger``). ``demo_minibatch_size`` is not supported (each update
             is one batch).
 
-    Example:
-        >>> # see the module docstring
+    Example: see the module docstring (it trains one on Pendulum-v1).
     """
 
     def __init__(

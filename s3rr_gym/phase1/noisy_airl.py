@@ -176,9 +176,19 @@ class NoisyAIRL(AIRL):
         **kwargs: as for ``imitation``'s ``AIRL``.
 
     Example:
+        >>> import gymnasium as gym
+        >>> from s3rr_gym.config import AIRLConfig, PPOConfig
         >>> from s3rr_gym.phase1.airl import train_airl
-        >>> train_airl(demos, env_id, config, seed=0, trainer_cls=NoisyAIRL,  # doctest: +SKIP
-        ...            trainer_kwargs={"noise_epsilons": SSRR_NOISY_EPSILONS, "noise_seed": 0})
+        >>> from s3rr_gym.phase1.rollouts import random_episodes
+        >>> demos = random_episodes(lambda: gym.make("Pendulum-v1"), 2, seed=0)
+        >>> config = AIRLConfig(total_timesteps=256, n_envs=2, demo_batch_size=64,
+        ...                     ppo=PPOConfig(n_steps=64, batch_size=64))
+        >>> run = train_airl(demos, "Pendulum-v1", config, seed=0, trainer_cls=NoisyAIRL,
+        ...                  trainer_kwargs={"noise_epsilons": [0.0, 0.5], "noise_seed": 0})
+        >>> run.policy.num_timesteps
+        256
+
+        (SSRR's 20 generator envs use :data:`SSRR_NOISY_EPSILONS`, one ε each.)
     """
 
     def __init__(self, *, noise_epsilons: Sequence[float], noise_seed: int = 0, venv: VecEnv, **kwargs: Any):
