@@ -79,8 +79,9 @@ ALGOS: Dict[str, Type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC, "td3": TD3, "a2
 
 # -- settings ------------------------------------------------------------------------------
 #: rl-zoo's tuned PPO settings for HalfCheetah (hyperparams/ppo.yml), used for every
-#: MuJoCo env: with VecNormalize it reaches a HalfCheetah return of about 1,000 in
-#: about 30k steps (docs/design.md), a quick source of suboptimal demos.
+#: MuJoCo env: with VecNormalize it reaches the demos' returns quickly (the quickstart's
+#: demonstrator, ``benchmarks/results/quickstart_seeds.json``), a quick source of
+#: suboptimal demos.
 MUJOCO_PPO: Mapping[str, Any] = {
     "normalize": True, "n_envs": 1, "n_steps": 512, "batch_size": 64, "gamma": 0.98,
     "learning_rate": 2.0633e-05, "ent_coef": 0.000401762, "clip_range": 0.1, "n_epochs": 20,

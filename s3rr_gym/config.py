@@ -308,13 +308,12 @@ class PPOConfig(Replaceable):
     n_steps: int = 256
     """Steps per env per PPO rollout; one AIRL round is ``n_steps * n_envs`` steps.
     256 with 16 envs: rounds of 4,096 steps (imitation's tuned rounds are 1024 x 8 =
-    8,192). Halving the round was the largest gain measured on HalfCheetah-v4 (return
-    1,023 vs 743 at 303k steps, seed 0)."""
+    8,192). Halving the round was the largest gain measured on HalfCheetah-v4
+    (``benchmarks/results/airl_tuning.json``)."""
     batch_size: int = 256
     """PPO minibatch size. 256 (imitation's tuned value is 64): a quarter of the PPO
-    gradient steps (PPO's update, about 4x cheaper, was the largest cost of a generator
-    step). It costs steps but saves wall time: on HalfCheetah-v4 (seed 0) 64 reached
-    the demos' mean at 147k steps, 256 at 197k, at about half the time per step."""
+    gradient steps (PPO's update was the largest cost of a generator step). It costs
+    steps but saves wall time on HalfCheetah-v4 (``benchmarks/results/airl_tuning.json``)."""
     n_epochs: int = 5
     """PPO epochs per rollout."""
     gamma: float = 0.95
@@ -356,16 +355,15 @@ class AIRLConfig(Replaceable):
     """One AIRL run through ``imitation`` with an SB3 PPO generator."""
 
     total_timesteps: int = 245_760
-    """Generator env steps (60 rounds of 4,096 at the defaults). Measured on
-    HalfCheetah-v4 with 10 demos of mean return 882 (benchmarks/results/airl.json): the
-    generator's true return passed the demos' mean by 196,608 steps in each of 3 seeds
-    and was 982-1,046 at 245,760 (imitation's stock round at its tuned settings: below
-    0 at 303k steps). Raise it for harder envs."""
+    """Generator env steps (60 rounds of 4,096 at the defaults). On HalfCheetah-v4 the
+    generator's true return passes the demos' mean within this budget in every seed
+    measured, where imitation's stock round at its tuned settings does not
+    (``benchmarks/results/airl.json``). Raise it for harder envs."""
     n_envs: int = 16
     """Parallel generator envs, stepped in turn in this process. 16 (imitation's tuned
     value is 8): the policy's per-step forward pass is batched over twice the envs, for
-    2.80x stock imitation's generator steps/s instead of 2.36x at 8, with the same
-    returns (HalfCheetah-v4, 3 seeds: 917-1,072 at 196,608 steps)."""
+    more generator steps/s with the same returns (HalfCheetah-v4,
+    ``benchmarks/results/airl.json``)."""
     demo_batch_size: int = 2048
     """Expert samples per discriminator update; clamped to the number of demo
     transitions when there are fewer (recorded in the diagnostics)."""
@@ -395,7 +393,8 @@ class AIRLConfig(Replaceable):
     the generator with the fresh reward (AIRL's Algorithm 1, imitation PR #731).
     ``"imitation"``: each round trains the generator on the
     previous discriminator's reward, then the discriminator on that rollout (imitation
-    1.0.1). Measured on HalfCheetah-v4: return 743 vs 663 at 303k steps (seed 0).
+    1.0.1). ``"algorithm1"`` measured better on HalfCheetah-v4
+    (``benchmarks/results/airl_tuning.json``).
     With ``fast_round=False`` imitation's stock round runs its own order and this
     setting is ignored."""
 
@@ -514,14 +513,13 @@ class RegressionConfig(Replaceable):
     """Feed (s, a) instead of s alone; the default is a state-only reward."""
     normalize_inputs: bool = False
     """Standardise inputs with a mean and std (stored with the reward); ``normalize_by``
-    says whose. Off by default: on the standard profile's noise cells (held-out Pearson,
-    2 seeds × AIRL / Noisy-AIRL) raw observations beat the dataset's standardisation in
-    8 of 8 fits, HalfCheetah-v4 0.884–0.905 → 0.907–0.932 and Ant-v4 0.407–0.648 →
-    0.758–0.886 (docs/design.md, phase 3)."""
+    says whose. Off by default: on the standard profile's noise cells raw observations
+    beat the dataset's standardisation in held-out Pearson in every fit
+    (``benchmarks/results/refit_phase3.json``; docs/design.md, phase 3)."""
     normalize_by: str = "dataset"
     """``"dataset"``: every row phase 3 trains on (degradation data, and the demos when
     they join); ``"demos"``: the demos' rows only (needs ``use_demos``). Measured worse
-    than both others on the same cells (HalfCheetah-v4 0.861 / 0.880, Ant-v4 0.277 / 0.375)."""
+    than both others on the same cells (``benchmarks/results/refit_phase3.json``)."""
     loss: str = "regression"
     """``"regression"`` (SSRR: snippet sums regressed on σ(η)), ``"ranking"``
     (D-REX/T-REX Bradley-Terry pairs) or ``"both"`` (regression + ``ranking_weight``
@@ -539,15 +537,15 @@ class RegressionConfig(Replaceable):
     snippets are drawn on them."""
     use_demos: bool = True
     """Add the demos (passed to ``regress(demos=...)``; ``fit`` passes them) as an extra
-    level above every degraded one. Measured on HalfCheetah-v4 (benchmarks/regression.py):
-    held-out Pearson 0.448 without them, 0.881 with them at ``demo_margin=1``."""
+    level above every degraded one. They raise the held-out Pearson on HalfCheetah-v4
+    (``benchmarks/results/regression.json``)."""
     demo_margin: float = 1.0
     """The demos' σ: max σ(levels) + demo_margin × (max − min σ(levels)): with 1, the demos
-    sit as far above the best degraded level as it sits above the worst (measured: 0 →
-    0.691, 0.5 → 0.858, 1 → 0.881 held-out Pearson)."""
+    sit as far above the best degraded level as it sits above the worst (the margins
+    compared in ``benchmarks/results/regression.json``)."""
     flush_denormal: bool = True
-    """Keep subnormal floats out of phase 3 (without it a 3,000-iteration member took 343 CPU-s instead of 33, slowing from
-    iteration ~1,400 on; benchmarks/results/regression.json):
+    """Keep subnormal floats out of phase 3 (without it a member slows down as it trains;
+    ``benchmarks/results/regression.json``):
     weights and Adam moments below 1e-20 in magnitude (dead units' weights, decayed by
     the L2 term) are zeroed after each step, and ``torch.set_flush_denormal`` is on
     during the regression (the caller's setting is restored)."""

@@ -1,7 +1,8 @@
 """The quickstart: suboptimal demos → S3RR/SSRR fit → held-out correlation → SB3 agent.
 
-Runs on a built-in default in about 10 minutes on 2 busy CPU cores (HalfCheetah-v4; the
-fit is the package's defaults: ``AIRLConfig()`` and ``RegressionConfig()``)::
+Runs on a built-in default in tens of minutes on 2 CPU cores (HalfCheetah-v4; the fit is
+the package's defaults: ``AIRLConfig()`` and ``RegressionConfig()``; wall time and output
+per seed: ``benchmarks/results/quickstart_seeds.json``)::
 
     s3rr-gym quickstart            # or: python examples/quickstart.py
 
@@ -41,9 +42,9 @@ OPTIONAL_FIELDS = ("airl_timesteps", "airl_n_envs", "regression_iterations", "en
 
 @dataclass(frozen=True, kw_only=True)
 class QuickstartBudget(Replaceable):
-    """Budgets of one quickstart run (the default: HalfCheetah-v4 in about 10 minutes on
-    2 busy cores, the fit at the package's defaults; :data:`TINY`: a seconds-long smoke
-    run)."""
+    """Budgets of one quickstart run (the default: HalfCheetah-v4, the fit at the
+    package's defaults, see the module docstring for its wall time; :data:`TINY`: a
+    seconds-long smoke run)."""
 
     demo_agent_timesteps: int = 40_000
     """PPO steps (true reward) of the demonstrator; its last checkpoint makes the demos."""
@@ -95,9 +96,9 @@ TINY = QuickstartBudget(
 
 #: The final agents' PPO settings: rl-zoo's for the env, as the demonstrator's
 #: (:func:`s3rr_gym.agents.ppo_hyperparams`; HalfCheetah: 1 env, 512-step rollouts); the
-#: learned-reward agent also scales its reward by a running std. Measured on HalfCheetah-v4
-#: (seed 0): with 4 envs (2,048-step rollouts) PPO on the *true* reward was still at a
-#: return of 20 after 30k steps, a yardstick too weak to say anything.
+#: learned-reward agent also scales its reward by a running std. (With 4 envs and
+#: 2,048-step rollouts PPO on the *true* reward had barely learned in the quickstart's
+#: budget on HalfCheetah-v4: a yardstick too weak to say anything.)
 AGENT_HYPERPARAMS: Dict[str, object] = {}
 
 

@@ -396,8 +396,8 @@ class flush_denormals:
 #: L2 term's 2·l2·W; Adam divides it by a second moment that still remembers earlier,
 #: larger gradients, so their weights decay exponentially -- through the tiny normal
 #: floats (whose products with activations and gradients are subnormal) into the
-#: subnormal range itself. A float32 product involving a subnormal is ~100x slower on
-#: x86, and ``torch.set_flush_denormal`` only reaches the calling thread, not torch's
+#: subnormal range itself. A float32 product involving a subnormal is far slower on
+#: x86 (``benchmarks/results/regression.json``), and ``torch.set_flush_denormal`` only reaches the calling thread, not torch's
 #: intra-op workers. Below 1e-20 a weight is far under float32's resolution of any
 #: sum it enters (live weights are > 1e-6), so zeroing it changes no output.
 TINY = 1e-20

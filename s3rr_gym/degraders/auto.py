@@ -6,8 +6,8 @@ noise on Ant), and a user cannot check a choice against true returns. What phase
 needs of a degrader is that its levels *span* the demonstrator's behaviour down to
 poor behaviour, in η's order: then the curve's targets say something. A degrader whose
 levels all behave alike (``demo_reduction`` with the fast AIRL round: one demo imitates
-as well as ten, ``benchmarks/results/standard``) gives targets that rank near-identical
-trajectories, and its learned reward carries nothing (held-out Pearson −0.08 there).
+as well as ten) gives targets that rank near-identical trajectories, and its learned
+reward carries next to nothing (held-out Pearson in ``benchmarks/results/standard/results.md``).
 
 How far a level is from the demonstrator can be measured without ground truth: the
 distance of its states to the demos' states. Each trajectory's *demo distance* is the
@@ -30,19 +30,17 @@ levels in phase 2) and are reported for every candidate, but weigh 0 by default:
 * ``separation``: the between-level share of the variance of the g returns (η²).
 
 They were the default score until they were measured on the standard profile
-(HalfCheetah-v4, the fast round): there g ordered demo_reduction's four near-identical
-policies perfectly (its η = 0 run's g prefers its own gait; score 0.94) and inverted
-plain AIRL's noise levels (score 0.07), so auto chose demo_reduction (held-out Pearson
-−0.08) over noise (0.89). The demo-distance criteria (order / span) on the standard profile after the S3RR
-schedules were recalibrated (``python benchmarks/auto_criteria.py
-benchmarks/results/standard/results.json --out benchmarks/results/auto_criteria.json``):
-HalfCheetah-v4 noise 0.84–0.85 / 0.85–0.90 (AIRL) and 0.82–0.84 / 0.81–0.89 (Noisy-AIRL),
-weight_sparsity 0.94 / 0.14, demo_reduction 0.00 / 0.02, model_capacity 0.00 / 0.00;
-Ant-v4 noise 0.98–0.99 / 0.88–0.90, model_capacity 0.84 / 0.25, demo_reduction 0.73 /
-0.33, weight_sparsity 0.39 / 0.07. Over every cell of that run they pick a noise cell in
-each env and seed (the best cell by held-out Pearson in 1 of 4, within 0.007–0.128 of it
-otherwise); the g criteria picked weight_sparsity with a shared discriminator on
-HalfCheetah-v4 seed 0 (0.30 against the best 0.93). A limitation to know:
+(HalfCheetah-v4, the fast round): there g ordered demo_reduction's near-identical
+policies almost perfectly (its η = 0 run's g prefers its own gait) and inverted plain
+AIRL's noise levels, so auto chose demo_reduction, whose held-out Pearson is far below
+noise's. The demo-distance criteria instead pick a noise cell in each env and seed of
+that run, the best cell or close to it, where the g criteria picked weight_sparsity with
+a shared discriminator on HalfCheetah-v4 seed 0, far below the best. Every candidate's
+criteria and the choice of either score, per env and seed, are in
+``benchmarks/results/auto_criteria.json`` (``python benchmarks/auto_criteria.py
+benchmarks/results/standard/results.json --out benchmarks/results/auto_criteria.json``),
+the held-out Pearson of each cell in ``benchmarks/results/standard/results.md``. A
+limitation to know:
 a policy that stands still can sit close to slow demos in state space, so a collapsed
 level can look nearer the demos than its return deserves.
 

@@ -17,10 +17,9 @@ from s3rr_gym.errors import ConfigError
 DEFAULT_DEMO_COUNTS = (1, 3, 6, 10)
 PAPER_DEMO_COUNTS = DEFAULT_DEMO_COUNTS
 #: The default schedule: every demo transition, then these many (those below the
-#: demos' total). Measured on HalfCheetah-v4 (the standard profile's 10 demos of 1,000
-#: steps, seed 0; benchmarks/results/calibrate/): 10,000 transitions: 480 true return,
-#: 1,000: 587, 300: 646, 100: 656, 30: 373, 10: 102. Whole demos do not degrade the
-#: fast AIRL round (the paper's 1, 3, 6, 10 demos: 587, 479, 492, 480).
+#: demos' total). Measured on HalfCheetah-v4 (the standard profile's demos, seed 0;
+#: ``benchmarks/results/calibrate/halfcheetah_standard_demos.json``): whole demos do not degrade the fast AIRL round (the paper's 1, 3, 6, 10
+#: demos return alike), a few dozen transitions do.
 DEFAULT_TRANSITIONS = (300, 100, 30, 10)
 
 

@@ -17,9 +17,8 @@ from s3rr_gym.errors import ConfigError
 PAPER_LAYERS = (1, 2, 3, 4, 5)
 DEFAULT_LAYERS = PAPER_LAYERS
 #: The default schedule: 2 hidden layers of these widths. Measured on HalfCheetah-v4
-#: (the standard profile's demos, seed 0; benchmarks/results/calibrate/): widths 32: 538,
-#: 8: 581, 4: −16, 2: 43, 1: −9 true return; the paper's 1 … 5 layers of width 4 gave
-#: 573, −16, 728, 563, 470 (η = 1 … 0): not monotone.
+#: (the standard profile's demos, seed 0; ``benchmarks/results/calibrate/halfcheetah_standard_demos.json``): the narrow widths degrade the
+#: return; the paper's 1 … 5 layers of width 4 do not, in order (not monotone in η).
 DEFAULT_WIDTHS = (32, 8, 4, 2, 1)
 DEFAULT_DEPTH = 2
 #: The paper's width for HalfCheetah (it used 8 for Ant).

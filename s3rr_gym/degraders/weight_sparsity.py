@@ -16,10 +16,10 @@ Two ways to apply it (``penalty=``):
 
 * ``"proximal"`` (default): after Adam's step, soft-threshold each actor weight,
   φ ← sign(φ)·max(|φ| − lr·λ, 0) — the proximal step of lr·λ‖φ‖₁, decoupled from
-  Adam's normalisation like AdamW's weight decay. docs/design.md (section 5) measured why: with the
+  Adam's normalisation like AdamW's weight decay. docs/design.md (section 5) says why: with the
   plain subgradient, Adam divides λ·sign(φ) by its own running scale, so once the
-  penalty's sign outweighs PPO's small policy gradients every λ from 0.01 to 100
-  drove 99.8–100 % of the actor's weights to within 1e-3 of zero (no levels left).
+  penalty's sign outweighs PPO's small policy gradients every λ of the paper's range
+  drove almost all of the actor's weights to zero (no levels left).
 * ``"subgradient"``: λ·sign(φ) is added to the gradient before Adam's step (what the
   paper's wording suggests; kept for comparison).
 """
@@ -41,19 +41,17 @@ from s3rr_gym.phase1.airl import AIRLRun
 #: λ schedules by name, most degraded (η = 1) first.
 SCHEDULES: Dict[str, Tuple[float, ...]] = {
     # The proximal step shrinks every actor weight by lr·λ per PPO optimiser step, so a
-    # schedule is tied to the number of optimiser steps of a run. Measured with the stock
-    # round (docs/design.md: lr 4.7e-4, 300k AIRL steps in 8 × 1024-step rounds, batch 64,
-    # about 23,700 optimiser steps): λ = 0.01 left 2.7 % of the actor's weights near zero,
-    # λ = 0.3 zeroed all of them (return ≈ random); about geometric in between.
+    # schedule is tied to the number of optimiser steps of a run. Calibrated on the stock
+    # round (8 × 1024-step rounds, batch 64; docs/design.md section 5): the largest λ
+    # zeroes the actor, the smallest barely touches it, about geometric in between.
     "calibrated_stock": (0.3, 0.1, 0.03, 0.01, 0.003),
-    # The default fast round (245,760 steps in 16 × 256-step rounds, batch 256, 5 epochs:
-    # 4,800 optimiser steps). Measured on HalfCheetah-v4 (the standard profile's demos,
-    # seed 0; benchmarks/results/calibrate/): λ ≤ 0.5 returns what λ = 0 does (0.015: 522,
-    # 0.05: 497, 0.15: 543, 0.5: 504), 0.7: 233, 0.9 and above: ≈ 30 (every actor weight
-    # zero). The schedule spans that step.
+    # The default fast round (16 × 256-step rounds, batch 256, 5 epochs). Measured on
+    # HalfCheetah-v4 (the standard profile's demos, seed 0; benchmarks/results/calibrate/halfcheetah_standard_demos.json):
+    # λ up to 0.5 returns what λ = 0 does, 0.9 and above zeroes every actor weight.
+    # The schedule spans that step.
     "calibrated": (0.9, 0.8, 0.7, 0.6, 0.5),
-    # The stock schedule × 5 (the same total shrinkage as "calibrated_stock" for 4.9× fewer
-    # optimiser steps): it degrades only its top level on the fast round (above).
+    # The stock schedule × 5 (about the same total shrinkage as "calibrated_stock" for the
+    # fast round's fewer optimiser steps): it degrades only its top level there (above).
     "calibrated_x5": (1.5, 0.5, 0.15, 0.05, 0.015),
     # The paper's schedule (tuned for its TRPO policy, not for Adam).
     "paper": (100.0, 10.0, 1.0, 0.1, 0.01),
@@ -164,9 +162,9 @@ class WeightSparsityDegrader(MultiRunDegrader):
     penalised and how.
 
     The default schedule, ``"calibrated"`` = λ 0.9, 0.8, 0.7, 0.6, 0.5, is measured with
-    the proximal step under SB3's Adam and the default fast AIRL round on HalfCheetah-v4:
-    below λ ≈ 0.5 the penalty does not change the return, above ≈ 0.9 it zeroes the
-    actor (see :data:`SCHEDULES`). ``"calibrated_stock"`` is the stock round's
+    the proximal step under SB3's Adam and the default fast AIRL round on HalfCheetah-v4
+    (``benchmarks/results/calibrate/halfcheetah_standard_demos.json``): below its smallest λ the penalty does not change the return, at its
+    largest it zeroes the actor (see :data:`SCHEDULES`). ``"calibrated_stock"`` is the stock round's
     measurement (docs/design.md), ``"calibrated_x5"`` that one scaled to the fast round's
     optimiser steps (the previous default: only its top level degraded), and
     ``lambdas="paper"`` the paper's.

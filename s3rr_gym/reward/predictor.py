@@ -32,8 +32,8 @@ class _SingleThreadedBlas:
 
     A wrapper's batch (a few envs × 256 units) is far too small to split across
     threads, and when the other cores are busy (the RL update, other envs) OpenBLAS's
-    threads wait on each other: measured here with one core busy, 8 × 2×256 rewards
-    took 242 µs with 2 BLAS threads and 83 µs with 1. The previous thread count is
+    threads wait on each other: with one core busy, a batch of 8 rewards took about
+    three times as long with 2 BLAS threads as with 1. The previous thread count is
     restored on exit, so nothing outlasts the call. A BLAS other than OpenBLAS (or
     none found) is left alone.
     """
@@ -88,8 +88,9 @@ _TINY = 1e-20
 class NumpyRewardPredictor:
     """A numpy copy of a :class:`LearnedReward`'s weights for per-step use.
 
-    torch's per-call overhead (≈ 190 µs a step at batch 1) dominates a small MLP; the
-    same maths in numpy float32 costs a few µs. The input standardisation is folded
+    torch's per-call overhead dominates a small MLP at batch 1 (more than the MuJoCo
+    step itself; docs/design.md section 5); the same maths in numpy float32 costs far
+    less (the wrappers' overhead per step: ``benchmarks/results/overhead.json``). The input standardisation is folded
     into the first layer, the members' first layers are fused into one matrix and
     their last layers into one vector (the ensemble mean is linear); only the middle
     layers run per member. Batch 1 (one env step) takes a path with preallocated
@@ -138,7 +139,7 @@ class NumpyRewardPredictor:
         self.w_last = (np.concatenate([w(ls[-1])[:, 0] for ls in layers]) / m_count).astype(np.float32)
         self.b_last = float(np.mean([b(ls[-1])[0] for ls in layers]))
         # numpy has no flush-to-zero mode: a subnormal weight (a reward regressed before
-        # phase 3 zeroed them) makes every product it enters ~100x slower on x86
+        # phase 3 zeroed them) makes every product it enters far slower on x86
         for a in [self.w0, self.b0, self.w_last] + [t for layer in self.middle for pair in layer for t in pair]:
             a[np.abs(a) < _TINY] = 0.0
         self._build_single(m_count)
