@@ -23,7 +23,6 @@ from s3rr_gym.config import (
     check_env_kwargs,
     check_folder_path,
     check_seed,
-    config_to_dict,
 )
 from s3rr_gym.curve import SigmoidCurve, fit_sigmoid
 from s3rr_gym.data import DegradationDataset, as_trajectories, validate_demos
