@@ -399,8 +399,8 @@ class flush_denormals:
 #: L2 term's 2·l2·W; Adam divides it by a second moment that still remembers earlier,
 #: larger gradients, so their weights decay exponentially -- through the tiny normal
 #: floats (whose products with activations and gradients are subnormal) into the
-#: subnormal range itself. A float32 product involving a subnormal is ~100x slower on
-#: x86, and ``torch.set_flush_denormal`` only reaches the calling thread, not torch's
+#: subnormal range itself. A float32 product involving a subnormal is far slower on
+#: x86 (``benchmarks/results/regression.json``), and ``torch.set_flush_denormal`` only reaches the calling thread, not torch's
 #: intra-op workers. Below 1e-20 a weight is far under float32's resolution of any
 #: sum it enters (live weights are > 1e-6), so zeroing it changes no output.
 TINY = 1e-20
@@ -455,6 +455,7 @@ def regress(
     seed: int,
     progress: Optional[ProgressFn] = None,
     demos: Optional[Sequence[Any]] = None,
+    torch_threads: Optional[int] = None,
 ) -> RegressionResult:
     """Train every member of ``reward`` in place and return it with statistics.
 
@@ -472,13 +473,17 @@ def regress(
         demos: the user's demos (imitation ``Trajectory`` objects). They join the
             regression as an extra level above every degraded one when
             ``config.use_demos``; otherwise they are ignored.
+        torch_threads: ``torch.set_num_threads`` during the regression (the caller's
+            setting is restored); ``None``: the deprecated ``config.torch_threads``,
+            else torch's setting as it is.
     """
     if len(dataset) == 0:
         raise ConfigError("the degradation dataset is empty")
     started = time.perf_counter()
     old_threads = th.get_num_threads()
-    if config.torch_threads is not None:
-        th.set_num_threads(config.torch_threads)
+    threads = torch_threads if torch_threads is not None else config.torch_threads  # the latter deprecated
+    if threads is not None:
+        th.set_num_threads(int(threads))
     try:
         with flush_denormals(config.flush_denormal):
             return _regress(reward, dataset, curve, config, seed, progress,

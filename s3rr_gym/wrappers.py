@@ -14,7 +14,12 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from s3rr_gym.errors import ConfigError, EnvironmentMismatchError, S3RRError, UnsupportedRewardError
+from s3rr_gym.errors import (  # noqa: F401  (ResetNeeded: re-exported, its old home)
+    ConfigError,
+    EnvironmentMismatchError,
+    ResetNeeded,
+    UnsupportedRewardError,
+)
 from s3rr_gym.reward import LearnedReward
 
 
@@ -38,10 +43,6 @@ class RunningRewardScale:
         # first reward up 1e4-fold, so leave rewards unscaled until there are two
         var = self.var if self.count >= 2 else 1.0
         return np.asarray(x) / np.sqrt(var + self.epsilon)
-
-
-class ResetNeeded(S3RRError, RuntimeError):
-    """The wrapped env was stepped before it was reset."""
 
 
 def _check_reward(reward: Any) -> LearnedReward:
@@ -159,7 +160,9 @@ class LearnedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         >>> obs, r, terminated, truncated, info = env.step(env.action_space.sample())
         >>> isinstance(r, float)
         True
-        >>> # training: SAC("MlpPolicy", env).learn(10_000)
+        >>> from stable_baselines3 import SAC
+        >>> SAC("MlpPolicy", env, learning_starts=0, batch_size=8, seed=0).learn(16)  # any SB3 agent
+        <stable_baselines3.sac.sac.SAC object at ...>
     """
 
     def __init__(
@@ -233,7 +236,9 @@ class LearnedRewardVecWrapper(VecEnvWrapper):
         >>> obs, rewards, dones, infos = venv.step(np.stack([venv.action_space.sample()] * 2))
         >>> rewards.shape
         (2,)
-        >>> # training: PPO("MlpPolicy", venv).learn(100_000)
+        >>> from stable_baselines3 import PPO
+        >>> PPO("MlpPolicy", venv, n_steps=32, batch_size=32, seed=0).learn(64)  # any SB3 agent
+        <stable_baselines3.ppo.ppo.PPO object at ...>
     """
 
     def __init__(
