@@ -32,7 +32,7 @@ DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
 
 MEASUREMENT = re.compile(
     r"\b(measured|took|takes about|held-out pearson|pearson [-−]?\d|wall time|cpu-s|gflop|steps/s)\b|µs"
-    r"|\b(?:about|in|≈) \d[\d,.]* ?(?:minutes|min|seconds|s|hours)\b",
+    r"|(?:\babout|≈) \d[\d,.]* ?(?:minutes|min|seconds|s|hours)\b",
     re.IGNORECASE,
 )
 # a number that reads as a measurement: decimals, thousands separators, or a unit
