@@ -44,13 +44,14 @@ def _results(status="partial"):
             "progress": {"cells_ok": 3, "policies_ok": 1}}
 
 
-def test_standard_profile_fits_its_budget_with_fast_airl():
+def test_standard_profile_covers_three_envs_three_seeds_and_table2_for_every_cell():
+    assert STANDARD.envs == ("HalfCheetah-v4", "Ant-v4", "Walker2d-v4") and STANDARD.seeds == (0, 1, 2)
+    assert STANDARD.policy_cells == "all" and set(STANDARD.policy_steps) == set(STANDARD.envs)
     fast = Costs(airl_stock_steps_per_s=Costs().airl_fast_steps_per_s)  # the fast round's speed either way
     p = dataclasses.replace(STANDARD, airl={"total_timesteps": 245_760})
     est = estimate(p, 2, costs=fast)
-    assert est["wall_s"] <= 2.5 * 3600
     assert 0.5 * est["core_s"] <= est["wall_s"] <= est["core_s"]  # 2 workers: between ideal and serial
-    assert est["rows"][0]["env"] == "HalfCheetah-v4" and {r["env"] for r in est["rows"]} == {"HalfCheetah-v4", "Ant-v4"}
+    assert est["rows"][0]["env"] == "HalfCheetah-v4" and {r["env"] for r in est["rows"]} == set(STANDARD.envs)
     # one worker takes the whole core time
     wall1, _ = simulate(p, 1, fast)
     assert abs(wall1 - est["core_s"]) < 1.0

@@ -266,14 +266,16 @@ def stage_policy(task: Mapping[str, Any]) -> Dict[str, Any]:
 # -- choosing cells ----------------------------------------------------------------------------
 #: AIRL runs of each cell's phase 1 (noise: one shared run; the others one a level);
 #: ``auto`` reuses its candidates' runs.
-AIRL_RUNS = {"weight_sparsity": 5, "weight_sparsity_shared": 5, "model_capacity": 5, "demo_reduction": 4, "noise_noisy_airl": 1, "noise": 1,
-             "auto": 0}
+# The S3RR cells run the fine-tune procedure: a base run plus 5 levels of a quarter run each
+# (Degrader.airl_cost); weight_sparsity_shared keeps the paper's procedure.
+AIRL_RUNS = {"weight_sparsity": 2.25, "weight_sparsity_shared": 5, "model_capacity": 2.25, "demo_reduction": 2.25,
+             "noise_noisy_airl": 1, "noise": 1, "auto": 0}
 
 
 def expected_cost(cell: str) -> float:
     """Rough relative cost (AIRL runs) for longest-first scheduling."""
-    return {"weight_sparsity": 5.5, "weight_sparsity_shared": 5.0, "model_capacity": 5.0, "demo_reduction": 4.2, "noise_noisy_airl": 1.6,
-            "noise": 1.5, "auto": 0.5}.get(cell, 3.0)
+    return {"weight_sparsity": 2.6, "weight_sparsity_shared": 5.0, "model_capacity": 2.6, "demo_reduction": 2.6,
+            "noise_noisy_airl": 1.6, "noise": 1.5, "auto": 0.5}.get(cell, 3.0)
 
 
 def _stats(values: Sequence[Optional[float]]) -> Tuple[Optional[float], Optional[float], int]:

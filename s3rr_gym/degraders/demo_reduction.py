@@ -79,13 +79,13 @@ class DemoReductionDegrader(MultiRunDegrader):
             :meth:`levels`) fewer demos or transitions than the schedule needs.
 
     Example:
-        >>> deg = DemoReductionDegrader(counts=(1, 2, 4))
+        >>> deg = DemoReductionDegrader(counts=(1, 2, 4), random_level=False)
         >>> [(s.params["n_demos"], round(s.eta, 2)) for s in deg.levels([None] * 4)]
         [(4, 0.0), (2, 0.67), (1, 1.0)]
         >>> from imitation.data.types import Trajectory
         >>> demo = Trajectory(obs=np.zeros((1001, 3)), acts=np.zeros((1000, 1)), infos=None, terminal=False)
-        >>> [s.params["transitions"] for s in DemoReductionDegrader().levels([demo] * 2)]
-        [2000, 300, 100, 30, 10]
+        >>> [s.params.get("transitions", "random") for s in DemoReductionDegrader().levels([demo] * 2)]
+        [2000, 300, 100, 30, 10, 'random']
     """
 
     name = "demo_reduction"

@@ -109,11 +109,11 @@ class ModelCapacityDegrader(MultiRunDegrader):
         ConfigError: a bad schedule, or both ``layers`` and ``widths``.
 
     Example:
-        >>> deg = ModelCapacityDegrader(layers=(1, 3), width=8)
+        >>> deg = ModelCapacityDegrader(layers=(1, 3), width=8, random_level=False)
         >>> [(s.params["layers"], s.eta) for s in deg.levels([])]
         [(3, 0.0), (1, 1.0)]
-        >>> [s.params["hidden_sizes"] for s in ModelCapacityDegrader().levels([])][::2]
-        [[32, 32], [4, 4], [1, 1]]
+        >>> [s.params.get("hidden_sizes", "random") for s in ModelCapacityDegrader().levels([])]
+        [[32, 32], [16, 16], [8, 8], [4, 4], [2, 2], 'random']
     """
 
     name = "model_capacity"

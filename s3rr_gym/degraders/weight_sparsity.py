@@ -193,7 +193,7 @@ class WeightSparsityDegrader(MultiRunDegrader):
             see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
 
     Example:
-        >>> deg = WeightSparsityDegrader(lambdas="paper")
+        >>> deg = WeightSparsityDegrader(lambdas="paper", random_level=False)
         >>> [(s.params["l1"], s.eta) for s in deg.levels([])][:2]
         [(100.0, 1.0), (10.0, 0.75)]
     """
