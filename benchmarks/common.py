@@ -17,6 +17,7 @@ import json
 import os
 import platform
 import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any, Dict, Optional
@@ -84,6 +85,12 @@ def ppo_demos(
     meta["cache"] = str(path)
     meta["cached"] = False
     return demos, meta
+
+
+def portable(text: str) -> str:
+    """A recorded command without this machine's paths: the interpreter becomes ``python``
+    and paths under the repository root become relative to it."""
+    return text.replace(sys.executable, "python").replace(str(ROOT) + os.sep, "")
 
 
 def machine_info() -> Dict[str, Any]:

@@ -18,7 +18,7 @@ import traceback
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Sequence, Tuple
 
-from benchmarks.common import jsonable, write_atomic
+from benchmarks.common import jsonable, portable, write_atomic
 from benchmarks.common import machine_info as _common_machine_info
 from benchmarks.paper_protocol.cells import (
     best_cells,
@@ -122,11 +122,11 @@ class Protocol:
         else:
             self.results = {"envs": {}}
             commands = []
-        commands.append(" ".join(shlex.quote(a) for a in [sys.executable, *sys.argv]))
+        commands.append(portable(" ".join(shlex.quote(a) for a in [sys.executable, *sys.argv])))
         self.results["commands"] = commands
         self.results.update({
             "protocol": "S3RR Table 1 / Table 2 (issue 4)", "profile": self.profile.name,
-            "command": " ".join(shlex.quote(a) for a in [sys.executable, *sys.argv]),
+            "command": portable(" ".join(shlex.quote(a) for a in [sys.executable, *sys.argv])),
             "budgets": self.record_budgets, "budget_key": self.budget_key, "jobs": self.args.jobs,
             "cells": all_cells, "skipped": skipped, "machine": machine_info(), "status": "partial",
             "estimate": estimate(self.profile, self.args.jobs, cells),
