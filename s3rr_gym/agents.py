@@ -34,6 +34,7 @@ import pickle
 import tempfile
 import time
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Type, Union
@@ -49,6 +50,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
+from s3rr_gym import sb3_io
 from s3rr_gym._util import jsonable
 from s3rr_gym.errors import (
     ArtifactError,
@@ -772,13 +774,29 @@ _POLICY_MODULES = {
 
 
 def agent_files(path: PathLike) -> Tuple[Path, Path, Path]:
-    """(agent ``.zip``, ``<name>.vecnormalize.pkl``, ``<name>.eval.json``) of ``path``
+    """(agent ``.zip``, ``<name>.vecnormalize.npz``, ``<name>.eval.json``) of ``path``
     (``.zip`` appended when missing)."""
     out = Path(path)
     if out.suffix != ".zip":
         out = out.with_name(out.name + ".zip")
     stem = out.name[:-4]
-    return out, out.with_name(stem + ".vecnormalize.pkl"), out.with_name(stem + ".eval.json")
+    return out, out.with_name(stem + ".vecnormalize.npz"), out.with_name(stem + ".eval.json")
+
+
+def _settings_file(agent: Path) -> Path:
+    """``<name>.policy.json``: the algorithm and policy settings as plain JSON, so the
+    zip loads without unpickling (:mod:`s3rr_gym.sb3_io`)."""
+    return agent.with_name(agent.name[:-4] + ".policy.json") if agent.name.endswith(".zip") else \
+        agent.with_name(agent.name + ".policy.json")
+
+
+def _read_zip(path: PathLike) -> bytes:
+    p = Path(path)
+    if not p.is_file():
+        raise ArtifactError(f"no agent checkpoint at {p}")
+    if p.stat().st_size > sb3_io.MAX_ZIP_BYTES:
+        raise ArtifactError(f"{p} is {p.stat().st_size:,} bytes: more than an SB3 agent (refused)")
+    return p.read_bytes()
 
 
 def detect_algo(path: PathLike) -> str:
@@ -786,77 +804,155 @@ def detect_algo(path: PathLike) -> str:
     they share the policy, which is all a rollout needs).
 
     Raises:
-        ArtifactError: a missing or foreign file, an unknown policy class.
+        ArtifactError: a missing, damaged or foreign file, an unknown policy class.
     """
-    try:
-        with zipfile.ZipFile(path) as z:
-            data = json.loads(z.read("data"))
-    except FileNotFoundError as exc:
-        raise ArtifactError(f"no agent checkpoint at {path}") from exc
-    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, UnicodeDecodeError, OSError) as exc:
-        raise ArtifactError(f"{path} is not a Stable-Baselines3 .zip ({type(exc).__name__}: {exc})") from exc
+    data = sb3_io.read_zip_data(_read_zip(path), str(path))
     module = str((data.get("policy_class") or {}).get("__module__", ""))
     if module not in _POLICY_MODULES:
         raise ArtifactError(
-            f"cannot tell the algorithm of {path} (policy module {module or 'unknown'!r}); "
+            f"cannot tell the algorithm of {path} (policy module {module[:80] or 'unknown'!r}); "
             f"pass algo= one of {sorted(ALGOS)}"
         )
     return _POLICY_MODULES[module]
 
 
-def vecnormalize_path(agent: PathLike) -> Optional[Path]:
-    """The VecNormalize statistics saved with an agent, if any: ``<name>.vecnormalize.pkl``
-    beside it (what s3rr-gym writes), or rl-zoo's ``vecnormalize.pkl`` beside it or in
-    ``<name>/``."""
+def vecnormalize_path(agent: PathLike, *, trust_pickle: bool = False) -> Optional[Path]:
+    """The VecNormalize statistics saved with an agent, if any: ``<name>.vecnormalize.npz``
+    beside it (what s3rr-gym writes); with ``trust_pickle`` also SB3 / rl-zoo pickles
+    (``<name>.vecnormalize.pkl``, ``vecnormalize.pkl`` beside it or in ``<name>/``)."""
     p = Path(agent)
     stem = p.name[:-4] if p.name.endswith(".zip") else p.name
-    for cand in (p.with_name(stem + ".vecnormalize.pkl"), p.parent / "vecnormalize.pkl",
-                 p.parent / stem / "vecnormalize.pkl"):
+    cands = [p.with_name(stem + ".vecnormalize.npz")]
+    if trust_pickle:
+        cands += [p.with_name(stem + ".vecnormalize.pkl"), p.parent / "vecnormalize.pkl",
+                  p.parent / stem / "vecnormalize.pkl"]
+    for cand in cands:
         if cand.is_file():
             return cand
     return None
 
 
-def load_agent(path: PathLike, *, algo: Optional[str] = None) -> Tuple[BaseAlgorithm, Optional[VecNormalize]]:
+def _pickled_vecnormalize(agent: Path) -> Optional[Path]:
+    stem = agent.name[:-4] if agent.name.endswith(".zip") else agent.name
+    for cand in (agent.with_name(stem + ".vecnormalize.pkl"), agent.parent / "vecnormalize.pkl",
+                 agent.parent / stem / "vecnormalize.pkl"):
+        if cand.is_file():
+            return cand
+    return None
+
+
+def load_agent(path: PathLike, *, algo: Optional[str] = None, observation_space: Optional[gym.Space] = None,
+               action_space: Optional[gym.Space] = None, trust_pickle: bool = False,
+               ) -> Tuple[BaseAlgorithm, Optional[Any]]:
     """Load an SB3 agent (and its VecNormalize statistics, when saved beside it).
 
-    SB3 checkpoints hold pickled objects: load only files you trust.
+    Nothing is unpickled by default (:mod:`s3rr_gym.sb3_io`): the policy settings come
+    from ``<name>.policy.json`` (written by :func:`save_agent`) or from the zip's own
+    JSON, the spaces from the arguments (the env's), the statistics from
+    ``<name>.vecnormalize.npz``. An agent saved elsewhere whose settings exist only
+    pickled (rl-zoo's, with a ``vecnormalize.pkl``) needs ``trust_pickle=True``: use it
+    only for files you made or trust.
 
     Raises:
-        ArtifactError: missing or unreadable file, unknown algorithm.
+        ArtifactError: missing, damaged or foreign file, or one that needs
+            ``trust_pickle`` (the message says so).
         ConfigError: an unknown ``algo``.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ArtifactError(f"no agent checkpoint at {path}")
+    blob = _read_zip(path)
     name = (algo or detect_algo(path)).lower()
     if name not in ALGOS:
         raise ConfigError(f"unknown algo {algo!r}; choose from {sorted(ALGOS)}")
-    try:
-        model = ALGOS[name].load(str(path), device="cpu")
-    except Exception as exc:  # SB3 raises many kinds on a damaged or foreign file
-        raise ArtifactError(
-            f"cannot load {path} as an SB3 {name.upper()} agent ({type(exc).__name__}: {exc})"
-        ) from exc
-    vecnorm = None
-    stats = vecnormalize_path(path)
-    if stats is not None:
+    policy_kwargs: Any = sb3_io._MISSING
+    schedules = None
+    settings = _settings_file(path)
+    if settings.is_file() and not trust_pickle:
         try:
-            vecnorm = _read_vecnormalize(stats)
-        except Exception as exc:
-            raise ArtifactError(f"cannot read VecNormalize statistics {stats}: {exc}") from exc
+            doc = json.loads(settings.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ArtifactError(f"{settings} is damaged: not valid JSON ({exc})") from exc
+        if not isinstance(doc, dict):
+            raise ArtifactError(f"{settings} must hold a JSON object")
+        policy_kwargs = sb3_io.kwargs_from_plain(doc.get("policy_kwargs") or {}, str(settings))
+        schedules = doc.get("schedules") if isinstance(doc.get("schedules"), dict) else None
+    model = sb3_io.load_model(blob, ALGOS[name], where=str(path), observation_space=observation_space,
+                              action_space=action_space, policy_kwargs=policy_kwargs, schedules=schedules,
+                              trust_pickle=trust_pickle)
+    vecnorm = None
+    stats = vecnormalize_path(path, trust_pickle=trust_pickle)
+    if stats is None and not trust_pickle and _pickled_vecnormalize(path) is not None:
+        raise ArtifactError(
+            f"{_pickled_vecnormalize(path)} lies beside {path}: VecNormalize statistics stored as a pickle, which "
+            "s3rr_gym does not unpickle; if you trust the file pass trust_pickle=True (--trust-pickle), or save "
+            "the statistics as <name>.vecnormalize.npz (obs_mean, obs_var)")
+    if stats is not None:
+        vecnorm = _read_vecnormalize(stats)
         log.info("using observation normalisation from %s", stats)
     return model, vecnorm
 
 
-def _read_vecnormalize(path: Path) -> VecNormalize:
-    # SB3's own format (VecNormalize.save pickles the wrapper without its env); only its
-    # observation statistics are read, so no env is attached.
-    with open(path, "rb") as f:
-        obj = pickle.load(f)
-    if not isinstance(obj, VecNormalize):
-        raise ArtifactError(f"expected a VecNormalize object, got {type(obj).__name__}")
-    return obj
+class SavedNormalization:
+    """VecNormalize's statistics without its env (what ``.vecnormalize.npz`` holds):
+    ``obs_rms`` / ``ret_rms`` (SB3 ``RunningMeanStd``), ``clip_obs``, ``clip_reward``,
+    ``epsilon``, ``gamma``, ``norm_obs``, ``norm_reward``."""
+
+    def __init__(self, **fields: Any):
+        self.__dict__.update(fields)
+
+
+_VECNORM_SCALARS = ("clip_obs", "clip_reward", "epsilon", "gamma")
+
+
+def _write_vecnormalize(vecnorm: Any, path: Path) -> None:
+    arrays = {
+        "obs_mean": np.asarray(vecnorm.obs_rms.mean, np.float64), "obs_var": np.asarray(vecnorm.obs_rms.var, np.float64),
+        "obs_count": np.float64(vecnorm.obs_rms.count), "ret_mean": np.asarray(vecnorm.ret_rms.mean, np.float64),
+        "ret_var": np.asarray(vecnorm.ret_rms.var, np.float64), "ret_count": np.float64(vecnorm.ret_rms.count),
+        "norm_obs": np.bool_(vecnorm.norm_obs), "norm_reward": np.bool_(vecnorm.norm_reward),
+        **{k: np.float64(getattr(vecnorm, k)) for k in _VECNORM_SCALARS},
+    }
+    with open(path, "wb") as f:
+        np.savez(f, **arrays)
+
+
+def _read_vecnormalize(path: Path) -> Any:
+    """The statistics of ``path``: an ``.npz`` (no pickle), or, only where the caller
+    opted in with ``trust_pickle``, SB3's own pickle."""
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
+
+    if path.suffix == ".pkl":  # reached only with trust_pickle
+        try:
+            with open(path, "rb") as f:
+                obj = pickle.load(f)
+        except Exception as exc:
+            raise ArtifactError(f"cannot read VecNormalize statistics {path}: {exc}") from exc
+        if not isinstance(obj, VecNormalize):
+            raise ArtifactError(f"{path}: expected a VecNormalize object, got {type(obj).__name__}")
+        return obj
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            a = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        raise ArtifactError(f"{path} is damaged: not a readable .npz ({type(exc).__name__}: {exc})") from exc
+    try:
+        mean, var = np.asarray(a["obs_mean"], np.float64), np.asarray(a["obs_var"], np.float64)
+        fields: Dict[str, Any] = {k: float(a[k]) for k in _VECNORM_SCALARS if k in a}
+        fields.setdefault("clip_obs", 10.0), fields.setdefault("clip_reward", 10.0)
+        fields.setdefault("epsilon", 1e-8), fields.setdefault("gamma", 0.99)
+        obs_rms = RunningMeanStd(shape=mean.shape)
+        obs_rms.mean, obs_rms.var, obs_rms.count = mean, var, float(a.get("obs_count", 1.0))
+        ret_rms = RunningMeanStd(shape=())
+        if "ret_mean" in a:
+            ret_rms.mean, ret_rms.var = np.asarray(a["ret_mean"], np.float64), np.asarray(a["ret_var"], np.float64)
+            ret_rms.count = float(a["ret_count"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ArtifactError(f"{path} is not VecNormalize statistics (needs obs_mean, obs_var): {exc}") from exc
+    if mean.shape != var.shape or not (np.all(np.isfinite(mean)) and np.all(np.isfinite(var)) and np.all(var >= 0)) \
+            or not all(np.isfinite(v) for v in fields.values()):
+        raise ArtifactError(f"{path}: the statistics must be finite, obs_var >= 0 and of one shape "
+                            f"(obs_mean {mean.shape}, obs_var {var.shape})")
+    return SavedNormalization(obs_rms=obs_rms, ret_rms=ret_rms, norm_obs=bool(a.get("norm_obs", True)),
+                              norm_reward=bool(a.get("norm_reward", False)), **fields)
 
 
 def check_output_folder(path: PathLike) -> Path:
@@ -901,17 +997,26 @@ def _replace_file(path: Path, write: Callable[[Path], None]) -> None:
 
 def save_agent(model: BaseAlgorithm, vecnorm: Optional[VecNormalize], path: PathLike, *,
                overwrite: bool = False) -> Path:
-    """Save ``model`` as ``path`` (``.zip``) and its VecNormalize statistics beside it
-    (``<name>.vecnormalize.pkl``), each file through a temporary one and a rename.
+    """Save ``model`` as ``path`` (``.zip``), its algorithm and policy settings as
+    ``<name>.policy.json`` and its VecNormalize statistics as ``<name>.vecnormalize.npz``
+    beside it (so :func:`load_agent` unpickles nothing), each file through a temporary
+    one and a rename.
 
     Raises:
         OutputExistsError: a file exists and ``overwrite`` is False.
     """
     out = check_agent_target(path, overwrite=overwrite)
     _, stats, _ = agent_files(out)
+    settings = {
+        "algorithm": sb3_io.algorithm_name(model),
+        "policy_kwargs": sb3_io.plain_kwargs(dict(model.policy_kwargs)),
+        "schedules": {k: float(getattr(model, k)(1.0)) for k in ("lr_schedule", "clip_range")
+                      if callable(getattr(model, k, None))},
+    }
     _replace_file(out, lambda p: model.save(str(p)))
+    _replace_file(_settings_file(out), lambda p: p.write_text(json.dumps(settings, indent=2)))
     if vecnorm is not None:
-        _replace_file(stats, lambda p: vecnorm.save(str(p)))
+        _replace_file(stats, lambda p: _write_vecnormalize(vecnorm, p))
     elif stats.exists():  # overwrite: statistics of an earlier agent must not stay beside this one
         stats.unlink()
     return out

@@ -223,7 +223,7 @@ def cmd_demos(args: argparse.Namespace) -> int:
             deterministic=args.deterministic, hyperparams=parse_pairs(args.hyperparams, "--hyperparams"),
             env_kwargs=parse_pairs(args.env_kwargs, "--env-kwargs"),
             max_episode_steps=args.max_episode_steps, progress=progress, save_agent=args.save_agent,
-            overwrite=args.overwrite,
+            overwrite=args.overwrite, trust_pickle=args.trust_pickle,
         )
     out = save_demos(args.output, demos, overwrite=args.overwrite)
     info = demos.info
@@ -515,6 +515,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="roll out this SB3 agent instead")
     d.add_argument("--algo", default=None, choices=["ppo", "sac", "td3", "a2c"],
                    help="algorithm of --from-checkpoint (read from the file by default)")
+    d.add_argument("--trust-pickle", action="store_true",
+                   help="let SB3 unpickle --from-checkpoint and a vecnormalize.pkl beside it (runs code the "
+                        "file holds: only for files you made or trust; see docs/security.md)")
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--eval-every", type=int, default=None, help="steps between evaluations")
     d.add_argument("--eval-episodes", type=int, default=3, help="episodes per evaluation (default 3)")

@@ -203,6 +203,26 @@ def check_env_kwargs(env_kwargs: Any, name: str = "env_kwargs") -> dict:
     bad = [k for k in env_kwargs if not isinstance(k, str)]
     if bad:
         raise ConfigError(f"{name} keys must be strings (keyword names), got {bad!r}")
+
+    def check(value: Any, where: str, depth: int = 0) -> None:
+        if depth > 16:
+            raise ConfigError(f"{where} is nested too deeply")
+        if isinstance(value, (float, np.floating)) and not math.isfinite(float(value)):
+            raise ConfigError(f"{where} must be a finite number, got {value!r} (inf and nan are refused)")
+        if isinstance(value, Mapping):
+            for k, v in value.items():
+                check(v, f"{where}[{k!r}]", depth + 1)
+        elif isinstance(value, (list, tuple)):
+            for i, v in enumerate(value):
+                check(v, f"{where}[{i}]", depth + 1)
+
+    for key, value in env_kwargs.items():
+        check(value, f"{name}[{key!r}]")
+    if "max_episode_steps" in env_kwargs and env_kwargs["max_episode_steps"] is not None:
+        steps = env_kwargs["max_episode_steps"]
+        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps <= 0:
+            raise ConfigError(f"{name}['max_episode_steps'] must be a positive int (or None for the env's own "
+                              f"limit), got {steps!r}")
     return dict(env_kwargs)
 
 

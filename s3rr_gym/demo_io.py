@@ -47,6 +47,7 @@ import json
 import os
 import re
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
 
@@ -306,6 +307,45 @@ def recorded_env_id(source: Any) -> Optional[str]:
     return None
 
 
+#: Caps on an ``.npz`` checked before any array is read (its zip directory and headers).
+MAX_NPZ_MEMBERS = 1_000_000
+MAX_NPZ_BYTES = 1 << 36
+
+
+def check_npz_sizes(path: PathLike) -> None:
+    """Refuse an ``.npz`` whose arrays would allocate more than its members hold:
+    each ``.npy`` header's shape × item size must fit the member's size in the zip
+    directory (so a forged header cannot allocate before anything is read), and the
+    total stays under :data:`MAX_NPZ_BYTES`.
+
+    Raises:
+        InvalidDemonstrationsError: the file is damaged or declares more than it holds.
+    """
+    try:
+        with zipfile.ZipFile(path) as z:
+            infos = z.infolist()
+            if len(infos) > MAX_NPZ_MEMBERS or sum(i.file_size for i in infos) > MAX_NPZ_BYTES:
+                raise InvalidDemonstrationsError(f"{path} declares {len(infos):,} arrays of "
+                                                 f"{sum(i.file_size for i in infos):,} bytes: refused")
+            for info in infos:
+                if not info.filename.endswith(".npy"):
+                    continue
+                with z.open(info) as f:
+                    version = np.lib.format.read_magic(f)
+                    read = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                            else np.lib.format.read_array_header_2_0)
+                    shape, _, dtype = read(f, max_header_size=10_000)
+                if int(np.prod(shape, dtype=object)) * max(dtype.itemsize, 1) > info.file_size:
+                    raise InvalidDemonstrationsError(
+                        f"{path} is damaged: {info.filename} declares shape {shape} of {dtype}, more than the "
+                        f"{info.file_size:,} bytes it holds")
+    except InvalidDemonstrationsError:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, TypeError) as exc:
+        raise InvalidDemonstrationsError(
+            f"{path} is damaged: not a readable .npz file ({type(exc).__name__}: {exc})") from exc
+
+
 def load_npz(path: PathLike) -> List[Trajectory]:
     """Read an ``.npz`` in the s3rr-gym per-episode layout or imitation's flat layout.
 
@@ -328,13 +368,14 @@ def load_npz(path: PathLike) -> List[Trajectory]:
             f"{path} is not a valid .npz file (it does not start with a zip header); "
             "write demos with s3rr_gym.demo_io.save_npz or numpy.savez"
         )
+    check_npz_sizes(path)
     try:
         npz = np.load(path, allow_pickle=False)
     except FileNotFoundError as exc:
         raise InvalidDemonstrationsError(f"demonstrations file {str(path)!r} does not exist") from exc
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise InvalidDemonstrationsError(
-            f"cannot read {path} as an .npz file ({type(exc).__name__}: {exc})"
+            f"{path} is damaged: cannot read it as an .npz file ({type(exc).__name__}: {exc})"
         ) from exc
     if not isinstance(npz, np.lib.npyio.NpzFile):
         raise InvalidDemonstrationsError(
@@ -357,9 +398,9 @@ def load_npz(path: PathLike) -> List[Trajectory]:
                     "save one array per episode as obs_0, acts_0, rews_0, ... instead"
                 ) from exc
             raise InvalidDemonstrationsError(f"cannot read {path}: {exc}") from exc
-        except (OSError, EOFError, zipfile.BadZipFile) as exc:
+        except (OSError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
             raise InvalidDemonstrationsError(
-                f"{path} is a damaged .npz file ({type(exc).__name__}: {exc})"
+                f"{path} is damaged: not a readable .npz file ({type(exc).__name__}: {exc})"
             ) from exc
         if {"obs", "acts"} <= keys:
             raise InvalidDemonstrationsError(

@@ -6,7 +6,8 @@ env's true reward with rl-zoo's tuned settings (``VecNormalize`` for MuJoCo), ch
 its return every ``eval_every`` steps, stops once it reaches ``target_return``, and
 rolls out the evaluated snapshot whose return was closest to the target. Or it rolls
 out a checkpoint you already have (``checkpoint="agent.zip"``, any SB3 algorithm;
-rl-zoo's ``vecnormalize.pkl`` is found next to it).
+its ``.vecnormalize.npz`` is found next to it; rl-zoo's pickled ``vecnormalize.pkl``
+only with ``trust_pickle=True``).
 
 Example:
     >>> # demos = make_demos("HalfCheetah-v4", target_return=1000, n_episodes=10, seed=0)
@@ -23,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, Mapping, Optional, Tuple, Union
 
+import gymnasium as gym
 import numpy as np
 from imitation.data.types import TrajectoryWithRew
 
@@ -82,6 +84,7 @@ def make_demos(
     progress: Any = True,
     save_agent: Optional[Union[str, Path]] = None,
     overwrite: bool = False,
+    trust_pickle: bool = False,
 ) -> DemoSet:
     """Suboptimal demonstrations from a partly trained PPO agent or a checkpoint.
 
@@ -104,9 +107,12 @@ def make_demos(
         max_episode_steps: cap on episode length (default: the env's time limit).
         progress: ``True``, ``False`` or a ``progress(label, done, total)`` callable.
         save_agent: also save the chosen agent there (``.zip``, plus
-            ``<name>.vecnormalize.pkl`` when normalised; see
+            ``<name>.policy.json`` and ``<name>.vecnormalize.npz`` when normalised; see
             :func:`s3rr_gym.agents.save_agent`).
         overwrite: replace an existing ``save_agent`` file (checked before training).
+        trust_pickle: let SB3 unpickle ``checkpoint`` and a ``vecnormalize.pkl`` beside
+            it (an agent saved elsewhere whose settings exist only pickled); only for
+            files you made or trust (see ``docs/security.md``).
 
     Raises:
         ConfigError: bad numbers, or neither ``target_return`` nor ``checkpoint``.
@@ -134,7 +140,13 @@ def make_demos(
     eval_seed, demo_seed = int(seeds[1]) % 2**31, int(seeds[2]) % 2**31
 
     if checkpoint is not None:
-        model, vecnorm = load_agent(checkpoint, algo=algo)
+        env = gym.make(env_id, **env_kwargs)
+        try:
+            spaces = env.observation_space, env.action_space
+        finally:
+            env.close()
+        model, vecnorm = load_agent(checkpoint, algo=algo, observation_space=spaces[0], action_space=spaces[1],
+                                    trust_pickle=trust_pickle)
         check_agent_spaces(model, env_id, env_kwargs, where=f"the agent {checkpoint}")
         agent = TrainedAgent(model=model, vecnorm=vecnorm, env_id=env_id, env_kwargs=env_kwargs)
         info: Dict[str, Any] = {"source": "checkpoint", "checkpoint": str(checkpoint),

@@ -49,13 +49,15 @@ import re
 import secrets
 import shutil
 import sys
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Set, Tuple, Union
 
 import numpy as np
 
-from s3rr_gym._util import fsync_dir, fsync_path, jsonable, package_version
+from s3rr_gym._util import atomic_write, canonical_json, fsync_dir, fsync_path, jsonable, package_version
 from s3rr_gym.curve import SigmoidCurve
 from s3rr_gym.data import DegradationDataset, DegradedTrajectory
 from s3rr_gym.demo_io import load_npz, save_npz
@@ -63,13 +65,19 @@ from s3rr_gym.errors import ArtifactError, OutputExistsError
 from s3rr_gym.evaluation.report import REPORT_FILE, build_report, write_plots
 from s3rr_gym.logs import get_logger
 from s3rr_gym.reward.ensemble import MANIFEST_FILE, RUN_FILES, RUN_MARKER, LearnedReward
+from s3rr_gym.trust import damaged, file_env_id, sha256_bytes, sha256_file
 
 log = get_logger("run_folder")
 
 PathLike = Union[str, os.PathLike]
 
 FORMAT = "s3rr_gym.run"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: Versions :func:`read_run` opens: 1 had no digests (read as before), 2 records the
+#: SHA-256 of every file (``run.json`` ``sha256``) and of itself (``manifest_sha256``).
+READ_VERSIONS = (1, 2)
+#: Written after the run was committed (``s3rr-gym evaluate``): not covered by digests.
+UNHASHED_DIRS = ("evaluation",)
 REWARD_DIR = "reward"
 DATASET_FILE = "dataset.npz"
 CURVE_FILE = "curve.json"
@@ -171,6 +179,21 @@ def _exchange(a: Path, b: Path) -> bool:
     if err in (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP, errno.EXDEV):
         return False
     raise OSError(err, os.strerror(err), str(b))
+
+
+def _digests(root: Path) -> Dict[str, str]:
+    """SHA-256 of every file under ``root`` (``/``-separated relative paths), except
+    ``run.json`` and the later ``evaluation/`` additions."""
+    out: Dict[str, str] = {}
+    for dirpath, dirs, files in os.walk(root):
+        rel_dir = Path(dirpath).relative_to(root)
+        if rel_dir == Path("."):
+            dirs[:] = [d for d in dirs if d not in UNHASHED_DIRS]
+        for name in files:
+            rel = (rel_dir / name).as_posix()
+            if rel != RUN_MARKER:
+                out[rel] = sha256_file(Path(dirpath, name))
+    return dict(sorted(out.items()))
 
 
 def _fsync_tree(root: Path) -> None:
@@ -301,11 +324,17 @@ class RunWriter:
         manifest = {
             "format": FORMAT, "format_version": FORMAT_VERSION, "package_version": package_version(),
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-            "env_id": env_id, "env_kwargs": env_kwargs, "files": files,
+            "env_id": env_id, "env_kwargs": jsonable(env_kwargs), "files": files,
+            "sha256": _digests(self.staging),
         }
-        _write_json(self.staging / RUN_MARKER, manifest)
+        manifest["manifest_sha256"] = sha256_bytes(canonical_json(manifest).encode())
+        atomic_write(self.staging / RUN_MARKER, json.dumps(manifest, indent=2).encode())
         _fsync_tree(self.staging)
-        check_target(self.path, overwrite=self.overwrite, hint=self.hint)  # it may have appeared meanwhile
+        try:
+            check_target(self.path, overwrite=self.overwrite, hint=self.hint)  # it may have appeared meanwhile
+        except BaseException:
+            self.abort()  # no hidden staging copy is left behind
+            raise
         if not os.path.lexists(self.path):
             os.rename(self.staging, self.path)
         elif _exchange(self.staging, self.path):
@@ -367,38 +396,60 @@ def write_dataset(path: PathLike, dataset: Sequence[DegradedTrajectory]) -> Path
 
 # -- reading ---------------------------------------------------------------------------------
 def read_dataset(path: PathLike) -> DegradationDataset:
-    """Read a ``dataset.npz`` (or the one of a run folder) back into a dataset.
+    """Read a ``dataset.npz`` (or the one of a run folder, checked against its
+    ``run.json`` digest) back into a dataset.
 
     Raises:
-        ArtifactError: missing per-trajectory entries.
-        InvalidDemonstrationsError: malformed trajectories.
+        ArtifactError: missing, non-finite or out-of-range per-trajectory entries
+            (η outside [0, 1]), or a file that does not match its digest.
+        InvalidDemonstrationsError: malformed or damaged trajectories.
     """
     p = Path(path)
     if p.is_dir():
-        p = p / DATASET_FILE
+        return read_run(p).dataset()
     trajs = load_npz(p)
-    with np.load(p, allow_pickle=False) as z:
-        missing = [k for k in ("eta", "reference_return") if k not in z.files]
-        if missing:
-            raise ArtifactError(f"{p} is not a run's dataset: it lacks {', '.join(missing)}")
-        eta, ref = z["eta"], z["reference_return"]
-        source = z["source"] if "source" in z.files else np.array([""] * len(trajs))
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            missing = [k for k in ("eta", "reference_return") if k not in z.files]
+            if missing:
+                raise ArtifactError(f"{p} is not a run's dataset: it lacks {', '.join(missing)}")
+            eta = np.asarray(z["eta"])
+            ref = np.asarray(z["reference_return"])
+            source = np.asarray(z["source"]) if "source" in z.files else np.array([""] * len(trajs))
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        if isinstance(exc, ArtifactError):
+            raise
+        raise damaged(p, exc, ".npz file") from exc
+    if eta.ndim != 1 or ref.ndim != 1 or source.ndim != 1 or eta.dtype.kind not in "fiu" \
+            or ref.dtype.kind not in "fiu" or source.dtype.kind != "U":
+        raise ArtifactError(f"{p}: eta and reference_return must be 1-d numbers and source 1-d strings")
     if not (len(eta) == len(ref) == len(source) == len(trajs)):
         raise ArtifactError(f"{p}: {len(trajs)} trajectories but {len(eta)} eta / {len(ref)} reference returns")
+    if not (np.all(np.isfinite(eta)) and np.all((eta >= 0) & (eta <= 1)) and np.all(np.isfinite(ref))):
+        raise ArtifactError(f"{p}: eta must be finite and within [0, 1] and reference_return finite "
+                            "(a NaN / inf / out-of-range value was read)")
     return DegradationDataset([
         DegradedTrajectory(eta=float(e), trajectory=t, reference_return=float(r), source=str(s))
         for t, e, r, s in zip(trajs, eta, ref, source)
     ])
 
 
-def _read_json(path: Path) -> Dict[str, Any]:
+def _parse_json(raw: bytes, path: Path) -> Dict[str, Any]:
     try:
-        data = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ArtifactError(f"cannot read {path}: {type(exc).__name__}: {exc}") from exc
+        data = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise damaged(path, exc, "JSON file") from exc
     if not isinstance(data, dict):
         raise ArtifactError(f"{path} must hold a JSON object, got {type(data).__name__}")
     return data
+
+
+def _read_json(path: Path) -> Dict[str, Any]:
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ArtifactError(f"cannot read {path}: {type(exc).__name__}: {exc}") from exc
+    return _parse_json(raw, path)
 
 
 @dataclass(frozen=True)
@@ -421,24 +472,60 @@ class RunFolder:
     config: Mapping[str, Any] = field(default_factory=dict)
     report: Mapping[str, Any] = field(default_factory=dict)
 
+    def verified(self, name: str) -> bytes:
+        """The bytes of the run's file ``name`` (``/``-separated), checked against the
+        SHA-256 ``run.json`` records for it (runs of format 1 have none).
+
+        Raises:
+            ArtifactError: the file is missing, not listed, or was edited or damaged
+                after the save (the message names it).
+        """
+        p = self.path / name
+        try:
+            raw = p.read_bytes()
+        except OSError as exc:
+            raise ArtifactError(f"cannot read {p}: {type(exc).__name__}: {exc}") from exc
+        digests = self.manifest.get("sha256") if self.manifest else None
+        if isinstance(digests, dict):
+            if name not in digests:
+                raise ArtifactError(f"{p} is not covered by the digests in {self.path / RUN_MARKER}; refusing it")
+            if sha256_bytes(raw) != digests[name]:
+                raise ArtifactError(f"{p} does not match its SHA-256 in {self.path / RUN_MARKER}: it was edited or "
+                                    "damaged after the save; refusing to load it")
+        return raw
+
+    def verify(self) -> None:
+        """Check every file ``run.json`` covers (plots and TensorBoard logs too).
+
+        Raises:
+            ArtifactError: a missing, extra-in-manifest or modified file, named.
+        """
+        for name in dict(self.manifest.get("sha256") or {}):
+            self.verified(name)
+
     def reward(self) -> LearnedReward:
-        """The learned reward (``reward/``)."""
+        """The learned reward (``reward/``), its files checked against ``run.json``."""
+        for name in (f"{REWARD_DIR}/{MANIFEST_FILE}", f"{REWARD_DIR}/reward.safetensors"):
+            self.verified(name)
         return LearnedReward.load(self.path / REWARD_DIR)
 
     def dataset(self) -> DegradationDataset:
         """The degradation dataset (``dataset.npz``), terminal flags included."""
+        self.verified(DATASET_FILE)
         return read_dataset(self.path / DATASET_FILE)
 
     def curve(self) -> SigmoidCurve:
         """The fitted curve (``curve.json``)."""
+        path = self.path / CURVE_FILE
+        data = _parse_json(self.verified(CURVE_FILE), path)
         try:
-            return SigmoidCurve.from_dict(json.loads((self.path / CURVE_FILE).read_text()))
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise ArtifactError(f"cannot read {self.path / CURVE_FILE}: {type(exc).__name__}: {exc}") from exc
+            return SigmoidCurve.from_dict(data)
+        except (ValueError, KeyError, TypeError, OverflowError) as exc:
+            raise ArtifactError(f"cannot read {path}: {type(exc).__name__}: {exc}") from exc
 
     def diagnostics(self) -> Dict[str, Any]:
         """``diagnostics.json``."""
-        return _read_json(self.path / DIAGNOSTICS_FILE)
+        return _parse_json(self.verified(DIAGNOSTICS_FILE), self.path / DIAGNOSTICS_FILE)
 
 
 def _incomplete(p: Path, missing: Sequence[str]) -> ArtifactError:
@@ -467,17 +554,21 @@ def read_run(path: PathLike) -> RunFolder:
         manifest = _read_json(marker)
         if manifest.get("format") != FORMAT:
             raise ArtifactError(f"{marker} is not an s3rr-gym run manifest")
-        if manifest.get("format_version") != FORMAT_VERSION:
-            raise ArtifactError(f"{marker} has format_version {manifest.get('format_version')!r}; this "
-                                f"s3rr_gym reads version {FORMAT_VERSION}")
+        version = manifest.get("format_version")
+        if isinstance(version, bool) or version not in READ_VERSIONS:
+            raise ArtifactError(f"{marker} has format_version {str(version)[:40]!r}; this "
+                                f"s3rr_gym reads versions {', '.join(map(str, READ_VERSIONS))}")
+        _check_manifest(manifest, marker)
         listed = [str(n) for n in manifest.get("files") or []]
         missing = [n for n in sorted(set(listed) | set(CORE_FILES)) if not (p / n).exists()]
         if missing:
             raise _incomplete(p, missing)
-        config = _read_json(p / CONFIG_FILE)
-        report = _read_json(p / REPORT_FILE) if (p / REPORT_FILE).is_file() else {}
-        return RunFolder(path=p, manifest=manifest, env_id=manifest.get("env_id"),
-                         env_kwargs=dict(manifest.get("env_kwargs") or {}), config=config, report=report)
+        run = RunFolder(path=p, manifest=manifest, env_id=file_env_id(manifest.get("env_id"), str(marker)),
+                        env_kwargs=dict(manifest.get("env_kwargs") or {}))
+        config = _parse_json(run.verified(CONFIG_FILE), p / CONFIG_FILE)
+        report = _parse_json(run.verified(REPORT_FILE), p / REPORT_FILE) if (p / REPORT_FILE).is_file() else {}
+        return RunFolder(path=p, manifest=manifest, env_id=run.env_id, env_kwargs=run.env_kwargs,
+                         config=config, report=report)
     # s3rr-gym 0.1 wrote no run.json; its report.json came last
     if (p / REPORT_FILE).is_file() and (p / REWARD_DIR / MANIFEST_FILE).is_file():
         report = _read_json(p / REPORT_FILE)
@@ -485,6 +576,27 @@ def read_run(path: PathLike) -> RunFolder:
         env_kwargs = dict(report.get("env_kwargs") or config.get("env_kwargs") or {})
         return RunFolder(path=p, env_id=report.get("env_id"), env_kwargs=env_kwargs, config=config, report=report)
     raise _incomplete(p, [RUN_MARKER] + [n for n in CORE_FILES if not (p / n).exists()])
+
+
+def _check_manifest(manifest: Dict[str, Any], marker: Path) -> None:
+    """Types of ``run.json``'s fields and, from format 2 on, its own digest."""
+    files = manifest.get("files")
+    if files is not None and not (isinstance(files, list) and all(isinstance(n, str) for n in files)):
+        raise ArtifactError(f"{marker}: files must be a list of names")
+    if any(n in ("", ".", "..") or "/" in n or "\\" in n for n in files or []):
+        raise ArtifactError(f"{marker}: files must be plain names inside the run folder")
+    kwargs = manifest.get("env_kwargs")
+    if kwargs is not None and not (isinstance(kwargs, dict)):
+        raise ArtifactError(f"{marker}: env_kwargs must be a JSON object, got {type(kwargs).__name__}")
+    if manifest.get("format_version") == 1:
+        return
+    digests = manifest.get("sha256")
+    if not (isinstance(digests, dict) and all(isinstance(k, str) and isinstance(v, str) for k, v in digests.items())):
+        raise ArtifactError(f"{marker}: sha256 must map file names to digests")
+    body = {k: v for k, v in manifest.items() if k != "manifest_sha256"}
+    if manifest.get("manifest_sha256") != sha256_bytes(canonical_json(body).encode()):
+        raise ArtifactError(f"{marker} does not match its own SHA-256: it was edited or damaged after the "
+                            "save; refusing to open the run")
 
 
 def open_reward(path: PathLike) -> Tuple[LearnedReward, Optional[RunFolder]]:

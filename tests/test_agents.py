@@ -105,11 +105,11 @@ def test_agent_files_refuse_overwrite_and_drop_stale_statistics(tmp_path):
     normed = train_ppo(ENV, 0, hyperparams={**TINY, "normalize": True})
     plain = train_ppo(ENV, 0, hyperparams=TINY)
     path = normed.save(tmp_path / "agent")
-    assert path.name == "agent.zip" and (tmp_path / "agent.vecnormalize.pkl").is_file()
+    assert path.name == "agent.zip" and (tmp_path / "agent.vecnormalize.npz").is_file()
     with pytest.raises(ArtifactError, match="overwrite=True"):
         plain.save(path)
     save_agent(plain.model, None, path, overwrite=True)
-    assert not (tmp_path / "agent.vecnormalize.pkl").exists()  # not the old agent's statistics
+    assert not (tmp_path / "agent.vecnormalize.npz").exists()  # not the old agent's statistics
     model, vecnorm = load_agent(path)
     assert isinstance(model, PPO) and vecnorm is None
     assert [p.name for p in tmp_path.iterdir() if ".tmp-" in p.name] == []

@@ -115,7 +115,7 @@ def test_missing_file_names_the_path(tmp_path):
 def test_truncated_npz(tmp_path):
     save_npz(tmp_path / "ok.npz", _episodes())
     (tmp_path / "cut.npz").write_bytes((tmp_path / "ok.npz").read_bytes()[:150])
-    _bad(tmp_path / "cut.npz", "cut.npz", "cannot read")
+    _bad(tmp_path / "cut.npz", "cut.npz", "damaged")
 
 
 def test_damaged_member_inside_a_valid_zip(tmp_path):

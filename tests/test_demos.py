@@ -91,12 +91,15 @@ def test_checkpoint_with_vecnormalize_acts_like_sb3(tmp_path):
                eval_every=10_000, eval_episodes=1, max_episode_steps=20, progress=False,
                save_agent=tmp_path / "agent.zip")
     stats = vecnormalize_path(tmp_path / "agent.zip")
-    assert stats is not None and stats.name == "agent.vecnormalize.pkl"
+    assert stats is not None and stats.name == "agent.vecnormalize.npz"
     demos = make_demos("Pendulum-v1", checkpoint=tmp_path / "agent.zip", n_episodes=2, seed=3,
                        deterministic=True, max_episode_steps=20, progress=False)
     assert demos.info["source"] == "checkpoint" and demos.info["algo"] == "ppo"
     model = PPO.load(tmp_path / "agent.zip", device="cpu")
-    vn = VecNormalize.load(str(stats), DummyVecEnv([lambda: gym.make("Pendulum-v1")]))
+    vn = VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]), training=False)
+    with np.load(stats, allow_pickle=False) as z:  # the statistics as plain arrays, no pickle
+        vn.obs_rms.mean, vn.obs_rms.var = z["obs_mean"], z["obs_var"]
+        vn.clip_obs, vn.epsilon = float(z["clip_obs"]), float(z["epsilon"])
     assert not np.allclose(vn.obs_rms.mean, 0.0)  # real statistics, so the check below means something
     traj = demos.trajectories[0]
     expected, _ = model.predict(vn.normalize_obs(traj.obs[:-1]), deterministic=True)

@@ -16,15 +16,18 @@ and byte blobs — by :func:`pack`, and rebuilt by :func:`unpack`:
 The same packed form crosses process boundaries (worker processes, Ray tasks) and is
 what a :class:`~s3rr_gym.phase1.store.Checkpoint` writes.
 
-Trust: arrays and JSON are read without pickle; an SB3 model zip is loaded with SB3's
-own ``load``, which unpickles the policy class and its settings, so unpack data only
-from sources you trust, as with any SB3 model file.
+Trust: nothing is unpickled and nothing named by the data is imported. The algorithm
+comes from a fixed table and the SB3 zip is read by :func:`s3rr_gym.sb3_io.load_model`
+(every pickled entry replaced by the tree's own JSON: spaces, ``policy_kwargs`` with
+classes from a table, schedules). A generator whose ``policy_kwargs`` hold a class
+outside the table is packed with ``policy_kwargs: null``: it can cross to and from the
+package's own worker processes (``Packed.trusted``) but is refused when read back
+from a checkpoint.
 """
 
 from __future__ import annotations
 
 import hashlib
-import importlib
 import io
 from dataclasses import dataclass
 from typing import Any, Dict, Mapping
@@ -35,10 +38,12 @@ import torch as th
 from imitation.data.types import Trajectory, TrajectoryWithRew
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from s3rr_gym._util import canonical_json, preserved_global_rng
-from s3rr_gym.errors import ArtifactError, SerializationError
+from s3rr_gym import sb3_io
+from s3rr_gym._util import canonical_json
+from s3rr_gym.errors import ArtifactError, S3RRError, SerializationError
 from s3rr_gym.phase1.airl import AIRLRun, ReferenceReward, base_reward_term, reward_net_from_spec
 from s3rr_gym.phase1.levels import LevelResult, LevelSpec
+from s3rr_gym.sb3_io import algorithm, algorithm_name, kwargs_from_plain, load_model, plain_kwargs
 
 
 @dataclass(frozen=True)
@@ -59,6 +64,9 @@ class Packed:
     tree: Any
     arrays: Mapping[str, np.ndarray]
     blobs: Mapping[str, bytes]
+    #: Made by this process or its own workers (``False`` when read from a file): only
+    #: a trusted value may restore a generator whose settings exist only pickled.
+    trusted: bool = True
 
     def digest(self) -> str:
         """SHA-256 of the content (tree, arrays, blobs)."""
@@ -171,11 +179,18 @@ class _Packer:
             raise SerializationError(f"{where}: the AIRLRun's policy must be an SB3 algorithm")
         buf = io.BytesIO()
         run.policy.save(buf)
-        algo = type(run.policy)
+        try:
+            policy_kwargs = plain_kwargs(dict(run.policy.policy_kwargs), f"{where}.policy_kwargs")
+        except SerializationError:
+            policy_kwargs = None  # a foreign class: only the package's own workers may restore it
+        schedules = {k: float(getattr(run.policy, k)(1.0)) for k in ("lr_schedule", "clip_range")
+                     if callable(getattr(run.policy, k, None))}
         net = run.reward_net
         return {
             "$type": "airl_run",
-            "algorithm": f"{algo.__module__}:{algo.__qualname__}",
+            "algorithm": algorithm_name(run.policy),
+            "policy_kwargs": policy_kwargs,
+            "schedules": schedules,
             "policy": self.blob(buf.getvalue(), ".zip"),
             "observation_space": self.space(net.observation_space, f"{where}.observation_space"),
             "action_space": self.space(net.action_space, f"{where}.action_space"),
@@ -200,20 +215,6 @@ def pack(obj: Any, *, what: str = "value") -> Packed:
     packer = _Packer()
     tree = packer.pack(obj, what)
     return Packed(tree=tree, arrays=packer.arrays, blobs=packer.blobs)
-
-
-
-def _import_algorithm(path: str) -> type:
-    module, _, name = str(path).partition(":")
-    try:
-        obj: Any = importlib.import_module(module)
-        for part in name.split("."):
-            obj = getattr(obj, part)
-    except (ImportError, AttributeError) as exc:
-        raise ArtifactError(f"cannot import the SB3 algorithm {path!r} of a stored AIRL run: {exc}") from exc
-    if not (isinstance(obj, type) and issubclass(obj, BaseAlgorithm)):
-        raise ArtifactError(f"{path!r} of a stored AIRL run is not an SB3 algorithm class")
-    return obj
 
 
 
@@ -269,16 +270,30 @@ class _Unpacker:
         raise ArtifactError(f"packed data holds an unknown node type {kind!r}")
 
     def airl_run(self, node: Mapping[str, Any]) -> AIRLRun:
-        algo = _import_algorithm(node["algorithm"])
+        algo = algorithm(node["algorithm"], "a stored AIRL run")
         try:
             blob = self.p.blobs[node["policy"]]
-        except KeyError as exc:
-            raise ArtifactError(f"packed AIRL run refers to a missing policy blob {node['policy']!r}") from exc
-        with preserved_global_rng():  # SB3's load reseeds the global RNGs
-            policy = algo.load(io.BytesIO(blob), device="cpu")
+        except (KeyError, TypeError) as exc:
+            raise ArtifactError(f"packed AIRL run refers to a missing policy blob {node.get('policy')!r}") from exc
+        where = f"the stored AIRL run's {node['policy']}"
+        obs_space, act_space = self.space(node["observation_space"]), self.space(node["action_space"])
+        plain = node.get("policy_kwargs")
+        if plain is None and not self.p.trusted:
+            raise ArtifactError(
+                f"{where}: its policy settings name a class s3rr_gym does not restore from a file (they were "
+                "kept only as SB3's pickle); refused. Delete this unit to recompute it")
+        schedules = node.get("schedules") or {}
+        if not isinstance(schedules, dict) or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in schedules.values()):
+            raise ArtifactError(f"{where}: its schedules must map names to numbers, got {str(schedules)[:80]}")
+        policy = load_model(
+            blob, algo, where=where, observation_space=obs_space, action_space=act_space,
+            policy_kwargs=kwargs_from_plain(plain, where) if plain is not None else sb3_io._MISSING,
+            schedules=schedules, trust_pickle=plain is None and self.p.trusted,
+        )
         policy.policy.set_training_mode(False)
         spec = self.unpack(node["reward_net_spec"])
-        net = reward_net_from_spec(self.space(node["observation_space"]), self.space(node["action_space"]), spec)
+        net = reward_net_from_spec(obs_space, act_space, spec)
         state = {k: th.from_numpy(self.array(v)) for k, v in node["reward_net_state"].items()}
         try:
             net.load_state_dict(state)
@@ -293,5 +308,15 @@ class _Unpacker:
 
 
 def unpack(packed: Packed) -> Any:
-    """Rebuild the object :func:`pack` was given (AIRL runs on the CPU)."""
-    return _Unpacker(packed).unpack(packed.tree)
+    """Rebuild the object :func:`pack` was given (AIRL runs on the CPU).
+
+    Raises:
+        ArtifactError: the packed data is malformed (a node of the wrong type, a
+            missing field): data read from a file is checked, never trusted.
+    """
+    try:
+        return _Unpacker(packed).unpack(packed.tree)
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+        if isinstance(exc, S3RRError):
+            raise
+        raise ArtifactError(f"packed data is malformed ({type(exc).__name__}: {str(exc)[:120]})") from exc

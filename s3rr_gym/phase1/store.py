@@ -8,9 +8,13 @@ none. ``manifest.json`` holds the fingerprint of the fit's arguments
 (:mod:`s3rr_gym.phase1.fingerprint`); a directory written for other arguments is
 refused with :class:`~s3rr_gym.errors.CheckpointMismatchError` naming what differs.
 
-Trust: arrays and JSON are read without pickle; an SB3 model zip is loaded with SB3's
-own ``load``, which unpickles the policy class and its settings, so open checkpoint
-directories only from sources you trust, as with any SB3 model file.
+Trust: nothing is unpickled and nothing a file names is imported (arrays through
+safetensors, JSON, SB3 zips through :mod:`s3rr_gym.sb3_io`). ``manifest.json`` and each
+``unit.json`` carry their own SHA-256 and each unit's files theirs, so any edit or
+damage is refused naming the file; the manifest is created exclusively (a second fit
+with other arguments started at the same moment on the same directory is refused at
+its start). A digest proves integrity, not authenticity: values are still checked
+when unpacked (``docs/security.md``).
 """
 
 from __future__ import annotations
@@ -30,9 +34,8 @@ from safetensors import SafetensorError
 from safetensors.numpy import load as st_load_bytes
 from safetensors.numpy import save as st_save_bytes
 
-from s3rr_gym._util import atomic_write as _atomic_write
 from s3rr_gym._util import fsync_dir as _fsync_dir
-from s3rr_gym._util import jsonable, package_version
+from s3rr_gym._util import canonical_json, jsonable, package_version
 from s3rr_gym.errors import ArtifactError, CheckpointMismatchError
 from s3rr_gym.phase1.fingerprint import diff_arguments, fingerprint
 from s3rr_gym.phase1.packing import Packed
@@ -49,6 +52,29 @@ _SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 
 def _sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
+
+
+def _self_digest(doc: Mapping[str, Any], key: str = "manifest_sha256") -> str:
+    return _sha256(canonical_json({k: v for k, v in doc.items() if k != key}).encode())
+
+
+def _create_exclusive(path: Path, data: bytes) -> bool:
+    """Write ``path`` whole (a temporary file, then a hard link, which fails when the
+    name exists); False when another writer created it first."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.tmp-")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        try:
+            os.link(tmp, path)
+        except FileExistsError:
+            return False
+        _fsync_dir(path.parent)
+        return True
+    finally:
+        os.unlink(tmp)
 
 
 def _write_file(path: Path, data: bytes) -> None:
@@ -118,15 +144,20 @@ class Checkpoint:
                 "package_version": package_version(), "fingerprint": self.fingerprint,
                 "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "arguments": self.arguments,
             }
-            (self.path / UNITS_DIR).mkdir(exist_ok=True)
-            _atomic_write(manifest_path, json.dumps(manifest, indent=2).encode())
-            return
+            manifest["manifest_sha256"] = _self_digest(manifest)
+            if _create_exclusive(manifest_path, json.dumps(manifest, indent=2).encode()):
+                (self.path / UNITS_DIR).mkdir(exist_ok=True)
+                return
+            # another fit created it a moment ago: compare with it like any stored manifest
         try:
             manifest = json.loads(manifest_path.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise ArtifactError(f"{manifest_path} is not valid JSON: {exc}") from exc
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+            raise ArtifactError(f"{manifest_path} is damaged: not valid JSON ({exc})") from exc
         if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
             raise ArtifactError(f"{manifest_path} is not an s3rr_gym checkpoint manifest")
+        if manifest.get("manifest_sha256") != _self_digest(manifest):
+            raise ArtifactError(f"{manifest_path} does not match its own SHA-256 (edited, damaged, or written by "
+                                "an older s3rr_gym); delete the checkpoint directory to start over")
         if manifest.get("format_version") != FORMAT_VERSION:
             raise ArtifactError(
                 f"{manifest_path} has format_version {manifest.get('format_version')!r}; this "
@@ -175,6 +206,7 @@ class Checkpoint:
                 "fingerprint": self.fingerprint, "files": files, "blobs": sorted(packed.blobs),
                 "info": jsonable(dict(info or {})), "tree": packed.tree,
             }
+            unit["unit_sha256"] = _self_digest(unit, "unit_sha256")
             _write_file(tmp / UNIT_FILE, json.dumps(unit).encode())
             _fsync_dir(tmp)
             try:
@@ -202,10 +234,16 @@ class Checkpoint:
         hint = f"delete {folder} to recompute it"
         try:
             unit = json.loads((folder / UNIT_FILE).read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise ArtifactError(f"{folder / UNIT_FILE} is not valid JSON ({exc}); {hint}") from exc
-        if unit.get("format") != UNIT_FORMAT or unit.get("fingerprint") != self.fingerprint:
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+            raise ArtifactError(f"{folder / UNIT_FILE} is damaged: not valid JSON ({exc}); {hint}") from exc
+        if not isinstance(unit, dict) or unit.get("format") != UNIT_FORMAT or unit.get("fingerprint") != self.fingerprint:
             raise ArtifactError(f"{folder} is not a unit of this checkpoint; {hint}")
+        if unit.get("unit_sha256") != _self_digest(unit, "unit_sha256"):
+            raise ArtifactError(f"{folder / UNIT_FILE} does not match its own SHA-256 (edited, damaged, or written "
+                                f"by an older s3rr_gym); {hint}")
+        if unit.get("key") != key or not isinstance(unit.get("files"), dict) or not isinstance(unit.get("blobs"), list) \
+                or not isinstance(unit.get("tree"), dict):
+            raise ArtifactError(f"{folder / UNIT_FILE} is malformed (key, files, blobs, tree); {hint}")
         contents: Dict[str, bytes] = {}
         for name, digest in unit.get("files", {}).items():
             if not _SAFE_NAME.fullmatch(str(name)):
@@ -221,15 +259,19 @@ class Checkpoint:
         if ARRAYS_FILE in contents:
             try:
                 arrays = dict(st_load_bytes(contents[ARRAYS_FILE]))
-            except SafetensorError as exc:
+            except (SafetensorError, ValueError, TypeError) as exc:
                 raise ArtifactError(f"{folder / ARRAYS_FILE} is not a valid safetensors file; {hint}") from exc
-        missing = [name for name in unit.get("blobs", []) if name not in contents]
+        missing = [name for name in unit.get("blobs", []) if not isinstance(name, str) or name not in contents]
         if missing:
             raise ArtifactError(f"{folder / UNIT_FILE} lists blob(s) {missing} without a checksum; {hint}")
         blobs = {name: contents[name] for name in unit.get("blobs", [])}
-        return Packed(tree=unit["tree"], arrays=arrays, blobs=blobs)
+        return Packed(tree=unit["tree"], arrays=arrays, blobs=blobs, trusted=False)
 
     def info(self, key: str) -> Dict[str, Any]:
         """The ``info`` stored with a finished unit (e.g. its wall time)."""
-        unit = json.loads((self.unit_path(key) / UNIT_FILE).read_text())
-        return dict(unit.get("info", {}))
+        try:
+            unit = json.loads((self.unit_path(key) / UNIT_FILE).read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+            raise ArtifactError(f"{self.unit_path(key) / UNIT_FILE} is damaged: not valid JSON ({exc})") from exc
+        info = unit.get("info") if isinstance(unit, dict) else None
+        return dict(info) if isinstance(info, dict) else {}

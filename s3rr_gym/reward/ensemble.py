@@ -29,6 +29,7 @@ from s3rr_gym.config import _sizes as _config_sizes
 from s3rr_gym.data import check_box_space
 from s3rr_gym.errors import ArtifactError, ConfigError, NonFiniteWeightsError, SpaceMismatchError
 from s3rr_gym.reward.predictor import NumpyRewardPredictor
+from s3rr_gym.trust import file_env_id
 
 FORMAT_VERSION = 1
 WEIGHTS_FILE = "reward.safetensors"
@@ -295,6 +296,7 @@ class LearnedReward(nn.Module):
                 "or was modified after saving; refusing to load it"
             )
         try:
+            _check_manifest_values(manifest, mpath)
             tensors = st_load_bytes(blob)
             arch = manifest["architecture"]
             if arch.get("activation") != "relu":
@@ -352,6 +354,41 @@ class LearnedReward(nn.Module):
                 f"the reward expects actions of shape {self.action_space.shape} but the "
                 f"env's action space has shape {act.shape}"
             )
+
+
+#: The most elements a saved space may have (checked before anything is built).
+MAX_SPACE_ELEMENTS = 1 << 20
+_DTYPES = ("float16", "float32", "float64")
+
+
+def _check_manifest_values(manifest: Mapping[str, Any], mpath: Path) -> None:
+    """Types and bounds of every manifest value used to build the reward, checked
+    before anything is allocated (a digest proves integrity, not authenticity)."""
+    file_env_id(manifest.get("env_id"), str(mpath))
+    arch = manifest.get("architecture")
+    if not isinstance(arch, dict):
+        raise ArtifactError(f"{mpath}: architecture must be a JSON object")
+    size = arch.get("ensemble_size")
+    if isinstance(size, bool) or not isinstance(size, int) or not 1 <= size <= MAX_ENSEMBLE_SIZE:
+        raise ArtifactError(f"{mpath}: ensemble_size must be an int between 1 and {MAX_ENSEMBLE_SIZE}, got "
+                            f"{str(size)[:40]}")
+    if not isinstance(arch.get("use_actions"), bool):
+        raise ArtifactError(f"{mpath}: use_actions must be true or false, got {str(arch.get('use_actions'))[:40]}")
+    try:
+        _layer_sizes("hidden_sizes", arch.get("hidden_sizes"))
+    except ConfigError as exc:
+        raise ArtifactError(f"{mpath}: {exc}") from exc
+    for name in ("observation_space", "action_space"):
+        space = manifest.get(name)
+        shape = space.get("shape") if isinstance(space, dict) else None
+        if not (isinstance(shape, list) and len(shape) <= 8 and all(
+                isinstance(n, int) and not isinstance(n, bool) and 0 < n <= MAX_SPACE_ELEMENTS for n in shape)
+                and int(np.prod(shape, dtype=object)) <= MAX_SPACE_ELEMENTS):
+            raise ArtifactError(f"{mpath}: {name}.shape must be a list of at most 8 positive ints with at most "
+                                f"{MAX_SPACE_ELEMENTS:,} elements in all, got {str(shape)[:60]}")
+        if space.get("dtype") not in _DTYPES:
+            raise ArtifactError(f"{mpath}: {name}.dtype must be one of {', '.join(_DTYPES)}, got "
+                                f"{str(space.get('dtype'))[:40]!r}")
 
 
 def _manifest_digest(manifest: Mapping[str, Any]) -> str:
