@@ -296,6 +296,12 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
     out = Path(args.output)
     check_target(out, overwrite=args.overwrite, hint=OVERWRITE_HINT)  # before any work
+    if args.checkpoint_dir:
+        ck, target = Path(args.checkpoint_dir).resolve(), out.resolve()
+        if ck == target or target in ck.parents:
+            raise ConfigError(f"--checkpoint-dir {args.checkpoint_dir} lies inside the output folder {out}, which is "
+                              "written whole at the end (and replaced by --overwrite); put the checkpoint beside "
+                              f"it, e.g. --checkpoint-dir {out.name}.ckpt")
     s = _fit_settings(args)
     demos = as_trajectories(args.demos)  # read once: the report describes them too
     try:
@@ -362,6 +368,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     env_id = args.env or (folder.env_id if folder is not None else None) or reward.env_id
     if env_id is None:
         raise ConfigError(f"the run folder {run} does not record its env; pass --env")
+    if not args.env:  # read from a file: only an id registered already, nothing imported to find it
+        from s3rr_gym.trust import registered_env_id
+
+        registered_env_id(env_id, f"the run folder {run}")
     env_kwargs = dict(folder.env_kwargs) if folder is not None else {}
     agent_path = check_agent_target(args.output, overwrite=args.overwrite, hint=OVERWRITE_HINT)
     allow = args.allow_env_mismatch

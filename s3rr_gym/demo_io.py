@@ -368,7 +368,8 @@ def load_npz(path: PathLike) -> List[Trajectory]:
             f"{path} is not a valid .npz file (it does not start with a zip header); "
             "write demos with s3rr_gym.demo_io.save_npz or numpy.savez"
         )
-    check_npz_sizes(path)
+    if magic.startswith(b"PK"):
+        check_npz_sizes(path)
     try:
         npz = np.load(path, allow_pickle=False)
     except FileNotFoundError as exc:

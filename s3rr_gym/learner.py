@@ -29,7 +29,7 @@ from s3rr_gym.curve import SigmoidCurve, fit_sigmoid
 from s3rr_gym.data import DegradationDataset, as_trajectories, validate_demos
 from s3rr_gym.degraders.base import DegradationContext, Degrader
 from s3rr_gym.degraders.registry import resolve
-from s3rr_gym.errors import ConfigError, UnknownEnvironmentError
+from s3rr_gym.errors import ConfigError, SpaceMismatchError, UnknownEnvironmentError
 from s3rr_gym.evaluation.report import fit_diagnostics
 from s3rr_gym.logs import get_logger, open_metrics
 from s3rr_gym.phase1.airl import ReferenceReward
@@ -296,6 +296,30 @@ def _probe_spaces(env_id: str, env_kwargs: Mapping[str, Any]) -> Tuple[gym.Space
     except (ValueError, OSError, AttributeError, KeyError) as exc:
         raise ConfigError(f"cannot make env {env_id!r} with env_kwargs {dict(env_kwargs)!r}: {exc}") from exc
     try:
+        _probe_step(env, env_id)
         return env.observation_space, env.action_space
     finally:
         env.close()
+
+
+def _probe_step(env: gym.Env, env_id: str) -> None:
+    """One reset and one step, before any work: observations of the space's shape and
+    a finite reward (an env that broadcasts or returns NaN fails here, not in AIRL)."""
+    space = env.observation_space
+    if not isinstance(space, gym.spaces.Box) or not isinstance(env.action_space, gym.spaces.Box):
+        return  # refused with its own message by validate_demos / check_box_space
+    try:
+        obs, _ = env.reset(seed=0)
+        shapes = [("reset", np.shape(obs))]
+        obs, reward, *_ = env.step(env.action_space.sample())
+        shapes.append(("step", np.shape(obs)))
+    except (ValueError, TypeError, IndexError) as exc:
+        raise SpaceMismatchError(f"{env_id} fails a first reset/step with a sampled action: "
+                                 f"{type(exc).__name__}: {exc}") from exc
+    for where, shape in shapes:
+        if tuple(shape) != tuple(space.shape):
+            raise SpaceMismatchError(f"{env_id}'s {where}() returned an observation of shape {tuple(shape)}, "
+                                     f"but its observation_space has shape {space.shape}; fix the env (or its space)")
+    if not np.isfinite(np.asarray(reward, dtype=np.float64)).all():
+        raise ConfigError(f"{env_id}'s first step returned the reward {reward!r}; rewards must be finite "
+                          "(check env_kwargs)")

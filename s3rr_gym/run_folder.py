@@ -563,7 +563,7 @@ def read_run(path: PathLike) -> RunFolder:
         missing = [n for n in sorted(set(listed) | set(CORE_FILES)) if not (p / n).exists()]
         if missing:
             raise _incomplete(p, missing)
-        run = RunFolder(path=p, manifest=manifest, env_id=file_env_id(manifest.get("env_id"), str(marker)),
+        run = RunFolder(path=p, manifest=manifest, env_id=file_env_id(manifest.get("env_id"), str(marker), plain=False),
                         env_kwargs=dict(manifest.get("env_kwargs") or {}))
         config = _parse_json(run.verified(CONFIG_FILE), p / CONFIG_FILE)
         report = _parse_json(run.verified(REPORT_FILE), p / REPORT_FILE) if (p / REPORT_FILE).is_file() else {}

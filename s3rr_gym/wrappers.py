@@ -16,6 +16,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from s3rr_gym.errors import ConfigError, EnvironmentMismatchError, S3RRError, UnsupportedRewardError
 from s3rr_gym.reward import LearnedReward
+from s3rr_gym.trust import check_raw_observations
 
 
 class RunningRewardScale:
@@ -150,6 +151,10 @@ class LearnedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         allow_env_mismatch: use a reward learned on another env (same shapes) on
             purpose; by default the env id and the bounds must match the reward's
             (:func:`check_reward_matches_env`).
+        allow_normalized_observations: wrap an observation normaliser
+            (``NormalizeObservation``, ``VecNormalize``) on purpose; refused by
+            default, since the reward was fitted on raw observations (put the
+            normaliser outside this wrapper).
 
     Example:
         >>> from s3rr_gym.reward import LearnedReward
@@ -164,16 +169,17 @@ class LearnedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def __init__(
         self, env: gym.Env, reward: LearnedReward, *, normalize: bool = False, update_stats: bool = True,
-        allow_env_mismatch: bool = False,
+        allow_env_mismatch: bool = False, allow_normalized_observations: bool = False,
     ):
         # recorded so that env.spec (and gymnasium's check_env) can re-create the wrapper
         gym.utils.RecordConstructorArgs.__init__(
             self, reward=reward, normalize=normalize, update_stats=update_stats,
-            allow_env_mismatch=allow_env_mismatch,
+            allow_env_mismatch=allow_env_mismatch, allow_normalized_observations=allow_normalized_observations,
         )
         gym.Wrapper.__init__(self, env)
         self.reward = _check_reward(reward)
         check_reward_matches_env(self.reward, env, allow_env_mismatch=allow_env_mismatch)
+        check_raw_observations(env, allow=allow_normalized_observations, what="LearnedRewardWrapper")
         _check_flags(normalize=normalize, update_stats=update_stats)
         self.normalize, self.update_stats = normalize, update_stats
         self.stats = RunningRewardScale()
@@ -222,7 +228,8 @@ class LearnedRewardVecWrapper(VecEnvWrapper):
     Args:
         venv: the vectorised env.
         reward: a :class:`LearnedReward`.
-        normalize, update_stats, allow_env_mismatch: as in :class:`LearnedRewardWrapper`.
+        normalize, update_stats, allow_env_mismatch, allow_normalized_observations: as in
+            :class:`LearnedRewardWrapper`.
 
     Example:
         >>> from stable_baselines3.common.env_util import make_vec_env
@@ -238,11 +245,12 @@ class LearnedRewardVecWrapper(VecEnvWrapper):
 
     def __init__(
         self, venv: VecEnv, reward: LearnedReward, *, normalize: bool = False, update_stats: bool = True,
-        allow_env_mismatch: bool = False,
+        allow_env_mismatch: bool = False, allow_normalized_observations: bool = False,
     ):
         super().__init__(venv)
         self.reward = _check_reward(reward)
         check_reward_matches_env(self.reward, venv, allow_env_mismatch=allow_env_mismatch)
+        check_raw_observations(venv, allow=allow_normalized_observations, what="LearnedRewardVecWrapper")
         _check_flags(normalize=normalize, update_stats=update_stats)
         self.normalize, self.update_stats = normalize, update_stats
         self.stats = RunningRewardScale()

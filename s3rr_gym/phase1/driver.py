@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from typing import Dict, List, Optional, Sequence, Union
+from typing import Any, Dict, List, Optional, Sequence, Union
 
 from imitation.data.types import Trajectory
 
@@ -25,7 +25,8 @@ from s3rr_gym._util import ProgressFn, preserved_global_rng
 from s3rr_gym.phase1.airl import AIRLRun
 from s3rr_gym.phase1.executors import Executor, Job, SerialExecutor, UnitTask
 from s3rr_gym.phase1.fingerprint import fit_arguments
-from s3rr_gym.phase1.levels import DegradationContext, DegradationOutput, LevelWork
+from s3rr_gym.errors import ArtifactError, ConfigError
+from s3rr_gym.phase1.levels import DegradationContext, DegradationOutput, LevelResult, LevelSpec, LevelWork
 from s3rr_gym.phase1.packing import Packed, unpack
 from s3rr_gym.phase1.store import Checkpoint
 
@@ -52,9 +53,9 @@ def run_degradation(
     """
     executor = executor or SerialExecutor()
     demos = tuple(demos)
-    specs = list(degrader.levels(list(demos)))
-    n = len(specs)
     name = degrader.name or type(degrader).__name__
+    specs = check_level_specs(degrader.levels(list(demos)), name)
+    n = len(specs)
     progress: Optional[ProgressFn] = ctx.progress
     checkpoint = Checkpoint(checkpoint_dir, fit_arguments(degrader, demos, ctx, specs)) if checkpoint_dir else None
     plain_ctx = dataclasses.replace(ctx, progress=None)
@@ -75,6 +76,11 @@ def run_degradation(
         return packed
 
     def finished(task: UnitTask, packed: Packed) -> None:
+        if task.kind == "level":  # before it is checkpointed: a relabelled level is never stored
+            node = packed.tree.get("output") if isinstance(packed.tree, dict) else None
+            spec = node.get("spec") if isinstance(node, dict) and node.get("$type") == "level_result" else None
+            if not isinstance(spec, dict) or spec.get("eta") != task.spec.eta:
+                check_level_result(unpack(_inner(packed)), task.spec, task.index, f"degrader {name!r}'s run_level")
         if checkpoint is not None:
             checkpoint.save(task.key, packed, {"label": task.label, "wall_s": packed.tree.get("wall_s")})
         ran.append(task.key)
@@ -122,6 +128,11 @@ def run_degradation(
     with preserved_global_rng():
         shared = unpack(shared_input) if shared_input is not None else None
         results = [unpack(_inner(levels_packed[i])) for i in range(n)]
+    for i, (spec, result) in enumerate(zip(specs, results)):
+        key = f"level-{i:03d}"
+        where = (f"the stored unit {checkpoint.unit_path(key)}" if key in reused and checkpoint is not None
+                 else f"degrader {name!r}'s run_level")
+        check_level_result(result, spec, i, where, ArtifactError if key in reused else ConfigError)
     ref, source = degrader.reference_reward(results, shared)
     shared_stats = dict(shared.stats) if isinstance(shared, AIRLRun) else {}
     run_info = {
@@ -133,6 +144,45 @@ def run_degradation(
         "checkpoint_dir": None if checkpoint is None else str(checkpoint.path),
     }
     return DegradationOutput(tuple(results), ref, source, shared_stats, run_info=run_info)
+
+
+def check_level_specs(specs: Any, name: str) -> List[LevelSpec]:
+    """``levels()``'s answer as a list of :class:`LevelSpec` with distinct η.
+
+    Raises:
+        ConfigError: not a non-empty list of LevelSpec, or two levels with one η (the
+            curve and the regression would merge them silently).
+    """
+    if isinstance(specs, (str, bytes)) or not isinstance(specs, (list, tuple)):
+        raise ConfigError(f"degrader {name!r}: levels() must return a list of LevelSpec, got {type(specs).__name__}")
+    specs = list(specs)
+    bad = [i for i, s in enumerate(specs) if not isinstance(s, LevelSpec)]
+    if not specs or bad:
+        raise ConfigError(f"degrader {name!r}: levels() must return a non-empty list of LevelSpec"
+                          + (f"; item {bad[0]} is a {type(specs[bad[0]]).__name__}" if bad else ", got none"))
+    seen: Dict[float, int] = {}
+    for i, spec in enumerate(specs):
+        if spec.eta in seen:
+            raise ConfigError(f"degrader {name!r}: levels {seen[spec.eta]} and {i} have the same eta {spec.eta:g}; "
+                              "each level needs its own eta")
+        seen[spec.eta] = i
+    return specs
+
+
+def check_level_result(result: Any, spec: LevelSpec, index: int, where: str, error: type = ConfigError) -> None:
+    """A level's result must be a :class:`LevelResult` of its own spec (η and params).
+
+    Raises:
+        ConfigError: (or ``error``, :class:`ArtifactError` for a stored unit) another
+            type, or a result relabelled with another η / params.
+    """
+    if not isinstance(result, LevelResult):
+        raise error(f"{where} returned a {type(result).__name__} for level {index}, not a LevelResult")
+    if not isinstance(result.spec, LevelSpec) or result.spec.eta != spec.eta or dict(result.spec.params) != dict(spec.params):
+        got = getattr(result.spec, "eta", result.spec)
+        raise error(f"{where}: level {index}'s result carries eta {got!r}, but its LevelSpec says "
+                          f"eta={spec.eta:g} (params {dict(spec.params)}); return LevelResult(spec=spec, ...) "
+                          "with the spec run_level was given")
 
 
 def _inner(packed: Packed) -> Packed:

@@ -2,15 +2,27 @@
 
 from __future__ import annotations
 
-from typing import Callable, List, Optional
+from typing import Any, Callable, List, Optional
 
 import gymnasium as gym
 import numpy as np
 from imitation.data.types import TrajectoryWithRew
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from s3rr_gym.errors import SpaceMismatchError
+
 ActionFn = Callable[[np.ndarray], np.ndarray]
 """Maps a batch of observations ``(n, *obs_shape)`` to actions ``(n, *act_shape)``."""
+
+
+def _checked_obs(o: Any, shape: tuple, where: str) -> np.ndarray:
+    """An observation as float32, refused unless it has the space's shape (numpy
+    would broadcast a (1,) observation into a (3,) row silently)."""
+    arr = np.asarray(o, dtype=np.float32)
+    if arr.shape != shape:
+        raise SpaceMismatchError(f"the env's {where}() returned an observation of shape {arr.shape}, but its "
+                                 f"observation_space has shape {shape}; fix the env (or its space)")
+    return arr
 
 
 def collect_episodes(
@@ -28,8 +40,9 @@ def collect_episodes(
     """
     envs = [env_fn() for _ in range(n_episodes)]
     try:
+        shape = tuple(envs[0].observation_space.shape or ()) if envs else ()
         obs0 = [env.reset(seed=int(seed) + i)[0] for i, env in enumerate(envs)]
-        obs = [[np.asarray(o, dtype=np.float32)] for o in obs0]
+        obs = [[_checked_obs(o, shape, "reset")] for o in obs0]
         acts: List[list] = [[] for _ in envs]
         rews: List[list] = [[] for _ in envs]
         terminal = [False] * n_episodes
@@ -41,7 +54,7 @@ def collect_episodes(
             for j, i in enumerate(active):
                 a = actions[j]
                 o, r, term, trunc, _ = envs[i].step(a)
-                obs[i].append(np.asarray(o, dtype=np.float32))
+                obs[i].append(_checked_obs(o, shape, "step"))
                 acts[i].append(np.asarray(a, dtype=np.float32))
                 rews[i].append(float(r))
                 capped = max_episode_steps is not None and len(acts[i]) >= max_episode_steps

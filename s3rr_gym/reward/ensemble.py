@@ -364,7 +364,7 @@ _DTYPES = ("float16", "float32", "float64")
 def _check_manifest_values(manifest: Mapping[str, Any], mpath: Path) -> None:
     """Types and bounds of every manifest value used to build the reward, checked
     before anything is allocated (a digest proves integrity, not authenticity)."""
-    file_env_id(manifest.get("env_id"), str(mpath))
+    file_env_id(manifest.get("env_id"), str(mpath), plain=False)
     arch = manifest.get("architecture")
     if not isinstance(arch, dict):
         raise ArtifactError(f"{mpath}: architecture must be a JSON object")
