@@ -296,7 +296,10 @@ class LearnedReward(nn.Module):
                 "or was modified after saving; refusing to load it"
             )
         try:
-            _check_manifest_values(manifest, mpath)
+            try:
+                _check_manifest_values(manifest, mpath)
+            except ArtifactError as exc:
+                raise ArtifactError(f"{folder} is not a valid saved reward: {exc}") from exc
             tensors = st_load_bytes(blob)
             arch = manifest["architecture"]
             if arch.get("activation") != "relu":

@@ -1,0 +1,142 @@
+"""Count the outcomes of the hostile cases of issue 18 (``tests/hostile_cases.py``)
+against a package tree: code executed / resource exhaustion / raw traceback / silent /
+clear (or safe: a pickle ignored, nothing ran); and time opening a saved run.
+
+Each case runs in its own process under a memory cap (2 GiB of address space beyond
+the imports) and a time limit, so a case that exhausts memory is counted, not suffered.
+The materials (a tiny fit with a checkpoint, its run folder, demos, an agent) are built
+by the tree under test, so "before" measures the files that tree writes.
+
+Usage (the committed ``benchmarks/results/hostile_{before,after}.json`` came from these)::
+
+    git archive c7035d2 s3rr_gym | tar -x -C /tmp/before        # main before issue 18
+    python benchmarks/hostile_before_after.py /tmp/before benchmarks/results/hostile_before.json --label c7035d2
+    python benchmarks/hostile_before_after.py . benchmarks/results/hostile_after.json --label issue18
+
+The case list, the helpers and the tests' tiny settings always come from this
+checkout's ``tests/``; only ``s3rr_gym`` comes from the tree.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+TESTS = HERE.parent / "tests"
+LIMIT_S = 180
+MEMORY_CAP = 6 << 30  # address space; torch + SB3 alone map ~3 GiB
+
+
+def _paths(tree: Path) -> None:
+    sys.path[:0] = [str(tree), str(TESTS)]
+
+
+def _child(args: argparse.Namespace) -> None:
+    import warnings
+
+    warnings.simplefilter("ignore")
+    _paths(Path(args.tree))
+    import hostile_cases as H
+
+    import s3rr_gym
+
+    assert Path(s3rr_gym.__file__).resolve().is_relative_to(Path(args.tree).resolve()), s3rr_gym.__file__
+    root = Path(args.materials)
+    if args.build:
+        m = H.build_materials(root)
+        (root / "materials.json").write_text(json.dumps({"arguments": m.arguments}))
+        return
+    arguments = json.loads((root / "materials.json").read_text())["arguments"]
+    m = H.Materials(root=root, run=root / "run", ckpt=root / "ckpt", demos=root / "demos.npz",
+                    agent=root / "agents" / "agent.zip", arguments=arguments)
+    if args.time_load:
+        times = []
+        for _ in range(args.time_load):
+            t = time.perf_counter()
+            H.open_run_fully(m.run)
+            times.append(time.perf_counter() - t)
+        print(json.dumps({"load_run_s": times}))
+        return
+    case = next(c for c in H.CASES if c.id == args.case)
+    resource.setrlimit(resource.RLIMIT_AS, (MEMORY_CAP, MEMORY_CAP))
+    with tempfile.TemporaryDirectory() as tmp:
+        out = H.classify(case, H.Ctx(Path(tmp), m))
+    print("RESULT " + json.dumps(out))
+
+
+def _run(cmd, timeout):
+    env = {**os.environ, "PYTHONPATH": "", "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("tree")
+    p.add_argument("out", nargs="?")
+    p.add_argument("--materials")
+    p.add_argument("--case")
+    p.add_argument("--build", action="store_true")
+    p.add_argument("--time-load", type=int, default=0)
+    p.add_argument("--only", nargs="*", help="case ids (default: all)")
+    p.add_argument("--label", default=None, help="what the tree is, for the JSON (e.g. c7035d2)")
+    args = p.parse_args()
+    if args.materials:
+        _child(args)
+        return
+    tree = Path(args.tree).resolve()
+    me = [sys.executable, str(Path(__file__).resolve()), str(tree)]
+    _paths(tree)
+    import hostile_cases as H
+
+    with tempfile.TemporaryDirectory() as tmp:
+        mat = Path(tmp) / "m"
+        built = _run(me + ["--materials", str(mat), "--build"], 600)
+        if built.returncode != 0:
+            raise SystemExit(f"building the materials failed:\n{built.stderr[-3000:]}")
+        timing = _run(me + ["--materials", str(mat), "--time-load", "30"], 600)
+        load = json.loads(timing.stdout.strip().splitlines()[-1])["load_run_s"]
+        results = {}
+        for case in H.CASES:
+            if args.only and case.id not in args.only:
+                continue
+            t = time.time()
+            try:
+                proc = _run(me + ["--materials", str(mat), "--case", case.id], LIMIT_S)
+                lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+                if lines:
+                    out = json.loads(lines[-1][7:])
+                elif "MemoryError" in proc.stderr or proc.returncode in (-9, 137):
+                    out = {"kind": "resource", "message": proc.stderr.strip()[-200:]}
+                else:
+                    out = {"kind": "raw", "message": f"process exit {proc.returncode}: {proc.stderr.strip()[-200:]}"}
+            except subprocess.TimeoutExpired:
+                out = {"kind": "resource", "message": f"still running after {LIMIT_S} s"}
+            out["wall_s"] = round(time.time() - t, 2)
+            results[case.id] = out
+            print(case.id, out["kind"], out["message"][:120], flush=True)
+    counts: dict = {}
+    for r in results.values():
+        counts[r["kind"]] = counts.get(r["kind"], 0) + 1
+    doc = {
+        "tree": args.label or Path(args.tree).name, "cases": len(results), "counts": counts,
+        "load_run_s": {"median": statistics.median(load), "min": min(load), "repeats": len(load),
+                       "what": "tests/hostile_cases.open_run_fully: read_run + reward + dataset + curve + "
+                               "diagnostics of the tiny run (Pendulum-v1, 2 levels x 2 rollouts)"},
+        "results": results,
+    }
+    print(json.dumps(counts))
+    if args.out:
+        Path(args.out).write_text(json.dumps(doc, indent=1))
+
+
+if __name__ == "__main__":
+    main()
