@@ -2,8 +2,9 @@
 against a package tree: code executed / resource exhaustion / raw traceback / silent /
 clear (or safe: a pickle ignored, nothing ran); and time opening a saved run.
 
-Each case runs in its own process under a memory cap (2 GiB of address space beyond
-the imports) and a time limit, so a case that exhausts memory is counted, not suffered.
+The cases run in this process, except those that may allocate without bound
+(:data:`ISOLATED`): each of those runs in its own process under a memory cap and a
+time limit, so a case that exhausts memory is counted, not suffered.
 The materials (a tiny fit with a checkpoint, its run folder, demos, an agent) are built
 by the tree under test, so "before" measures the files that tree writes.
 
@@ -32,8 +33,10 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 TESTS = HERE.parent / "tests"
-LIMIT_S = 180
+LIMIT_S = 300
 MEMORY_CAP = 6 << 30  # address space; torch + SB3 alone map ~3 GiB
+#: Cases that may allocate without bound on an unfixed tree.
+ISOLATED = ("reward-json-ensemble-10**9", "reward-json-obs-shape-10**12", "demos-npy-header-10**12")
 
 
 def _paths(tree: Path) -> None:
@@ -51,21 +54,9 @@ def _child(args: argparse.Namespace) -> None:
 
     assert Path(s3rr_gym.__file__).resolve().is_relative_to(Path(args.tree).resolve()), s3rr_gym.__file__
     root = Path(args.materials)
-    if args.build:
-        m = H.build_materials(root)
-        (root / "materials.json").write_text(json.dumps({"arguments": m.arguments}))
-        return
     arguments = json.loads((root / "materials.json").read_text())["arguments"]
     m = H.Materials(root=root, run=root / "run", ckpt=root / "ckpt", demos=root / "demos.npz",
                     agent=root / "agents" / "agent.zip", arguments=arguments)
-    if args.time_load:
-        times = []
-        for _ in range(args.time_load):
-            t = time.perf_counter()
-            H.open_run_fully(m.run)
-            times.append(time.perf_counter() - t)
-        print(json.dumps({"load_run_s": times}))
-        return
     case = next(c for c in H.CASES if c.id == args.case)
     resource.setrlimit(resource.RLIMIT_AS, (MEMORY_CAP, MEMORY_CAP))
     with tempfile.TemporaryDirectory() as tmp:
@@ -84,8 +75,6 @@ def main() -> None:
     p.add_argument("out", nargs="?")
     p.add_argument("--materials")
     p.add_argument("--case")
-    p.add_argument("--build", action="store_true")
-    p.add_argument("--time-load", type=int, default=0)
     p.add_argument("--only", nargs="*", help="case ids (default: all)")
     p.add_argument("--label", default=None, help="what the tree is, for the JSON (e.g. c7035d2)")
     args = p.parse_args()
@@ -95,31 +84,47 @@ def main() -> None:
     tree = Path(args.tree).resolve()
     me = [sys.executable, str(Path(__file__).resolve()), str(tree)]
     _paths(tree)
+    import warnings
+
+    warnings.simplefilter("ignore")
     import hostile_cases as H
 
+    import s3rr_gym
+
+    assert Path(s3rr_gym.__file__).resolve().is_relative_to(tree), s3rr_gym.__file__
     with tempfile.TemporaryDirectory() as tmp:
         mat = Path(tmp) / "m"
-        built = _run(me + ["--materials", str(mat), "--build"], 600)
-        if built.returncode != 0:
-            raise SystemExit(f"building the materials failed:\n{built.stderr[-3000:]}")
-        timing = _run(me + ["--materials", str(mat), "--time-load", "30"], 600)
-        load = json.loads(timing.stdout.strip().splitlines()[-1])["load_run_s"]
+        m = H.build_materials(mat)
+        (mat / "materials.json").write_text(json.dumps({"arguments": m.arguments}))
+        H.open_run_fully(m.run)  # warm-up (imports)
+        load = []
+        for _ in range(30):
+            t = time.perf_counter()
+            H.open_run_fully(m.run)
+            load.append(time.perf_counter() - t)
         results = {}
         for case in H.CASES:
             if args.only and case.id not in args.only:
                 continue
             t = time.time()
-            try:
-                proc = _run(me + ["--materials", str(mat), "--case", case.id], LIMIT_S)
-                lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
-                if lines:
-                    out = json.loads(lines[-1][7:])
-                elif "MemoryError" in proc.stderr or proc.returncode in (-9, 137):
-                    out = {"kind": "resource", "message": proc.stderr.strip()[-200:]}
-                else:
-                    out = {"kind": "raw", "message": f"process exit {proc.returncode}: {proc.stderr.strip()[-200:]}"}
-            except subprocess.TimeoutExpired:
-                out = {"kind": "resource", "message": f"still running after {LIMIT_S} s"}
+            if case.id in ISOLATED:
+                try:
+                    proc = _run(me + ["--materials", str(mat), "--case", case.id], LIMIT_S)
+                    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+                    if lines:
+                        out = json.loads(lines[-1][7:])
+                    elif "MemoryError" in proc.stderr or proc.returncode in (-9, 137):
+                        out = {"kind": "resource", "message": proc.stderr.strip()[-200:]}
+                    else:
+                        out = {"kind": "raw", "message": f"process exit {proc.returncode}: {proc.stderr.strip()[-200:]}"}
+                except subprocess.TimeoutExpired:
+                    out = {"kind": "resource", "message": f"still running after {LIMIT_S} s"}
+            else:
+                case_tmp = Path(tempfile.mkdtemp(dir=tmp))
+                path_before = list(sys.path)
+                out = H.classify(case, H.Ctx(case_tmp, m))
+                sys.path[:] = path_before
+                sys.modules.pop("s3rr_evilmod", None)
             out["wall_s"] = round(time.time() - t, 2)
             results[case.id] = out
             print(case.id, out["kind"], out["message"][:120], flush=True)
