@@ -226,6 +226,7 @@ class S3RRRewardLearner:
                     seed=self.seed, progress=progress,
                 )
                 out = deg.degrade(trajs, ctx, executor=self.executor, checkpoint_dir=checkpoint_dir)
+                _check_level_trajectories(out, obs_space, act_space, deg.name)
                 dataset = out.dataset(deg.name)
                 timings["degradation_s"] = time.perf_counter() - t
                 log.info("phase 1 done: %d trajectories at %d levels (%.1f s)",
@@ -265,6 +266,24 @@ class S3RRRewardLearner:
         )
         return S3RRResult(reward_net=reg.reward, dataset=dataset, curve=curve, diagnostics=diagnostics,
                           reference_reward=out.reference_reward)
+
+
+def _check_level_trajectories(out: Any, obs_space: gym.Space, act_space: gym.Space, name: str) -> None:
+    """Every level's trajectories must fit the env's spaces and be finite before
+    phases 2 and 3 use them (a custom degrader's, or a stored level's)."""
+    obs_shape, act_shape = tuple(obs_space.shape), tuple(act_space.shape)
+    for level in out.levels:
+        for j, traj in enumerate(level.trajectories):
+            obs, acts = np.asarray(traj.obs), np.asarray(traj.acts)
+            where = f"degrader {name!r}, level eta={level.spec.eta:g}, trajectory {j}"
+            if obs.ndim < 1 or obs.shape[1:] != obs_shape or acts.shape[1:] != act_shape \
+                    or len(obs) != len(acts) + 1 or len(acts) == 0:
+                raise SpaceMismatchError(
+                    f"{where}: observations {obs.shape} and actions {acts.shape} do not fit the env's spaces "
+                    f"(expected (T + 1, {', '.join(map(str, obs_shape))}) and (T, {', '.join(map(str, act_shape))}))")
+            if obs.dtype.kind not in "fiu" or acts.dtype.kind not in "fiu" or not (
+                    np.all(np.isfinite(obs)) and np.all(np.isfinite(acts))):
+                raise ConfigError(f"{where}: observations and actions must be finite numbers")
 
 
 def _env_kwarg_names(env_id: str) -> Sequence[str]:

@@ -555,7 +555,8 @@ def _shape_liar_base():
 ShapeLiar = _shape_liar_base()
 
 
-def _relabelling_degrader(etas, relabel: Optional[float] = None, levels_none: bool = False):
+def _relabelling_degrader(etas, relabel: Optional[float] = None, levels_none: bool = False,
+                          narrow: bool = False):
     sys.path.insert(0, str(Path(__file__).parent))
     from counting_degrader import CountingDegrader
 
@@ -569,6 +570,11 @@ def _relabelling_degrader(etas, relabel: Optional[float] = None, levels_none: bo
 
         def run_level(self, spec, demos, ctx, shared):
             result = super().run_level(spec, demos, ctx, shared)
+            if narrow:  # observations one column short of the env's space
+                from imitation.data.types import TrajectoryWithRew
+                trajs = tuple(TrajectoryWithRew(obs=t.obs[:, :-1], acts=t.acts, infos=None, terminal=t.terminal,
+                                                rews=t.rews) for t in result.trajectories)
+                return LevelResult(spec=spec, trajectories=trajs, airl=result.airl, stats=result.stats)
             if relabel is not None and spec.eta == etas[0]:
                 return LevelResult(spec=LevelSpec(eta=relabel, params=dict(spec.params)),
                                    trajectories=result.trajectories, airl=result.airl, stats=result.stats)
@@ -583,6 +589,10 @@ def _case_degrader_relabels_eta(c: Ctx) -> None:
 
 def _case_degrader_duplicate_etas(c: Ctx) -> None:
     _learner_fit(c, degrader=_relabelling_degrader((0.5, 0.5)))
+
+
+def _case_degrader_level_obs_width(c: Ctx) -> None:
+    _learner_fit(c, degrader=_relabelling_degrader((0.0, 1.0), narrow=True))
 
 
 def _case_degrader_levels_none(c: Ctx) -> None:
@@ -733,6 +743,7 @@ CASES: List[Case] = [
     Case("fit-degrader-relabels-eta", _case_degrader_relabels_eta),
     Case("fit-degrader-duplicate-etas", _case_degrader_duplicate_etas),
     Case("fit-degrader-levels-none", _case_degrader_levels_none),
+    Case("fit-degrader-level-obs-wrong-width", _case_degrader_level_obs_width),
     Case("wrapper-over-normalize-observation", _case_wrapper_over_normalize_observation),
     Case("vec-wrapper-over-vecnormalize", _case_vec_wrapper_over_vecnormalize),
     # lost or mixed work
