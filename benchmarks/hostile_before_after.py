@@ -64,6 +64,39 @@ def _child(args: argparse.Namespace) -> None:
     print("RESULT " + json.dumps(out))
 
 
+def _summary(times):
+    return {"median": round(statistics.median(times), 5), "min": round(min(times), 5), "repeats": len(times)}
+
+
+def _time_open(H, run, repeats):
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        H.open_run_fully(run)
+        times.append(time.perf_counter() - t)
+    return times
+
+
+def _large_run(run: Path, out: Path) -> Path:
+    """The tiny run's reward and curve with a dataset of 200 episodes x 1000 steps."""
+    import numpy as np
+    from imitation.data.types import TrajectoryWithRew
+
+    from s3rr_gym.data import DegradationDataset, DegradedTrajectory
+    from s3rr_gym.learner import S3RRResult
+    from s3rr_gym.run_folder import save_run
+
+    small = S3RRResult.load(run)
+    rng = np.random.default_rng(0)
+    items = [DegradedTrajectory(eta=i / 199, reference_return=float(-i), source="synthetic", trajectory=TrajectoryWithRew(
+        obs=rng.standard_normal((1001, 3)).astype(np.float32), acts=rng.uniform(-2, 2, (1000, 1)).astype(np.float32),
+        rews=rng.standard_normal(1000).astype(np.float32), infos=None, terminal=False)) for i in range(200)]
+    result = S3RRResult(reward_net=small.reward_net, dataset=DegradationDataset(items), curve=small.curve,
+                        diagnostics=small.diagnostics)
+    save_run(result, out, plots=False)
+    return out
+
+
 def _run(cmd, timeout):
     env = {**os.environ, "PYTHONPATH": "", "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
@@ -77,6 +110,8 @@ def main() -> None:
     p.add_argument("--case")
     p.add_argument("--only", nargs="*", help="case ids (default: all)")
     p.add_argument("--label", default=None, help="what the tree is, for the JSON (e.g. c7035d2)")
+    p.add_argument("--time-only", action="store_true",
+                   help="only time opening the tiny run and a larger one (200 episodes x 1000 steps)")
     args = p.parse_args()
     if args.materials:
         _child(args)
@@ -97,11 +132,16 @@ def main() -> None:
         m = H.build_materials(mat)
         (mat / "materials.json").write_text(json.dumps({"arguments": m.arguments}))
         H.open_run_fully(m.run)  # warm-up (imports)
-        load = []
-        for _ in range(30):
-            t = time.perf_counter()
-            H.open_run_fully(m.run)
-            load.append(time.perf_counter() - t)
+        load = _time_open(H, m.run, 30)
+        large = _large_run(m.run, Path(tmp) / "large")
+        H.open_run_fully(large)
+        load_large = _time_open(H, large, 10)
+        if args.time_only:
+            doc = {"tree": args.label or tree.name, "load_run_s": _summary(load), "load_large_run_s": _summary(load_large)}
+            print(json.dumps(doc))
+            if args.out:
+                Path(args.out).write_text(json.dumps(doc, indent=1))
+            return
         results = {}
         for case in H.CASES:
             if args.only and case.id not in args.only:
@@ -133,9 +173,10 @@ def main() -> None:
         counts[r["kind"]] = counts.get(r["kind"], 0) + 1
     doc = {
         "tree": args.label or Path(args.tree).name, "cases": len(results), "counts": counts,
-        "load_run_s": {"median": statistics.median(load), "min": min(load), "repeats": len(load),
-                       "what": "tests/hostile_cases.open_run_fully: read_run + reward + dataset + curve + "
-                               "diagnostics of the tiny run (Pendulum-v1, 2 levels x 2 rollouts)"},
+        "load_run_s": {**_summary(load), "what": "tests/hostile_cases.open_run_fully: read_run + reward + dataset + "
+                                                 "curve + diagnostics of the tiny run (Pendulum-v1, 2 levels x 2 rollouts)"},
+        "load_large_run_s": {**_summary(load_large), "what": "the same for the tiny run re-saved with 200 episodes "
+                                                             "x 1000 steps in dataset.npz"},
         "results": results,
     }
     print(json.dumps(counts))

@@ -14,7 +14,9 @@ unpickle them: a crafted file runs code. :func:`load_model` instead
    come from fixed tables (:data:`ALGORITHMS`, the algorithm's ``policy_aliases``), the
    spaces and ``policy_kwargs`` from the caller (who read them from JSON or from the
    env), schedules become constants, run-time state (``_last_obs``, episode buffers)
-   is dropped.
+   is dropped; sizes the JSON gives (``n_steps`` × ``n_envs``, layer widths) are
+   bounded first, and an off-policy model gets a one-step replay buffer (a loaded
+   model acts; it is not meant to continue training).
 
 ``policy_kwargs`` holding classes are written as plain JSON by :func:`plain_kwargs`
 (``{"$class": "torch.nn.modules.activation.ReLU"}``) and read back by
@@ -232,7 +234,7 @@ def _box_from_entry(entry: Mapping[str, Any], key: str, where: str) -> gym.space
 def _policy_class(algo: Type[BaseAlgorithm], entry: Mapping[str, Any], where: str) -> type:
     module, init = str(entry.get("__module__", "")), str(entry.get("__init__", ""))
     for cls in dict(algo.policy_aliases).values():
-        if cls.__module__ == module and f"{cls.__qualname__}.__init__ " in init + " ":
+        if cls.__module__ == module and init.startswith(f"<function {cls.__qualname__}.__init__ "):
             return cls
     for alias in ("MlpPolicy",):  # a class defined without its own __init__ (SB3 aliases)
         cls = algo.policy_aliases.get(alias)
@@ -240,6 +242,46 @@ def _policy_class(algo: Type[BaseAlgorithm], entry: Mapping[str, Any], where: st
             return cls
     raise ArtifactError(f"{where} names a policy class of module {module[:80]!r} that is not one of "
                         f"{algo.__name__}'s policies ({', '.join(sorted(algo.policy_aliases))})")
+
+
+#: Bounds on the settings a stored model's JSON may give (checked before SB3 builds it).
+MAX_WIDTH = 16_384
+MAX_ROLLOUT = 1 << 22
+MAX_ENVS = 1024
+
+
+def _check_sizes(tree: Any, where: str, depth: int = 0) -> None:
+    """Every int in ``policy_kwargs`` within [-MAX_WIDTH, MAX_WIDTH], lists short."""
+    if depth > 32:
+        raise ArtifactError(f"{where}: policy settings nested too deeply")
+    if isinstance(tree, bool) or tree is None:
+        return
+    if isinstance(tree, int) and abs(tree) > MAX_WIDTH:
+        raise ArtifactError(f"{where}: the policy setting {tree} exceeds {MAX_WIDTH:,} (a layer that wide would "
+                            "exhaust memory); refused")
+    if isinstance(tree, (list, tuple)):
+        if len(tree) > 64:
+            raise ArtifactError(f"{where}: a policy setting lists {len(tree)} items (at most 64)")
+        for v in tree:
+            _check_sizes(v, where, depth + 1)
+    elif isinstance(tree, Mapping):
+        for v in tree.values():
+            _check_sizes(v, where, depth + 1)
+
+
+def _check_buffers(data: Mapping[str, Any], where: str) -> None:
+    def number(key: str, default: int) -> int:
+        v = data.get(key, default)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ArtifactError(f"{where}: {key} must be a non-negative int, got {str(v)[:40]}")
+        return v
+
+    n_envs = number("n_envs", 1)
+    if n_envs > MAX_ENVS:
+        raise ArtifactError(f"{where}: n_envs {n_envs:,} exceeds {MAX_ENVS:,}; refused")
+    if number("n_steps", 1) * max(n_envs, 1) > MAX_ROLLOUT:
+        raise ArtifactError(f"{where}: a rollout of n_steps x n_envs = {data.get('n_steps')} x {n_envs} exceeds "
+                            f"{MAX_ROLLOUT:,} steps (it would be allocated on loading); refused")
 
 
 def load_model(blob: bytes, algo: Type[BaseAlgorithm], *, where: str,
@@ -266,6 +308,10 @@ def load_model(blob: bytes, algo: Type[BaseAlgorithm], *, where: str,
     data = read_zip_data(blob, where)
     custom: Dict[str, Any] = {}
     if not trust_pickle:
+        _check_buffers(data, where)
+        _check_sizes(policy_kwargs if policy_kwargs is not _MISSING else data.get("policy_kwargs"), where)
+        if "buffer_size" in data:  # a loaded model acts: no replay buffer of its training size
+            custom["buffer_size"] = 1
         schedules = dict(schedules or {})
         lr = data.get("learning_rate")
         defaults = {"lr_schedule": lr if isinstance(lr, (int, float)) and not isinstance(lr, bool) else 0.0,
