@@ -14,8 +14,10 @@ benchmarks share one set of settings and one training loop:
 * :func:`evaluate_agent`: true (and learned) return of an agent, episode by episode;
 * :class:`ObsNormalizer` and :func:`action_fn`: act on raw observations with an agent
   trained on ``VecNormalize``'d ones;
-* :func:`save_agent` / :func:`load_agent`: the ``.zip`` plus the ``VecNormalize``
-  statistics beside it (rl-zoo's layout is read too).
+* :func:`save_agent` / :func:`load_agent`: the ``.zip`` plus ``<name>.policy.json`` and
+  the ``VecNormalize`` statistics as ``<name>.vecnormalize.npz`` beside it, loaded
+  without unpickling (:mod:`s3rr_gym.sb3_io`); rl-zoo's pickled layout only with
+  ``trust_pickle=True``.
 
 Example:
     >>> ppo_hyperparams("HalfCheetah-v4")["normalize"], ppo_hyperparams("Pendulum-v1")["n_envs"]

@@ -336,7 +336,12 @@ class RunWriter:
             self.abort()  # no hidden staging copy is left behind
             raise
         if not os.path.lexists(self.path):
-            os.rename(self.staging, self.path)
+            try:
+                os.rename(self.staging, self.path)
+            except OSError as exc:  # another save took the path a moment ago
+                self.abort()
+                raise OutputExistsError(f"{self.path} appeared while this run was being saved; the new run "
+                                        "was discarded (no staging copy left): save again") from exc
         elif _exchange(self.staging, self.path):
             shutil.rmtree(self.staging, ignore_errors=True)  # now the old run
         else:  # no atomic exchange here: two renames, the old run parked beside

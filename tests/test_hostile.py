@@ -121,3 +121,45 @@ def test_no_pickle_is_loaded_when_opening(materials, monkeypatch):
     monkeypatch.setattr(pickle, "load", refuse)
     H.open_run_fully(materials.run)
     H.open_checkpoint_fully(materials.ckpt, materials.arguments)
+
+
+def test_verify_names_the_edited_file(materials, tmp_path):
+    from s3rr_gym.errors import ArtifactError
+    from s3rr_gym.run_folder import read_run
+
+    run = tmp_path / "run"
+    shutil.copytree(materials.run, run)
+    read_run(run).verify()
+    with open(run / "reward" / "reward.json", "a") as f:
+        f.write(" ")  # still the same JSON: only the digest can tell
+    with pytest.raises(ArtifactError, match=r"reward\.json does not match its SHA-256"):
+        read_run(run).verify()
+    with pytest.raises(ArtifactError, match=r"reward\.json does not match its SHA-256"):
+        read_run(run).reward()
+
+
+def test_agents_saved_by_the_package_load_without_pickle(tmp_path, monkeypatch):
+    """save_agent writes .policy.json and .vecnormalize.npz; load_agent needs no pickle,
+    and the loaded policy acts like the saved one."""
+    import cloudpickle
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from s3rr_gym.agents import load_agent, save_agent
+
+    venv = VecNormalize(make_vec_env("Pendulum-v1", n_envs=1, seed=0))
+    import torch as th
+    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, device="cpu", seed=0,
+                policy_kwargs={"net_arch": [8], "activation_fn": th.nn.Tanh})
+    model.learn(64)
+    path = save_agent(model, venv, tmp_path / "agent.zip")
+    assert (tmp_path / "agent.policy.json").is_file() and (tmp_path / "agent.vecnormalize.npz").is_file()
+    monkeypatch.setattr(cloudpickle, "loads", lambda *a, **k: pytest.fail("unpickled"))
+    env = gym.make("Pendulum-v1")
+    loaded, stats = load_agent(path, observation_space=env.observation_space, action_space=env.action_space)
+    obs = np.random.default_rng(0).standard_normal((5, 3)).astype(np.float32)
+    np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+    assert loaded.policy.mlp_extractor.policy_net[1].__class__ is th.nn.Tanh
+    np.testing.assert_allclose(stats.obs_rms.mean, venv.obs_rms.mean)
