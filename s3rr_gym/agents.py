@@ -58,6 +58,7 @@ from s3rr_gym.errors import (
     ArtifactError,
     ConfigError,
     OutputExistsError,
+    S3RRError,
     SpaceMismatchError,
     UnknownEnvironmentError,
 )
@@ -875,7 +876,8 @@ def load_agent(path: PathLike, *, algo: Optional[str] = None, observation_space:
             raise ArtifactError(f"{settings} is damaged: not valid JSON ({exc})") from exc
         if not isinstance(doc, dict):
             raise ArtifactError(f"{settings} must hold a JSON object")
-        policy_kwargs = sb3_io.kwargs_from_plain(doc.get("policy_kwargs") or {}, str(settings))
+        if doc.get("policy_kwargs") is not None:
+            policy_kwargs = sb3_io.kwargs_from_plain(doc["policy_kwargs"], str(settings))
         schedules = doc.get("schedules") if isinstance(doc.get("schedules"), dict) else None
     model = sb3_io.load_model(blob, ALGOS[name], where=str(path), observation_space=observation_space,
                               action_space=action_space, policy_kwargs=policy_kwargs, schedules=schedules,
@@ -1009,9 +1011,18 @@ def save_agent(model: BaseAlgorithm, vecnorm: Optional[VecNormalize], path: Path
     """
     out = check_agent_target(path, overwrite=overwrite)
     _, stats, _ = agent_files(out)
+    try:
+        plain_kwargs = sb3_io.plain_kwargs(dict(model.policy_kwargs))
+    except S3RRError as exc:  # a class outside the table: loading it back will need trust_pickle
+        log.warning("%s: %s; loading this agent will need trust_pickle=True", out, exc)
+        plain_kwargs = None
+    try:
+        algorithm = sb3_io.algorithm_name(model)
+    except S3RRError:
+        algorithm = None
     settings = {
-        "algorithm": sb3_io.algorithm_name(model),
-        "policy_kwargs": sb3_io.plain_kwargs(dict(model.policy_kwargs)),
+        "algorithm": algorithm,
+        "policy_kwargs": plain_kwargs,
         "schedules": {k: float(getattr(model, k)(1.0)) for k in ("lr_schedule", "clip_range")
                       if callable(getattr(model, k, None))},
     }

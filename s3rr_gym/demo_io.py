@@ -313,37 +313,23 @@ MAX_NPZ_BYTES = 1 << 36
 
 
 def check_npz_sizes(path: PathLike) -> None:
-    """Refuse an ``.npz`` whose arrays would allocate more than its members hold:
-    each ``.npy`` header's shape × item size must fit the member's size in the zip
-    directory (so a forged header cannot allocate before anything is read), and the
-    total stays under :data:`MAX_NPZ_BYTES`.
+    """Refuse an ``.npz`` whose zip directory declares more than :data:`MAX_NPZ_BYTES`
+    uncompressed or more than :data:`MAX_NPZ_MEMBERS` arrays (read from the directory
+    only; an ``.npy`` header that declares more than memory holds is refused when it
+    is read, by :func:`load_npz`).
 
     Raises:
-        InvalidDemonstrationsError: the file is damaged or declares more than it holds.
+        InvalidDemonstrationsError: the file is damaged or declares too much.
     """
     try:
         with zipfile.ZipFile(path) as z:
             infos = z.infolist()
-            if len(infos) > MAX_NPZ_MEMBERS or sum(i.file_size for i in infos) > MAX_NPZ_BYTES:
-                raise InvalidDemonstrationsError(f"{path} declares {len(infos):,} arrays of "
-                                                 f"{sum(i.file_size for i in infos):,} bytes: refused")
-            for info in infos:
-                if not info.filename.endswith(".npy"):
-                    continue
-                with z.open(info) as f:
-                    version = np.lib.format.read_magic(f)
-                    read = (np.lib.format.read_array_header_1_0 if version == (1, 0)
-                            else np.lib.format.read_array_header_2_0)
-                    shape, _, dtype = read(f, max_header_size=10_000)
-                if int(np.prod(shape, dtype=object)) * max(dtype.itemsize, 1) > info.file_size:
-                    raise InvalidDemonstrationsError(
-                        f"{path} is damaged: {info.filename} declares shape {shape} of {dtype}, more than the "
-                        f"{info.file_size:,} bytes it holds")
-    except InvalidDemonstrationsError:
-        raise
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, TypeError) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise InvalidDemonstrationsError(
             f"{path} is damaged: not a readable .npz file ({type(exc).__name__}: {exc})") from exc
+    if len(infos) > MAX_NPZ_MEMBERS or sum(i.file_size for i in infos) > MAX_NPZ_BYTES:
+        raise InvalidDemonstrationsError(f"{path} declares {len(infos):,} arrays of "
+                                         f"{sum(i.file_size for i in infos):,} bytes: refused")
 
 
 def load_npz(path: PathLike) -> List[Trajectory]:
@@ -403,6 +389,9 @@ def load_npz(path: PathLike) -> List[Trajectory]:
             raise InvalidDemonstrationsError(
                 f"{path} is damaged: not a readable .npz file ({type(exc).__name__}: {exc})"
             ) from exc
+        except MemoryError as exc:  # a header declaring more than memory holds (forged or damaged)
+            raise InvalidDemonstrationsError(
+                f"{path} is damaged: an array header declares more data than memory holds") from exc
         if {"obs", "acts"} <= keys:
             raise InvalidDemonstrationsError(
                 f"{path} has 'obs' and 'acts' but no per-episode keys (obs_0, acts_0, ...) "

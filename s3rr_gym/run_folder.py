@@ -421,7 +421,7 @@ def read_dataset(path: PathLike) -> DegradationDataset:
             eta = np.asarray(z["eta"])
             ref = np.asarray(z["reference_return"])
             source = np.asarray(z["source"]) if "source" in z.files else np.array([""] * len(trajs))
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, MemoryError) as exc:
         if isinstance(exc, ArtifactError):
             raise
         raise damaged(p, exc, ".npz file") from exc
