@@ -5,7 +5,8 @@ go through this module, so a folder saved from Python and one written by the CLI
 same format::
 
     RUN/
-      run.json          written last: format, package version, env id and kwargs, files
+      run.json          written last: format, package version, env id and kwargs, files,
+                        the SHA-256 of every file (``sha256``) and of itself
       reward/           the LearnedReward (reward.safetensors + reward.json)
       dataset.npz       obs_i, acts_i, rews_i, terminal_i per trajectory, plus eta,
                         reference_return, true_return, source (one entry per trajectory)
@@ -28,6 +29,11 @@ the next save to the same path. A folder without ``run.json`` is refused by
 :func:`read_run` (and by ``LearnedReward.load``) with an error that says what is
 missing; folders of s3rr-gym 0.1 are read when their ``report.json`` (written last
 then) is there.
+
+**Checked on reading.** Each file is checked against its digest as it is read
+(:meth:`RunFolder.verified`; :meth:`RunFolder.verify` checks them all), and the values
+read are type-checked and bounded (``docs/security.md``); runs of format 1 carry no
+digests and are read unchecked.
 
 **No accidental overwrite.** :func:`check_target` refuses an existing path unless
 ``overwrite`` is set, and refuses to replace anything that is not a run folder even
