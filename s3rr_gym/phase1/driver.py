@@ -147,7 +147,8 @@ def run_degradation(
 
 
 def check_level_specs(specs: Any, name: str) -> List[LevelSpec]:
-    """``levels()``'s answer as a list of :class:`LevelSpec` with distinct η.
+    """``levels()``'s answer as a list of :class:`LevelSpec` with distinct η (per child
+    of a composite, whose ``params["child"]`` tells them apart).
 
     Raises:
         ConfigError: not a non-empty list of LevelSpec, or two levels with one η (the
@@ -160,12 +161,15 @@ def check_level_specs(specs: Any, name: str) -> List[LevelSpec]:
     if not specs or bad:
         raise ConfigError(f"degrader {name!r}: levels() must return a non-empty list of LevelSpec"
                           + (f"; item {bad[0]} is a {type(specs[bad[0]]).__name__}" if bad else ", got none"))
-    seen: Dict[float, int] = {}
+    seen: Dict[Any, int] = {}
     for i, spec in enumerate(specs):
-        if spec.eta in seen:
-            raise ConfigError(f"degrader {name!r}: levels {seen[spec.eta]} and {i} have the same eta {spec.eta:g}; "
+        # a composite's children may share an eta (their trajectories pool at it); within one
+        # degrader two levels with one eta would be merged by the curve and the regression silently
+        key = (spec.eta, repr(spec.params.get("child")) if isinstance(spec.params, dict) else None)
+        if key in seen:
+            raise ConfigError(f"degrader {name!r}: levels {seen[key]} and {i} have the same eta {spec.eta:g}; "
                               "each level needs its own eta")
-        seen[spec.eta] = i
+        seen[key] = i
     return specs
 
 
