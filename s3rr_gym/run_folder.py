@@ -600,6 +600,7 @@ def _check_manifest(manifest: Dict[str, Any], marker: Path) -> None:
     if kwargs is not None and not (isinstance(kwargs, dict)):
         raise ArtifactError(f"{marker}: env_kwargs must be a JSON object, got {type(kwargs).__name__}")
     if manifest.get("format_version") == 1:
+        log.warning("%s is a run of format 1 (no digests): its files are read without an integrity check", marker)
         return
     digests = manifest.get("sha256")
     if not (isinstance(digests, dict) and all(isinstance(k, str) and isinstance(v, str) for k, v in digests.items())):
