@@ -47,6 +47,7 @@ import json
 import os
 import re
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
 
@@ -306,6 +307,31 @@ def recorded_env_id(source: Any) -> Optional[str]:
     return None
 
 
+#: Caps on an ``.npz`` checked before any array is read (its zip directory and headers).
+MAX_NPZ_MEMBERS = 1_000_000
+MAX_NPZ_BYTES = 1 << 36
+
+
+def check_npz_sizes(path: PathLike) -> None:
+    """Refuse an ``.npz`` whose zip directory declares more than :data:`MAX_NPZ_BYTES`
+    uncompressed or more than :data:`MAX_NPZ_MEMBERS` arrays (read from the directory
+    only; an ``.npy`` header that declares more than memory holds is refused when it
+    is read, by :func:`load_npz`).
+
+    Raises:
+        InvalidDemonstrationsError: the file is damaged or declares too much.
+    """
+    try:
+        with zipfile.ZipFile(path) as z:
+            infos = z.infolist()
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        raise InvalidDemonstrationsError(
+            f"{path} is damaged: not a readable .npz file ({type(exc).__name__}: {exc})") from exc
+    if len(infos) > MAX_NPZ_MEMBERS or sum(i.file_size for i in infos) > MAX_NPZ_BYTES:
+        raise InvalidDemonstrationsError(f"{path} declares {len(infos):,} arrays of "
+                                         f"{sum(i.file_size for i in infos):,} bytes: refused")
+
+
 def load_npz(path: PathLike) -> List[Trajectory]:
     """Read an ``.npz`` in the s3rr-gym per-episode layout or imitation's flat layout.
 
@@ -328,13 +354,15 @@ def load_npz(path: PathLike) -> List[Trajectory]:
             f"{path} is not a valid .npz file (it does not start with a zip header); "
             "write demos with s3rr_gym.demo_io.save_npz or numpy.savez"
         )
+    if magic.startswith(b"PK"):
+        check_npz_sizes(path)
     try:
         npz = np.load(path, allow_pickle=False)
     except FileNotFoundError as exc:
         raise InvalidDemonstrationsError(f"demonstrations file {str(path)!r} does not exist") from exc
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise InvalidDemonstrationsError(
-            f"cannot read {path} as an .npz file ({type(exc).__name__}: {exc})"
+            f"{path} is damaged: cannot read it as an .npz file ({type(exc).__name__}: {exc})"
         ) from exc
     if not isinstance(npz, np.lib.npyio.NpzFile):
         raise InvalidDemonstrationsError(
@@ -357,10 +385,13 @@ def load_npz(path: PathLike) -> List[Trajectory]:
                     "save one array per episode as obs_0, acts_0, rews_0, ... instead"
                 ) from exc
             raise InvalidDemonstrationsError(f"cannot read {path}: {exc}") from exc
-        except (OSError, EOFError, zipfile.BadZipFile) as exc:
+        except (OSError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
             raise InvalidDemonstrationsError(
-                f"{path} is a damaged .npz file ({type(exc).__name__}: {exc})"
+                f"{path} is damaged: not a readable .npz file ({type(exc).__name__}: {exc})"
             ) from exc
+        except MemoryError as exc:  # a header declaring more than memory holds (forged or damaged)
+            raise InvalidDemonstrationsError(
+                f"{path} is damaged: an array header declares more data than memory holds") from exc
         if {"obs", "acts"} <= keys:
             raise InvalidDemonstrationsError(
                 f"{path} has 'obs' and 'acts' but no per-episode keys (obs_0, acts_0, ...) "

@@ -28,7 +28,7 @@ from s3rr_gym.curve import SigmoidCurve, fit_sigmoid
 from s3rr_gym.data import DegradationDataset, as_trajectories, validate_demos
 from s3rr_gym.degraders.base import DegradationContext, Degrader
 from s3rr_gym.degraders.registry import resolve
-from s3rr_gym.errors import ConfigError, UnknownEnvironmentError
+from s3rr_gym.errors import ConfigError, SpaceMismatchError, UnknownEnvironmentError
 from s3rr_gym.evaluation.report import fit_diagnostics
 from s3rr_gym.logs import get_logger, open_metrics
 from s3rr_gym.phase1.airl import ReferenceReward
@@ -245,6 +245,7 @@ class S3RRRewardLearner:
                     seed=self.seed, progress=progress,
                 )
                 out = deg.degrade(trajs, ctx, executor=self.executor, checkpoint_dir=checkpoint_dir)
+                _check_level_trajectories(out, obs_space, act_space, deg.name)
                 dataset = out.dataset(deg.name)
                 timings["degradation_s"] = time.perf_counter() - t
                 log.info("phase 1 done: %d trajectories at %d levels (%.1f s)",
@@ -287,6 +288,24 @@ class S3RRRewardLearner:
                           reference_reward=out.reference_reward)
 
 
+def _check_level_trajectories(out: Any, obs_space: gym.Space, act_space: gym.Space, name: str) -> None:
+    """Every level's trajectories must fit the env's spaces and be finite before
+    phases 2 and 3 use them (a custom degrader's, or a stored level's)."""
+    obs_shape, act_shape = tuple(obs_space.shape), tuple(act_space.shape)
+    for level in out.levels:
+        for j, traj in enumerate(level.trajectories):
+            obs, acts = np.asarray(traj.obs), np.asarray(traj.acts)
+            where = f"degrader {name!r}, level eta={level.spec.eta:g}, trajectory {j}"
+            if obs.ndim < 1 or obs.shape[1:] != obs_shape or acts.shape[1:] != act_shape \
+                    or len(obs) != len(acts) + 1 or len(acts) == 0:
+                raise SpaceMismatchError(
+                    f"{where}: observations {obs.shape} and actions {acts.shape} do not fit the env's spaces "
+                    f"(expected (T + 1, {', '.join(map(str, obs_shape))}) and (T, {', '.join(map(str, act_shape))}))")
+            if obs.dtype.kind not in "fiu" or acts.dtype.kind not in "fiu" or not (
+                    np.all(np.isfinite(obs)) and np.all(np.isfinite(acts))):
+                raise ConfigError(f"{where}: observations and actions must be finite numbers")
+
+
 def _env_kwarg_names(env_id: str) -> Sequence[str]:
     """The keyword arguments ``gymnasium.make(env_id, ...)`` takes (best effort)."""
     names = ["max_episode_steps", "autoreset", "disable_env_checker", "render_mode"]
@@ -316,6 +335,30 @@ def _probe_spaces(env_id: str, env_kwargs: Mapping[str, Any]) -> Tuple[gym.Space
     except (ValueError, OSError, AttributeError, KeyError) as exc:
         raise ConfigError(f"cannot make env {env_id!r} with env_kwargs {dict(env_kwargs)!r}: {exc}") from exc
     try:
+        _probe_step(env, env_id)
         return env.observation_space, env.action_space
     finally:
         env.close()
+
+
+def _probe_step(env: gym.Env, env_id: str) -> None:
+    """One reset and one step, before any work: observations of the space's shape and
+    a finite reward (an env that broadcasts or returns NaN fails here, not in AIRL)."""
+    space = env.observation_space
+    if not isinstance(space, gym.spaces.Box) or not isinstance(env.action_space, gym.spaces.Box):
+        return  # refused with its own message by validate_demos / check_box_space
+    try:
+        obs, _ = env.reset(seed=0)
+        shapes = [("reset", np.shape(obs))]
+        obs, reward, *_ = env.step(env.action_space.sample())
+        shapes.append(("step", np.shape(obs)))
+    except (ValueError, TypeError, IndexError) as exc:
+        raise SpaceMismatchError(f"{env_id} fails a first reset/step with a sampled action: "
+                                 f"{type(exc).__name__}: {exc}") from exc
+    for where, shape in shapes:
+        if tuple(shape) != tuple(space.shape):
+            raise SpaceMismatchError(f"{env_id}'s {where}() returned an observation of shape {tuple(shape)}, "
+                                     f"but its observation_space has shape {space.shape}; fix the env (or its space)")
+    if not np.isfinite(np.asarray(reward, dtype=np.float64)).all():
+        raise ConfigError(f"{env_id}'s first step returned the reward {reward!r}; rewards must be finite "
+                          "(check env_kwargs)")
