@@ -34,6 +34,8 @@ Example:
 
 from __future__ import annotations
 
+import functools
+import importlib
 import io
 import json
 import re
@@ -60,6 +62,7 @@ _LEGACY_NAMES = {f"{c.__module__}:{c.__qualname__}": n for n, c in ALGORITHMS.it
 MAX_ZIP_MEMBERS = 64
 MAX_ZIP_BYTES = 1 << 31
 _MISSING: Any = object()
+_L1ADAM_MODULE = "s3rr_gym.degraders.weight_sparsity"
 _SCHEDULES = ("lr_schedule", "clip_range", "clip_range_vf")
 
 
@@ -67,6 +70,7 @@ def _qualified(cls: type) -> str:
     return f"{cls.__module__}.{cls.__qualname__}"
 
 
+@functools.lru_cache(maxsize=1)
 def known_classes() -> Dict[str, type]:
     """The classes ``policy_kwargs`` may name in a stored model (activations,
     optimisers, SB3's feature extractors, imitation's normalising extractor, the
@@ -75,12 +79,13 @@ def known_classes() -> Dict[str, type]:
     from imitation.util import networks
     from stable_baselines3.common import torch_layers
 
-    from s3rr_gym.degraders.weight_sparsity import L1Adam
-
+    # the package's own optimiser lives in a higher layer: looked up by this fixed name
+    # (never by a name read from a file), when a stored model names it
+    l1adam = importlib.import_module(_L1ADAM_MODULE).L1Adam
     nn, optim = th.nn, th.optim
     classes = [
         nn.ReLU, nn.Tanh, nn.ELU, nn.LeakyReLU, nn.GELU, nn.SiLU, nn.Sigmoid, nn.Identity, nn.Softplus,
-        optim.Adam, optim.AdamW, optim.SGD, optim.RMSprop, L1Adam,
+        optim.Adam, optim.AdamW, optim.SGD, optim.RMSprop, l1adam,
         torch_layers.FlattenExtractor, torch_layers.NatureCNN, torch_layers.CombinedExtractor,
         NormalizeFeaturesExtractor, networks.RunningNorm, nn.BatchNorm1d, nn.LayerNorm,
     ]

@@ -31,7 +31,7 @@ import re
 from pathlib import Path
 from typing import Any, Optional
 
-from s3rr_gym.errors import ArtifactError, UnknownEnvironmentError
+from s3rr_gym.errors import ArtifactError, ConfigError, SpaceMismatchError, UnknownEnvironmentError
 
 #: What an env id read from a file may look like: gymnasium's ``[namespace/]name[-vN]``.
 _ENV_ID = re.compile(r"^(?:[A-Za-z0-9_.\-]+/)?[A-Za-z0-9_.\-]+$")
@@ -140,8 +140,6 @@ def check_raw_observations(env: Any, *, allow: bool, what: str) -> None:
     Raises:
         SpaceMismatchError: a normaliser sits inside.
     """
-    from s3rr_gym.errors import ConfigError, SpaceMismatchError
-
     if not isinstance(allow, bool):
         raise ConfigError(f"allow_normalized_observations must be True or False, got {allow!r}")
     if allow:
