@@ -34,6 +34,8 @@ Example:
 
 from __future__ import annotations
 
+import functools
+import importlib
 import io
 import json
 import re
@@ -60,6 +62,7 @@ _LEGACY_NAMES = {f"{c.__module__}:{c.__qualname__}": n for n, c in ALGORITHMS.it
 MAX_ZIP_MEMBERS = 64
 MAX_ZIP_BYTES = 1 << 31
 _MISSING: Any = object()
+_L1ADAM_MODULE = "s3rr_gym.degraders.weight_sparsity"
 _SCHEDULES = ("lr_schedule", "clip_range", "clip_range_vf")
 
 
@@ -67,36 +70,26 @@ def _qualified(cls: type) -> str:
     return f"{cls.__module__}.{cls.__qualname__}"
 
 
-#: Package classes a stored model may name beside :func:`known_classes`' fixed ones, added
-#: by the module that defines them (weight_sparsity's ``L1Adam``): this module sits below
-#: the degraders and may not import them.
-_PACKAGE_CLASSES: Dict[str, type] = {}
-
-
-def allow_package_class(cls: type) -> type:
-    """Let stored models name ``cls`` (a class of this package, e.g. an optimiser)."""
-    if not cls.__module__.startswith("s3rr_gym."):
-        raise ValueError(f"only s3rr_gym's own classes can be allowed, got {cls.__module__}.{cls.__qualname__}")
-    _PACKAGE_CLASSES[_qualified(cls)] = cls
-    return cls
-
-
+@functools.lru_cache(maxsize=1)
 def known_classes() -> Dict[str, type]:
     """The classes ``policy_kwargs`` may name in a stored model (activations,
-    optimisers, SB3's feature extractors, imitation's normalising extractor, and the
-    package's own allowed ones such as ``L1Adam``)."""
+    optimisers, SB3's feature extractors, imitation's normalising extractor, the
+    package's ``L1Adam``)."""
     from imitation.policies.base import NormalizeFeaturesExtractor
     from imitation.util import networks
     from stable_baselines3.common import torch_layers
 
+    # the package's own optimiser lives in a higher layer: looked up by this fixed name
+    # (never by a name read from a file), when a stored model names it
+    l1adam = importlib.import_module(_L1ADAM_MODULE).L1Adam
     nn, optim = th.nn, th.optim
     classes = [
         nn.ReLU, nn.Tanh, nn.ELU, nn.LeakyReLU, nn.GELU, nn.SiLU, nn.Sigmoid, nn.Identity, nn.Softplus,
-        optim.Adam, optim.AdamW, optim.SGD, optim.RMSprop,
+        optim.Adam, optim.AdamW, optim.SGD, optim.RMSprop, l1adam,
         torch_layers.FlattenExtractor, torch_layers.NatureCNN, torch_layers.CombinedExtractor,
         NormalizeFeaturesExtractor, networks.RunningNorm, nn.BatchNorm1d, nn.LayerNorm,
     ]
-    return {**{_qualified(c): c for c in classes}, **_PACKAGE_CLASSES}
+    return {_qualified(c): c for c in classes}
 
 
 

@@ -140,7 +140,6 @@ def check_raw_observations(env: Any, *, allow: bool, what: str) -> None:
     Raises:
         SpaceMismatchError: a normaliser sits inside.
     """
-
     if not isinstance(allow, bool):
         raise ConfigError(f"allow_normalized_observations must be True or False, got {allow!r}")
     if allow:

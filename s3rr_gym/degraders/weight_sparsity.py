@@ -37,7 +37,6 @@ from s3rr_gym.degraders.base import DegradationContext, LevelSpec
 from s3rr_gym.degraders.multi_run import MultiRunDegrader, ReferenceOption, rank_etas
 from s3rr_gym.errors import ConfigError
 from s3rr_gym.phase1.airl import AIRLRun
-from s3rr_gym.sb3_io import allow_package_class
 
 #: The default schedule of ``procedure="finetune"``.
 FINETUNE_LAMBDAS = (1.2, 1.0, 0.9, 0.6, 0.0)
@@ -69,7 +68,6 @@ PENALTIES = ("proximal", "subgradient")
 DEFAULT_SPARSITY_THRESHOLD = 1e-3
 
 
-@allow_package_class  # checkpoints of its levels name it; sb3_io restores only allowed classes
 class L1Adam(th.optim.Adam):
     """Adam with an L1 penalty λ‖φ‖₁ on a chosen subset of its parameters.
 
