@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent / PACKAGE
 #: A module may import from its own layer and the layers below it, never above.
 LAYERS: Tuple[Tuple[str, ...], ...] = (
     # the base: errors and helpers import nothing of the package above them
-    ("s3rr_gym.errors", "s3rr_gym._util", "s3rr_gym._io", "s3rr_gym.trust", "s3rr_gym.sb3_io"),
+    ("s3rr_gym.errors", "s3rr_gym._util", "s3rr_gym.trust", "s3rr_gym.sb3_io"),
     ("s3rr_gym.config", "s3rr_gym.logs", "s3rr_gym.progress"),
     # demos in: conversion, validation, files; the degradation dataset
     ("s3rr_gym.demo_io", "s3rr_gym.data"),
