@@ -483,6 +483,7 @@ def _resume(c: Ctx, ck: Path) -> Any:
     sys.path.insert(0, str(Path(__file__).parent))
     from conftest import tiny_learner  # noqa: E402  (the tests' tiny settings)
     from counting_degrader import CountingDegrader
+
     from s3rr_gym.demo_io import load_demos
 
     return tiny_learner(0).fit(load_demos(c.m.demos), "Pendulum-v1", degrader=CountingDegrader(LEVELS),
@@ -499,6 +500,7 @@ def _learner_fit(c: Ctx, env_id: str = "Pendulum-v1", **kwargs: Any) -> Any:
     sys.path.insert(0, str(Path(__file__).parent))
     from conftest import tiny_learner  # noqa: E402
     from counting_degrader import CountingDegrader
+
     from s3rr_gym.demo_io import load_demos
 
     kwargs.setdefault("degrader", CountingDegrader(LEVELS, counter=str(c.tmp / "levels-started.txt")))

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch as th
 from demo_helpers import make_demos
+from paper_procedure import DemoReductionDegrader, ModelCapacityDegrader, WeightSparsityDegrader
 from torch import nn
 
 from s3rr_gym import (
@@ -29,7 +30,6 @@ from s3rr_gym.degraders import (
     resolve,
 )
 from s3rr_gym.degraders.weight_sparsity import L1Adam, actor_sparsity, actor_weights
-from paper_procedure import DemoReductionDegrader, ModelCapacityDegrader, WeightSparsityDegrader
 
 ENV = "Pendulum-v1"
 

@@ -12,10 +12,10 @@ import shutil
 import sys
 from pathlib import Path
 
+import hostile_cases as H
 import numpy as np
 import pytest
 
-import hostile_cases as H
 from s3rr_gym.errors import S3RRError
 
 

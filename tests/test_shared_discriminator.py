@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 import torch as th
 from demo_helpers import make_demos
+from paper_procedure import DemoReductionDegrader, ModelCapacityDegrader, WeightSparsityDegrader
 from test_degraders import ENV, context, tiny_airl, tiny_learner
 
 from s3rr_gym import ConfigError
 from s3rr_gym.degraders.multi_run import MultiRunDegrader
 from s3rr_gym.phase1.airl import Generator, train_airl_shared
 from s3rr_gym.phase1.packing import pack, unpack
-from paper_procedure import DemoReductionDegrader, ModelCapacityDegrader, WeightSparsityDegrader
 
 
 def airl(**changes):

@@ -7,9 +7,8 @@ import math
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-from imitation.data.types import Trajectory
-
 import torch as th
+from imitation.data.types import Trajectory
 from torch import nn
 
 from s3rr_gym.degraders.base import DegradationContext, LevelSpec

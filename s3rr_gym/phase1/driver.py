@@ -22,10 +22,10 @@ from typing import Any, Dict, List, MutableMapping, Optional, Sequence, Union
 from imitation.data.types import Trajectory
 
 from s3rr_gym._util import ProgressFn, preserved_global_rng
+from s3rr_gym.errors import ArtifactError, ConfigError
 from s3rr_gym.phase1.airl import AIRLRun
 from s3rr_gym.phase1.executors import Executor, Job, SerialExecutor, UnitTask
 from s3rr_gym.phase1.fingerprint import fit_arguments
-from s3rr_gym.errors import ArtifactError, ConfigError
 from s3rr_gym.phase1.levels import DegradationContext, DegradationOutput, LevelResult, LevelSpec, LevelWork
 from s3rr_gym.phase1.packing import Packed, unpack
 from s3rr_gym.phase1.store import Checkpoint

@@ -34,8 +34,8 @@ from safetensors import SafetensorError
 from safetensors.numpy import load as st_load_bytes
 from safetensors.numpy import save as st_save_bytes
 
-from s3rr_gym._util import fsync_dir as _fsync_dir
 from s3rr_gym._util import canonical_json, jsonable, package_version
+from s3rr_gym._util import fsync_dir as _fsync_dir
 from s3rr_gym.errors import ArtifactError, CheckpointMismatchError
 from s3rr_gym.phase1.fingerprint import diff_arguments, fingerprint
 from s3rr_gym.phase1.packing import Packed
