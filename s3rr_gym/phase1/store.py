@@ -34,7 +34,7 @@ from safetensors import SafetensorError
 from safetensors.numpy import load as st_load_bytes
 from safetensors.numpy import save as st_save_bytes
 
-from s3rr_gym._util import canonical_json, jsonable, package_version
+from s3rr_gym._util import canonical_json, jsonable, package_version, write_temp
 from s3rr_gym._util import fsync_dir as _fsync_dir
 from s3rr_gym.errors import ArtifactError, CheckpointMismatchError
 from s3rr_gym.phase1.fingerprint import diff_arguments, fingerprint
@@ -61,12 +61,8 @@ def _self_digest(doc: Mapping[str, Any], key: str = "manifest_sha256") -> str:
 def _create_exclusive(path: Path, data: bytes) -> bool:
     """Write ``path`` whole (a temporary file, then a hard link, which fails when the
     name exists); False when another writer created it first."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.tmp-")
+    tmp = write_temp(path, data)
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
         try:
             os.link(tmp, path)
         except FileExistsError:
