@@ -177,9 +177,9 @@ class LearnedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         _check_flags(normalize=normalize, update_stats=update_stats)
         self.normalize, self.update_stats = normalize, update_stats
         self.stats = RunningRewardScale()
-        self._predict = _snapshot(self.reward)
         self._last_obs: Optional[np.ndarray] = None
         self._obs_dim = self.reward.obs_dim
+        self.refresh()
 
     def refresh(self) -> None:
         """Re-snapshot the reward's weights.
@@ -188,6 +188,8 @@ class LearnedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             NonFiniteWeightsError: the weights hold NaN or inf.
         """
         self._predict = _snapshot(self.reward)
+        self._reward_of_obs = self._predict.batch1()  # the per-step kernel, bound once
+        self._use_actions = self.reward.use_actions
 
     def reset(self, **kwargs: Any) -> Tuple[Any, dict]:
         obs, info = self.env.reset(**kwargs)
@@ -195,14 +197,15 @@ class LearnedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, info
 
     def step(self, action: Any):
-        if self.reward.use_actions and self._last_obs is None:
-            raise ResetNeeded("LearnedRewardWrapper.step() called before reset()")
-        obs, true_reward, terminated, truncated, info = self.env.step(action)
-        if self.reward.use_actions:
+        if self._use_actions:
+            if self._last_obs is None:
+                raise ResetNeeded("LearnedRewardWrapper.step() called before reset()")
+            obs, true_reward, terminated, truncated, info = self.env.step(action)
             r = float(self._predict(self._predict.inputs(self._last_obs, action, obs))[0])
         else:
-            # the hot path: one observation straight into the batch-1 kernel
-            r = self._predict.single(np.ravel(obs))
+            obs, true_reward, terminated, truncated, info = self.env.step(action)
+            # the hot path: the observation straight into the batch-1 kernel
+            r = self._reward_of_obs(obs)
         self._last_obs = obs
         if self.normalize:
             if self.update_stats:

@@ -159,6 +159,28 @@ def test_both_wrappers_equal_torch(arch: Arch):
         prev = obs
 
 
+@pytest.mark.parametrize("arch", [a for a in ARCHS if not a.use_actions][:12],
+                         ids=lambda a: f"d{len(a.hidden)}-m{a.ensemble}-{a.seed}")
+def test_the_stacked_batch1_kernel_equals_torch_on_any_row_form(arch: Arch):
+    """The wrapper's per-step kernel (``batch1()``: the stacked ensemble over reused
+    buffers) on float64, float32 and (1, n) rows, interleaved with batched calls that
+    must not disturb its buffers; a row of the wrong size is refused."""
+    r = _reward(arch)
+    pred = r.numpy_predictor()
+    one = pred.batch1()
+    rng = np.random.default_rng(arch.seed + 7)
+    for _ in range(3):
+        _, _, nxt = _batch(arch, 1, rng)
+        want = _torch(r, None, None, nxt)
+        for row in (nxt[0].astype(np.float64), nxt[0], nxt):
+            _assert_close([one(row)], want)
+        _, _, other = _batch(arch, 5, rng)
+        _assert_close(pred(other), _torch(r, None, None, other))
+        _assert_close([one(nxt[0])], want)
+    with pytest.raises(ValueError):
+        one(np.zeros(arch.obs_dim + 1))
+
+
 def test_largest_error_is_far_below_the_tolerance():
     worst = 0.0
     for arch in ARCHS:

@@ -85,6 +85,50 @@ _single_threaded_blas = _SingleThreadedBlas()
 _TINY = 1e-20
 
 
+def _batch1_kernel(x1, first, stacked, w_last, hidden, views):
+    """The batch-1 forward pass as a closure over preallocated arrays.
+
+    Per call: one copy of the input (cast to float32 into ``x1``), one product per
+    layer (the middle ones a single batched ``matmul`` over the members), one in-place
+    ReLU per hidden layer and the final dot; the arrays and functions are bound as
+    locals, so no attribute is looked up per step.
+    """
+    dot, maximum, matmul, zero = np.dot, np.maximum, np.matmul, np.float32(0.0)
+    x_in = x1[:-1]
+    h0 = hidden[0]
+    h_last = hidden[-1]
+    middle = [(views[i], w, views[i + 1], hidden[i + 1]) for i, w in enumerate(stacked)]
+
+    if len(middle) == 1:  # the default 2 hidden layers: unrolled
+        v_in, w_mid, v_out, h_out = middle[0]
+
+        def one(x):
+            try:
+                x_in[...] = x
+            except ValueError:
+                x_in[...] = np.ravel(x)
+            dot(x1, first, out=h0)
+            maximum(h0, zero, out=h0)
+            matmul(v_in, w_mid, out=v_out)
+            maximum(h_out, zero, out=h_out)
+            return float(dot(h_last, w_last))
+    else:
+
+        def one(x):
+            try:
+                x_in[...] = x
+            except ValueError:
+                x_in[...] = np.ravel(x)
+            dot(x1, first, out=h0)
+            maximum(h0, zero, out=h0)
+            for v_in, w_mid, v_out, h_out in middle:
+                matmul(v_in, w_mid, out=v_out)
+                maximum(h_out, zero, out=h_out)
+            return float(dot(h_last, w_last))
+
+    return one
+
+
 class NumpyRewardPredictor:
     """A numpy copy of a :class:`LearnedReward`'s weights for per-step use.
 
@@ -144,34 +188,36 @@ class NumpyRewardPredictor:
         self._build_single(m_count)
 
     def _build_single(self, m_count: int) -> None:
-        """Batch-1 form: every bias folded into its matrix through a constant unit.
+        """Batch-1 form: the ensemble stacked, every bias folded into its matrix.
 
         The input gets a trailing 1 and each member's hidden block a unit that is
-        always 1 (zero weights, bias 1, unchanged by ReLU), so a layer is one ``dot``
-        and one in-place ReLU: per-call overhead, not arithmetic, dominates here.
+        always 1 (zero weights, bias 1, unchanged by ReLU), so a layer is one native
+        product and one in-place ReLU: at batch 1 per-call overhead, not arithmetic,
+        dominates once the weights are streamed. The first layer is one
+        ``(in + 1, M * (w + 1))`` matrix; each middle layer is the members' matrices
+        stacked into one ``(M, w_in + 1, w_out + 1)`` array, multiplied in one batched
+        ``matmul``; the last layer is one dot with the members' last weights over M
+        (their biases ride on the constant units). Measured against one native product
+        over the same weights in ``benchmarks/overhead.py`` (``batch1_floor``).
         """
         d = self.w0.shape[0]
-        self._x1 = np.ones(d + 1, dtype=np.float32)
-        blocks = []
-        for layer_i, width in enumerate(self.widths):
-            if layer_i == 0:
-                w = np.zeros((d + 1, m_count * (width + 1)), dtype=np.float32)
-                for m in range(m_count):
-                    cols = slice(m * (width + 1), m * (width + 1) + width)
-                    w[:d, cols] = self.w0[:, m * width:(m + 1) * width]
-                    w[d, cols] = self.b0[m * width:(m + 1) * width]
-                    w[d, m * (width + 1) + width] = 1.0
-                blocks.append([w])
-            else:
-                width_in = self.widths[layer_i - 1]
-                per_member = []
-                for wm, bm in self.middle[layer_i - 1]:
-                    w = np.zeros((width_in + 1, width + 1), dtype=np.float32)
-                    w[:width_in, :width] = wm
-                    w[width_in, :width] = bm
-                    w[width_in, width] = 1.0
-                    per_member.append(w)
-                blocks.append(per_member)
+        x1 = np.ones(d + 1, dtype=np.float32)
+        first = np.zeros((d + 1, m_count * (self.widths[0] + 1)), dtype=np.float32)
+        width = self.widths[0]
+        for m in range(m_count):
+            cols = slice(m * (width + 1), m * (width + 1) + width)
+            first[:d, cols] = self.w0[:, m * width:(m + 1) * width]
+            first[d, cols] = self.b0[m * width:(m + 1) * width]
+            first[d, m * (width + 1) + width] = 1.0
+        stacked = []
+        for layer_i in range(1, len(self.widths)):
+            width_in, width = self.widths[layer_i - 1], self.widths[layer_i]
+            w = np.zeros((m_count, width_in + 1, width + 1), dtype=np.float32)
+            for m, (wm, bm) in enumerate(self.middle[layer_i - 1]):
+                w[m, :width_in, :width] = wm
+                w[m, width_in, :width] = bm
+                w[m, width_in, width] = 1.0
+            stacked.append(w)
         last_width = self.widths[-1]
         w_last = np.zeros(m_count * (last_width + 1), dtype=np.float32)
         for m in range(m_count):
@@ -180,10 +226,13 @@ class NumpyRewardPredictor:
             )
         # the constant units carry the mean of the last biases
         w_last[last_width::last_width + 1] = self.b_last / m_count
-        self._blocks = blocks
-        self._w_last1 = w_last
-        self._h1 = [np.empty(m_count * (w + 1), dtype=np.float32) for w in self.widths]
-        self._zero = np.float32(0.0)
+        # one flat buffer per hidden layer, and its (M, 1, w + 1) view for the batched product
+        hidden = [np.empty(m_count * (w + 1), dtype=np.float32) for w in self.widths]
+        views = [h.reshape(m_count, 1, -1) for h in hidden]
+        self._first1, self._stacked1, self._w_last1 = first, stacked, w_last
+        self._x1, self._h1 = x1, hidden
+        self.batch1_weights = first.size + sum(w.size for w in stacked) + w_last.size
+        self._one = _batch1_kernel(x1, first, stacked, w_last, hidden, views)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Ensemble-mean reward ``(n,)`` (float64) of raw input rows ``x``."""
@@ -218,25 +267,19 @@ class NumpyRewardPredictor:
         return (h @ self.w_last).astype(np.float64) + self.b_last
 
     def single(self, x: np.ndarray) -> float:
-        """The reward of one raw input row (1-d, any float dtype), as a float."""
+        """The reward of one raw input row (``in_size`` values, any float dtype), as a float.
+
+        The per-step path of :class:`~s3rr_gym.wrappers.LearnedRewardWrapper`: no checks
+        beyond numpy's own (a row of the wrong size raises ``ValueError``).
+        """
         if self.linear:
-            return float(np.dot(np.asarray(x, dtype=np.float32), self.w_lin)) + self.b_lin
+            return float(np.dot(np.asarray(x, dtype=np.float32).ravel(), self.w_lin)) + self.b_lin
         return self._one(x)
 
-    def _one(self, x: np.ndarray) -> float:
-        xa = self._x1
-        xa[:-1] = x
-        h = self._h1[0]
-        np.dot(xa, self._blocks[0][0], out=h)
-        np.maximum(h, self._zero, out=h)
-        for li in range(1, len(self._blocks)):
-            nxt = self._h1[li]
-            wi, wo = self.widths[li - 1] + 1, self.widths[li] + 1
-            for m, wm in enumerate(self._blocks[li]):
-                np.dot(h[m * wi:(m + 1) * wi], wm, out=nxt[m * wo:(m + 1) * wo])
-            np.maximum(nxt, self._zero, out=nxt)
-            h = nxt
-        return float(np.dot(h, self._w_last1))
+    def batch1(self) -> Callable[[np.ndarray], float]:
+        """The fastest callable for one raw input row: ``f(row) -> float``, as
+        :meth:`single` without its Python frame (what the wrapper calls each step)."""
+        return self.single if self.linear else self._one
 
     def predict(self, obs: Any, acts: Any, next_obs: Any) -> np.ndarray:
         return self(self.inputs(obs, acts, next_obs))
