@@ -1,12 +1,29 @@
-"""Issue 2 benchmark: per-step cost of the reward wrappers and phase-3 throughput.
+"""Issues 2 and 19 benchmark: what the learned reward costs per step and per training run.
 
-Times a HalfCheetah-v4 step raw, through LearnedRewardWrapper (one 2x256 net and the
-default ensemble of 3), through LearnedRewardVecWrapper with 1 and 8 envs, and through
-imitation's RewardVecEnvWrapper with the same network; then times phase 3 (the
-regression) at the default settings on a HalfCheetah-sized dataset and compares its
-GFLOP/s with a plain torch matrix product of the same shape.
+Sections (``--sections``, all by default, in this order; the JSON is rewritten after each):
 
-    python benchmarks/overhead.py --out benchmarks/results/overhead.json
+* ``batch1``: the batch-1 reward against its floor. Interleaved rounds of HalfCheetah-v4
+  steps, each round one block per variant with the same actions: the raw env; the raw
+  env plus the *floor* (one native call that streams as many float32 weights as the
+  default reward has: one ``np.dot`` of a preallocated ``(n / 256, 256)`` matrix with a
+  preallocated vector); ``LearnedRewardWrapper`` with the default reward (an ensemble of
+  3 × 2×256); and the raw env plus the previous per-member kernel (one product per member
+  and layer), kept here as the before. Per round: overhead = wrapper − raw, floor =
+  floor step − raw, ratio = overhead / floor; the median and quartiles over the rounds.
+  The same three kernels are also timed alone in a hot loop (no env between calls).
+* ``ppo``: what a user feels. SB3 PPO with its default settings (``PPO("MlpPolicy",
+  env)``) trained a fixed number of steps on the raw env and on the learned-reward env,
+  at 1 env (``LearnedRewardWrapper``) and at 8 envs (``make_vec_env`` +
+  ``LearnedRewardVecWrapper``); the four runs of a repeat in a rotated order, the same
+  seed for raw and learned; the ratio learned / raw per repeat, with its spread.
+* ``wrappers``: per-step cost raw, through both wrappers (one 2x256 net and the ensemble
+  of 3) at 1 and 8 envs, and through imitation's RewardVecEnvWrapper (issue 2).
+* ``regression``: phase 3 at the default settings on a HalfCheetah-sized dataset, its
+  GFLOP/s against a plain torch matrix product of the same shape.
+
+    python benchmarks/overhead.py --out benchmarks/results/overhead.json   # ~10-15 min on 2 cores
+
+Quote ratios from one run: the absolute numbers move with the machine's load.
 """
 
 from __future__ import annotations
@@ -25,6 +42,8 @@ import numpy as np
 import torch as th
 from imitation.data.types import TrajectoryWithRew
 from imitation.rewards.reward_wrapper import RewardVecEnvWrapper
+from stable_baselines3 import PPO
+from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import s3rr_gym
@@ -107,6 +126,159 @@ def bench_wrappers(steps: int, repeats: int) -> dict:
     return out
 
 
+def _spread(values) -> dict:
+    v = np.asarray(list(values), dtype=np.float64)
+    q1, med, q3 = np.percentile(v, [25, 50, 75])
+    return {"median": float(med), "q1": float(q1), "q3": float(q3), "min": float(v.min()), "max": float(v.max()),
+            "n": int(v.size)}
+
+
+def _per_member_kernel(pred):
+    """The previous batch-1 kernel (before issue 19), rebuilt from a predictor's weights
+    as the before of the same run: the members' first layers fused, then one ``dot`` per
+    member for each middle layer, biases folded through constant units."""
+    first, stacked, w_last = pred._first1, [list(w) for w in pred._stacked1], pred._w_last1
+    m_count = pred.n_members
+    x1 = np.ones(first.shape[0], dtype=np.float32)
+    hidden = [np.empty(m_count * (w + 1), dtype=np.float32) for w in pred.widths]
+    widths = [w + 1 for w in pred.widths]
+    zero = np.float32(0.0)
+
+    def one(x):
+        x1[:-1] = x
+        h = hidden[0]
+        np.dot(x1, first, out=h)
+        np.maximum(h, zero, out=h)
+        for li in range(1, len(hidden)):
+            nxt, wi, wo = hidden[li], widths[li - 1], widths[li]
+            for m, wm in enumerate(stacked[li - 1]):
+                np.dot(h[m * wi:(m + 1) * wi], wm, out=nxt[m * wo:(m + 1) * wo])
+            np.maximum(nxt, zero, out=nxt)
+            h = nxt
+        return float(np.dot(h, w_last))
+
+    return one
+
+
+def bench_batch1(steps: int, rounds: int, hot_calls: int) -> dict:
+    """The batch-1 reward's overhead against its floor (see the module docstring)."""
+    reward = _reward(3)
+    pred = reward.numpy_predictor()
+    kernel, before = pred.batch1(), _per_member_kernel(pred)
+    n_weights = int(sum(p.numel() for p in reward.members.parameters()))
+    floor_w = np.random.default_rng(1).standard_normal(((n_weights + 255) // 256, 256)).astype(np.float32)
+    floor_v = np.random.default_rng(2).standard_normal(256).astype(np.float32)
+    floor_y = np.empty(len(floor_w), dtype=np.float32)
+
+    def floor(_obs=None):
+        np.dot(floor_w, floor_v, out=floor_y)
+
+    env0 = gym.make(ENV)
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps,) + env0.action_space.shape).astype(np.float32)
+    env0.close()
+    x = np.random.default_rng(3).standard_normal(reward.obs_dim)
+    check = float(reward.predict(None, None, x[None])[0])
+    if abs(kernel(x) - check) > 1e-5 * (1 + abs(check)) or abs(before(x) - check) > 1e-5 * (1 + abs(check)):
+        raise RuntimeError("the kernels disagree with the torch ensemble")
+
+    def plain(fn):
+        env = gym.make(ENV)
+
+        def run() -> float:
+            env.reset(seed=0)
+            t = time.perf_counter()
+            for i in range(steps):
+                obs, _, term, trunc, _ = env.step(actions[i])
+                if fn is not None:
+                    fn(obs)
+                if term or trunc:
+                    env.reset()
+            return (time.perf_counter() - t) / steps
+        return run
+
+    wrapped = LearnedRewardWrapper(gym.make(ENV), reward)
+    variants = {"raw": plain(None), "floor": plain(floor), "wrapper": lambda: _time_gym(wrapped, steps, actions),
+                "before_per_member": plain(before)}
+    times = {k: [] for k in variants}
+    order = list(variants)
+    for r in range(rounds):
+        for k in order[r % len(order):] + order[:r % len(order)]:
+            times[k].append(1e6 * variants[k]())
+
+    def hot(fn) -> float:
+        t = time.perf_counter()
+        for _ in range(hot_calls):
+            fn(x)
+        return 1e6 * (time.perf_counter() - t) / hot_calls
+
+    hot_times = {"floor": [], "kernel": [], "before_per_member": []}
+    for _ in range(rounds):
+        for k, fn in (("floor", floor), ("kernel", kernel), ("before_per_member", before)):
+            hot_times[k].append(hot(fn))
+    raw, fl, wr, bf = (np.array(times[k]) for k in ("raw", "floor", "wrapper", "before_per_member"))
+    return {
+        "what": "HalfCheetah-v4 steps; the default reward (3 members x 2x256); per round one block of each "
+                "variant, rotated order; us per step",
+        "steps_per_block": steps, "rounds": rounds, "reward_weights": n_weights,
+        "reward_weights_mib": n_weights * 4 / 2**20,
+        "floor_what": f"one np.dot of a preallocated ({len(floor_w)}, 256) float32 matrix with a preallocated "
+                      "vector: the reward's weights streamed once plus one native call",
+        "step_us": {k: _spread(v) for k, v in times.items()},
+        "overhead_us": {"wrapper": _spread(wr - raw), "floor": _spread(fl - raw),
+                        "before_per_member": _spread(bf - raw)},
+        "ratio_wrapper_overhead_to_floor": _spread((wr - raw) / (fl - raw)),
+        "ratio_of_median_overheads": float(np.median(wr - raw) / np.median(fl - raw)),
+        "ratio_before_overhead_to_floor": _spread((bf - raw) / (fl - raw)),
+        "wrapper_step_to_raw_step": _spread(wr / raw),
+        "hot_loop_us": {k: _spread(v) for k, v in hot_times.items()},
+        "hot_ratio_kernel_to_floor": _spread(np.array(hot_times["kernel"]) / np.array(hot_times["floor"])),
+        "target": "wrapper overhead <= 1.5x the floor's",
+        "target_met": bool(np.median((wr - raw) / (fl - raw)) <= 1.5),
+    }
+
+
+def bench_ppo(steps_1env: int, steps_8env: int, repeats: int, seed: int = 0) -> dict:
+    """SB3 PPO (default settings) on the raw env vs the learned-reward env, 1 and 8 envs."""
+    reward = _reward(3)
+
+    def run(n_envs: int, learned: bool) -> dict:
+        if n_envs == 1:
+            env = gym.make(ENV)
+            env = LearnedRewardWrapper(env, reward) if learned else env
+            steps = steps_1env
+        else:
+            env = make_vec_env(ENV, n_envs=n_envs, seed=seed)
+            env = LearnedRewardVecWrapper(env, reward) if learned else env
+            steps = steps_8env
+        model = PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0)
+        t = time.perf_counter()
+        model.learn(steps)
+        wall = time.perf_counter() - t
+        env.close()
+        return {"wall_s": wall, "timesteps": int(model.num_timesteps)}
+
+    variants = [("1env_raw", 1, False), ("1env_learned", 1, True), ("8env_raw", 8, False), ("8env_learned", 8, True)]
+    runs = {name: [] for name, _, _ in variants}
+    for r in range(repeats):
+        for name, n, learned in variants[r % 4:] + variants[:r % 4]:
+            runs[name].append(run(n, learned))
+            print(f"  ppo repeat {r} {name}: {runs[name][-1]['wall_s']:.1f} s", flush=True)
+    out = {
+        "what": "SB3 PPO('MlpPolicy', env) with SB3's default settings, learn(timesteps) wall time; raw env vs "
+                "LearnedRewardWrapper (1 env) / make_vec_env + LearnedRewardVecWrapper (8 envs), default reward "
+                "(3 x 2x256); per repeat the four runs in a rotated order",
+        "repeats": repeats, "seed": seed, "torch_threads": th.get_num_threads(), "runs": runs,
+    }
+    for n in ("1env", "8env"):
+        ratios = [a["wall_s"] / b["wall_s"] for a, b in zip(runs[f"{n}_learned"], runs[f"{n}_raw"])]
+        out[f"ratio_{n}"] = {**_spread(ratios), "values": ratios}
+        out[f"wall_s_{n}_raw"] = _spread(x["wall_s"] for x in runs[f"{n}_raw"])
+        out[f"wall_s_{n}_learned"] = _spread(x["wall_s"] for x in runs[f"{n}_learned"])
+    out["target"] = "learned / raw <= 1.05 at 1 env and at 8 envs"
+    out["target_met"] = bool(out["ratio_1env"]["median"] <= 1.05 and out["ratio_8env"]["median"] <= 1.05)
+    return out
+
+
 def _synthetic_dataset(n_levels: int, per_level: int, horizon: int, seed: int = 0) -> DegradationDataset:
     env = gym.make(ENV)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
@@ -163,26 +335,49 @@ def bench_regression(iterations: int) -> dict:
     }
 
 
+SECTIONS = ("batch1", "ppo", "wrappers", "regression")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--steps", type=int, default=5000, help="env steps per timing")
-    p.add_argument("--repeats", type=int, default=5, help="timings per measurement (median reported)")
+    p.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS))
+    p.add_argument("--steps", type=int, default=5000, help="env steps per timing (wrappers)")
+    p.add_argument("--repeats", type=int, default=5, help="timings per measurement (wrappers; median reported)")
+    p.add_argument("--batch1-steps", type=int, default=1000, help="env steps per block (batch1)")
+    p.add_argument("--batch1-rounds", type=int, default=30, help="interleaved rounds (batch1)")
+    p.add_argument("--hot-calls", type=int, default=300, help="kernel calls per hot-loop timing (batch1)")
+    p.add_argument("--ppo-steps-1env", type=int, default=10_240, help="PPO timesteps at 1 env (5 rollouts of 2,048)")
+    p.add_argument("--ppo-steps-8env", type=int, default=16_384, help="PPO timesteps at 8 envs (1 rollout of 8 x 2,048)")
+    p.add_argument("--ppo-repeats", type=int, default=3)
+    p.add_argument("--torch-threads", type=int, default=1,
+                   help="torch threads (1: a steadier timing on a shared machine; recorded)")
     p.add_argument("--regression-iterations", type=int, default=300)
     p.add_argument("--out", default="benchmarks/results/overhead.json")
     a = p.parse_args(argv)
+    th.set_num_threads(a.torch_threads)
     result = {
-        "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
+        "command": " ".join(["python", "benchmarks/" + Path(sys.argv[0]).name, *sys.argv[1:]]),
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version(),
-                    "torch": th.__version__, "numpy": np.__version__, "s3rr_gym": s3rr_gym.__version__},
-        "env": ENV,
+                    "torch": th.__version__, "numpy": np.__version__, "s3rr_gym": s3rr_gym.__version__,
+                    "load_average_at_start": list(os.getloadavg())},
+        "env": ENV, "torch_threads": a.torch_threads,
     }
-    result["wrappers"] = bench_wrappers(a.steps, a.repeats)
-    print(json.dumps(result["wrappers"], indent=2))
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(result, indent=2))
-    result["regression"] = bench_regression(a.regression_iterations)
-    print(json.dumps(result["regression"], indent=2))
-    Path(a.out).write_text(json.dumps(result, indent=2))
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    for section in a.sections:
+        t = time.perf_counter()
+        if section == "batch1":
+            result["batch1"] = bench_batch1(a.batch1_steps, a.batch1_rounds, a.hot_calls)
+        elif section == "ppo":
+            result["ppo"] = bench_ppo(a.ppo_steps_1env, a.ppo_steps_8env, a.ppo_repeats)
+        elif section == "wrappers":
+            result["wrappers"] = bench_wrappers(a.steps, a.repeats)
+        else:
+            result["regression"] = bench_regression(a.regression_iterations)
+        result.setdefault("section_wall_s", {})[section] = time.perf_counter() - t
+        result["machine"]["load_average_now"] = list(os.getloadavg())
+        print(json.dumps({section: result[section]}, indent=2)[:4000], flush=True)
+        out.write_text(json.dumps(result, indent=2))
     return 0
 
 

@@ -3,9 +3,13 @@
 Each seed runs ``examples/quickstart.py --seed S`` as its own process (under
 ``nice -n 5``), and ``benchmarks/results/quickstart_seeds.json`` is rewritten after every
 seed (``"status": "partial"`` until the last one), so a run that is stopped still leaves
-the finished seeds::
+the finished seeds. Each budget writes its own file unless ``--out`` says otherwise:
+``quickstart_seeds_5min.json`` (the default budget), ``quickstart_seeds.json`` (``--full``:
+the fit at the package's defaults, the quickstart's default before issue 19),
+``quickstart_seeds_tiny.json``::
 
-    nohup python benchmarks/quickstart_seeds.py &                # seeds 0 1 2, default budget
+    nohup python benchmarks/quickstart_seeds.py &          # seeds 0 1 2, default (5-minute) budget
+    nohup python benchmarks/quickstart_seeds.py --full &   # the package's defaults (the old default)
     python benchmarks/quickstart_seeds.py --tiny --env Pendulum-v1 --out /tmp/qs.json   # smoke
 
 Per seed it records the held-out Pearson / Spearman (the quickstart's held-out set:
@@ -42,6 +46,11 @@ SUMMARY_KEYS = ("held_out_pearson", "held_out_spearman", "held_out_with_agents_p
                 "held_out_with_agents_spearman", "pooled_pearson", "learned_reward_agent_true_return",
                 "true_reward_agent_true_return", "ratio_learned_to_true_reward", "demo_return_mean",
                 "demo_return_best", "wall_s")
+
+
+def portable(text: str) -> str:
+    """A recorded command without this machine's paths (the repo root, the interpreter)."""
+    return text.replace(sys.executable, "python").replace(str(ROOT) + os.sep, "")
 
 
 def cpu_model() -> Optional[str]:
@@ -81,7 +90,7 @@ def seed_record(seed: int, report: Mapping[str, Any], wall_s: float, command: Se
         "wall_s": wall_s,
         "quickstart_wall_s": report["wall_s"],
         "fit_timings": report["timings"],
-        "command": shlex.join(command),
+        "command": portable(shlex.join(command)),
         "report": report,
     }
 
@@ -104,7 +113,11 @@ def quickstart_command(seed: int, run_dir: Path, args: argparse.Namespace) -> Li
     cmd = ["nice", "-n", str(args.nice), sys.executable, str(ROOT / "examples" / "quickstart.py"),
            "--env", args.env, "--degrader", args.degrader, "--seed", str(seed),
            "-o", str(run_dir), "--overwrite", "--quiet"]
-    return cmd + (["--tiny"] if args.tiny else [])
+    return cmd + (["--tiny"] if args.tiny else []) + (["--full"] if args.full else [])
+
+
+#: The results file of each budget (``--out`` overrides it).
+OUT_FILES = {"default": "quickstart_seeds_5min.json", "full": "quickstart_seeds.json", "tiny": "quickstart_seeds_tiny.json"}
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -112,22 +125,30 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--env", default="HalfCheetah-v4")
     ap.add_argument("--degrader", default="noise")
-    ap.add_argument("--tiny", action="store_true", help="the quickstart's smoke budget (a check of this script)")
+    size = ap.add_mutually_exclusive_group()
+    size.add_argument("--tiny", action="store_true", help="the quickstart's smoke budget (a check of this script)")
+    size.add_argument("--full", action="store_true", help="the fit at the package's defaults (--full)")
     ap.add_argument("--nice", type=int, default=5, help="niceness of each quickstart process")
-    ap.add_argument("--out", type=Path, default=RESULTS / "quickstart_seeds.json")
+    ap.add_argument("--out", type=Path, default=None, help="default: benchmarks/results/" + OUT_FILES["default"]
+                    + " (the default budget), " + OUT_FILES["full"] + " (--full), " + OUT_FILES["tiny"] + " (--tiny)")
     ap.add_argument("--runs", type=Path, default=None,
                     help="keep the run folders here (default: a temporary folder)")
     args = ap.parse_args(argv)
+    budget = "tiny" if args.tiny else "full" if args.full else "default"
+    if args.out is None:
+        args.out = RESULTS / OUT_FILES[budget]
 
     runs = args.runs if args.runs is not None else Path(tempfile.mkdtemp(prefix="s3rr-quickstart-seeds-"))
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
     doc: Dict[str, Any] = {
-        "what": "the default quickstart (s3rr_gym.quickstart), one process per seed, in sequence",
-        "command": shlex.join([sys.executable] + sys.argv if argv is None else ["benchmarks/quickstart_seeds.py", *argv]),
+        "what": f"the quickstart (s3rr_gym.quickstart), budget {budget!r}, one process per seed, in sequence",
+        "budget": budget,
+        "command": portable(shlex.join([sys.executable] + sys.argv if argv is None
+                                       else ["benchmarks/quickstart_seeds.py", *argv])),
         "env_id": args.env, "degrader": args.degrader, "tiny": args.tiny, "seeds": list(args.seeds),
         "machine": {**machine_info(), "cpu_model": cpu_model(), "load_average_at_start": list(os.getloadavg())},
-        "runs": str(runs), "status": "partial", "per_seed": [], "failed": [],
+        "runs": "a temporary folder" if args.runs is None else portable(str(runs)), "status": "partial", "per_seed": [], "failed": [],
         "started": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
     }
     for seed in args.seeds:
@@ -139,7 +160,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         wall = time.perf_counter() - t
         if proc.returncode != 0:
             doc["failed"].append({"seed": seed, "returncode": proc.returncode, "wall_s": wall,
-                                  "stderr_tail": proc.stderr[-3000:], "command": shlex.join(cmd)})
+                                  "stderr_tail": proc.stderr[-3000:], "command": portable(shlex.join(cmd))})
             print(f"seed {seed}: failed ({proc.returncode})\n{proc.stderr[-3000:]}", flush=True)
         else:
             report = json.loads((run_dir / "quickstart.json").read_text())

@@ -475,7 +475,7 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
     qs = _quickstart_module()
     if qs is None:  # pragma: no cover - the module ships with the package
         raise ConfigError("this installation has no s3rr_gym.quickstart module")
-    budget = qs.TINY if args.tiny else qs.QuickstartBudget()
+    budget = qs.budget_for(tiny=args.tiny, full=args.full)
     report = qs.run(args.env, degrader=args.degrader, seed=args.seed, budget=budget, out=args.output,
                     progress=not args.quiet, overwrite=args.overwrite)
     print(json.dumps(report, indent=2, default=str))
@@ -593,11 +593,14 @@ def build_parser() -> argparse.ArgumentParser:
     if _quickstart_module() is not None:
         q = sub.add_parser("quickstart", parents=[common],
                            help="demos → fit → evaluation → agent, end to end",
-                           description="The quickstart pipeline on a small built-in budget.")
+                           description="The quickstart pipeline on a built-in budget (under 5 minutes on 2 idle cores).")
         q.add_argument("--env", default="HalfCheetah-v4")
         q.add_argument("--degrader", default="noise")
         q.add_argument("--seed", type=int, default=0)
-        q.add_argument("--tiny", action="store_true", help="a seconds-long smoke budget")
+        size = q.add_mutually_exclusive_group()
+        size.add_argument("--tiny", action="store_true", help="a seconds-long smoke budget")
+        size.add_argument("--full", action="store_true",
+                          help="the fit at the package's defaults (20-35 minutes on 2 cores)")
         q.add_argument("-o", "--output", default=None, help="save the run folder here")
         q.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
         q.set_defaults(func=cmd_quickstart)

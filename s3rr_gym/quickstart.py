@@ -1,9 +1,13 @@
 """The quickstart: suboptimal demos → S3RR/SSRR fit → held-out correlation → SB3 agent.
 
-Runs on a built-in default in about 10 minutes on 2 busy CPU cores (HalfCheetah-v4; the
-fit is the package's defaults: ``AIRLConfig()`` and ``RegressionConfig()``)::
+The built-in default (:class:`QuickstartBudget`) is sized to finish in under 5 minutes on
+2 idle CPU cores (HalfCheetah-v4): the package's AIRL and phase-3 settings with fewer
+steps and iterations, a shorter demonstrator and shorter final agents. :data:`FULL` is
+the fit at the package's defaults (``AIRLConfig()``, ``RegressionConfig()``; 20-35
+minutes here), :data:`TINY` a seconds-long smoke run. Each run prints its wall time
+(and CPU time)::
 
-    s3rr-gym quickstart            # or: python examples/quickstart.py
+    s3rr-gym quickstart            # or: python examples/quickstart.py  (--full, --tiny)
 
 1. trains PPO briefly on the true reward of ``Pendulum-v1``-sized or MuJoCo envs and
    keeps checkpoints; the last one makes the (suboptimal) demos;
@@ -20,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from dataclasses import asdict, dataclass, fields
@@ -41,31 +46,35 @@ OPTIONAL_FIELDS = ("airl_timesteps", "airl_n_envs", "regression_iterations", "en
 
 @dataclass(frozen=True, kw_only=True)
 class QuickstartBudget:
-    """Budgets of one quickstart run (the default: HalfCheetah-v4 in about 10 minutes on
-    2 busy cores, the fit at the package's defaults; :data:`TINY`: a seconds-long smoke
-    run)."""
+    """Budgets of one quickstart run.
 
-    demo_agent_timesteps: int = 40_000
+    The defaults are the quickstart's own 5-minute budget (HalfCheetah-v4, 2 idle cores;
+    quickstart-only settings: the package's defaults are :data:`FULL`'s). Where its
+    time goes and what it measured: ``benchmarks/results/quickstart_seeds_5min.json``.
+    :data:`TINY` is a seconds-long smoke run.
+    """
+
+    demo_agent_timesteps: int = 20_000
     """PPO steps (true reward) of the demonstrator; its last checkpoint makes the demos."""
     n_checkpoints: int = 4
     """Demonstrator checkpoints; all but the last make held-out trajectories."""
     n_demos: int = 10
     """Demo episodes from the last checkpoint."""
-    airl_timesteps: Optional[int] = None
-    """AIRL generator steps of phase 1 (``None``: :class:`~s3rr_gym.config.AIRLConfig`'s
-    default)."""
+    airl_timesteps: Optional[int] = 122_880
+    """AIRL generator steps of phase 1 (30 rounds of the default 16 x 256; ``None``:
+    :class:`~s3rr_gym.config.AIRLConfig`'s default, 245,760)."""
     airl_n_envs: Optional[int] = None
     """AIRL generator envs (``None``: :class:`~s3rr_gym.config.AIRLConfig`'s default)."""
-    rollouts_per_level: int = 3
-    """Degradation rollouts per noise level (phase 2)."""
-    regression_iterations: Optional[int] = None
+    rollouts_per_level: int = 2
+    """Degradation rollouts per noise level (phase 1's data)."""
+    regression_iterations: Optional[int] = 1_000
     """Phase-3 iterations per ensemble member (``None``:
-    :class:`~s3rr_gym.config.RegressionConfig`'s default)."""
+    :class:`~s3rr_gym.config.RegressionConfig`'s default, 3,000)."""
     ensemble_size: Optional[int] = None
     """Phase-3 reward nets (``None``: :class:`~s3rr_gym.config.RegressionConfig`'s default)."""
-    agent_timesteps: int = 100_000
+    agent_timesteps: int = 30_000
     """PPO steps of each final agent: one on the learned reward, one on the true reward
-    (2.5 x the demonstrator's steps, so an agent can pass the demos)."""
+    (1.5 x the demonstrator's steps, so an agent can pass the demos)."""
     eval_episodes: int = 5
     """True-reward evaluation episodes of each final agent (the same start states)."""
     max_episode_steps: Optional[int] = None
@@ -87,6 +96,14 @@ class QuickstartBudget:
 HELD_OUT_WHAT = ("2 episodes of each earlier checkpoint of the demonstrator's PPO run, 2 of random actions and "
                  "2 more of the demos' checkpoint (new start states); no phase of the fit saw them")
 
+#: The fit at the package's defaults (``AIRLConfig()``, ``RegressionConfig()``), a 40k-step
+#: demonstrator and 100k-step final agents: the quickstart's default before issue 19
+#: (1,124-2,169 s a seed here; ``benchmarks/results/quickstart_seeds.json``).
+FULL = QuickstartBudget(
+    demo_agent_timesteps=40_000, airl_timesteps=None, rollouts_per_level=3, regression_iterations=None,
+    agent_timesteps=100_000,
+)
+
 TINY = QuickstartBudget(
     demo_agent_timesteps=2_048, n_checkpoints=2, n_demos=2, airl_timesteps=2_048, airl_n_envs=2,
     rollouts_per_level=1, regression_iterations=20, ensemble_size=1, agent_timesteps=512, eval_episodes=2,
@@ -99,6 +116,12 @@ TINY = QuickstartBudget(
 #: (seed 0): with 4 envs (2,048-step rollouts) PPO on the *true* reward was still at a
 #: return of 20 after 30k steps, a yardstick too weak to say anything.
 AGENT_HYPERPARAMS: Dict[str, object] = {}
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process so far (all its threads, user + system)."""
+    t = os.times()
+    return t.user + t.system
 
 
 def ratio_or_none(value: float, reference: float) -> Optional[float]:
@@ -150,6 +173,7 @@ def run(
     the run folder there (an existing run is refused before any work unless
     ``overwrite``)."""
     started = time.perf_counter()
+    cpu_started = _cpu_s()
     log = (lambda msg: print(msg, flush=True)) if progress else (lambda msg: None)
     if out:
         check_target(out, overwrite=overwrite)  # before any work
@@ -242,6 +266,7 @@ def run(
         "timings": dict(result.diagnostics["timings"]),
         "stages": stages,
         "wall_s": time.perf_counter() - started,
+        "cpu_s": _cpu_s() - cpu_started,
     }
     r = agents["ratio_learned_to_true_reward"]
     log(f"      true return over {budget.eval_episodes} episodes: PPO on the learned reward {learned_mean:.1f}, "
@@ -250,7 +275,7 @@ def run(
         + f"); demos: mean {demo_mean:.1f}, best {demo_best:.1f}")
     log(f"      held-out set + both agents' episodes ({wider.n}, true returns {wider.true.min():.0f} .. "
         f"{wider.true.max():.0f}): Pearson {wider.pearson:.3f}, Spearman {wider.spearman:.3f}")
-    log(f"done in {report['wall_s']:.0f} s")
+    log(f"done in {report['wall_s']:.0f} s ({report['cpu_s']:.0f} CPU-s)")
     if out:
         with RunWriter(out, overwrite=overwrite) as writer:
             writer.write_result(result, demos=demos, extra={"demos_source": "quickstart"})
@@ -259,17 +284,27 @@ def run(
     return report
 
 
+def budget_for(*, tiny: bool = False, full: bool = False) -> QuickstartBudget:
+    """The budget the command line names: :data:`TINY`, :data:`FULL` or the default."""
+    if tiny and full:
+        raise ConfigError("choose one of --tiny and --full")
+    return TINY if tiny else FULL if full else QuickstartBudget()
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     p = argparse.ArgumentParser(prog="s3rr-gym quickstart", description=__doc__.splitlines()[0])
     p.add_argument("--env", default="HalfCheetah-v4")
     p.add_argument("--degrader", default="noise")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--tiny", action="store_true", help="a seconds-long smoke budget")
+    size = p.add_mutually_exclusive_group()
+    size.add_argument("--tiny", action="store_true", help="a seconds-long smoke budget")
+    size.add_argument("--full", action="store_true",
+                      help="the fit at the package's defaults (20-35 minutes on 2 cores)")
     p.add_argument("-o", "--out", default=None, help="save the run folder here")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run folder at --out")
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)
-    report = run(a.env, degrader=a.degrader, seed=a.seed, budget=TINY if a.tiny else QuickstartBudget(),
+    report = run(a.env, degrader=a.degrader, seed=a.seed, budget=budget_for(tiny=a.tiny, full=a.full),
                  out=a.out, progress=not a.quiet, overwrite=a.overwrite)
     print(json.dumps(report, indent=2))
     return 0

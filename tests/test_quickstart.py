@@ -80,7 +80,11 @@ def test_airl_uses_the_package_defaults_but_the_budget(tiny_run):
     assert report["airl"]["total_timesteps"] == qs.TINY.airl_timesteps
     assert report["airl"]["n_envs"] == qs.TINY.airl_n_envs
     default = AIRLConfig()
-    assert qs.airl_config(qs.QuickstartBudget()) == default  # the default quickstart: all defaults
+    assert qs.airl_config(qs.FULL) == default  # --full: all the package's defaults
+    # the default quickstart: the package's defaults with fewer steps (its 5-minute budget)
+    assert qs.airl_config(qs.QuickstartBudget()) == dataclasses.replace(
+        default, total_timesteps=qs.QuickstartBudget().airl_timesteps)
+    assert qs.QuickstartBudget().airl_timesteps < default.total_timesteps
     cfg = qs.airl_config(qs.TINY)
     for f in dataclasses.fields(AIRLConfig):
         if f.name not in ("total_timesteps", "n_envs"):
@@ -91,11 +95,27 @@ def test_regression_uses_the_package_defaults_but_the_budget(tiny_run):
     report, _ = tiny_run
     assert report["regression"]["iterations"] == qs.TINY.regression_iterations
     assert report["regression"]["ensemble_size"] == qs.TINY.ensemble_size
-    assert qs.regression_config(qs.QuickstartBudget()) == RegressionConfig()
+    assert qs.regression_config(qs.FULL) == RegressionConfig()
+    assert qs.regression_config(qs.QuickstartBudget()) == dataclasses.replace(
+        RegressionConfig(), iterations=qs.QuickstartBudget().regression_iterations)
     cfg, default = qs.regression_config(qs.TINY), RegressionConfig()
     for f in dataclasses.fields(RegressionConfig):
         if f.name not in ("iterations", "ensemble_size"):
             assert getattr(cfg, f.name) == getattr(default, f.name), f.name
+
+
+def test_the_command_line_names_the_budget():
+    assert qs.budget_for() == qs.QuickstartBudget()
+    assert qs.budget_for(tiny=True) == qs.TINY and qs.budget_for(full=True) == qs.FULL
+    with pytest.raises(ConfigError, match="--tiny and --full"):
+        qs.budget_for(tiny=True, full=True)
+    with pytest.raises(SystemExit):  # argparse refuses both at once
+        qs.main(["--tiny", "--full"])
+
+
+def test_the_report_gives_wall_and_cpu_time(tiny_run):
+    report, _ = tiny_run
+    assert report["wall_s"] > 0 and report["cpu_s"] > 0
 
 
 def test_ratio_or_none():
