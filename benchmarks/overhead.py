@@ -2,7 +2,8 @@
 
 Sections (``--sections``, all by default, in this order; the JSON is rewritten after each):
 
-* ``batch1``: the batch-1 reward against its floor. Interleaved rounds of HalfCheetah-v4
+* ``batch1``: the batch-1 reward against its floor, timed as the thread's CPU time (the
+  decision: on a shared machine wall time mostly measures the other jobs) and as wall time. Interleaved rounds of HalfCheetah-v4
   steps, each round one block per variant with the same actions: the raw env; the raw
   env plus the *floor* (one native call that streams as many float32 weights as the
   default reward has: one ``np.dot`` of a preallocated ``(n / 256, 256)`` matrix with a
@@ -36,6 +37,7 @@ import statistics
 import sys
 import time
 from pathlib import Path
+from typing import Dict
 
 import gymnasium as gym
 import numpy as np
@@ -181,59 +183,73 @@ def bench_batch1(steps: int, rounds: int, hot_calls: int) -> dict:
     if abs(kernel(x) - check) > 1e-5 * (1 + abs(check)) or abs(before(x) - check) > 1e-5 * (1 + abs(check)):
         raise RuntimeError("the kernels disagree with the torch ensemble")
 
-    def plain(fn):
-        env = gym.make(ENV)
-
-        def run() -> float:
+    def block(env, fn):
+        def run():
             env.reset(seed=0)
-            t = time.perf_counter()
+            c, t = time.thread_time(), time.perf_counter()
             for i in range(steps):
                 obs, _, term, trunc, _ = env.step(actions[i])
                 if fn is not None:
                     fn(obs)
                 if term or trunc:
                     env.reset()
-            return (time.perf_counter() - t) / steps
+            return (time.perf_counter() - t) / steps, (time.thread_time() - c) / steps
         return run
 
-    wrapped = LearnedRewardWrapper(gym.make(ENV), reward)
-    variants = {"raw": plain(None), "floor": plain(floor), "wrapper": lambda: _time_gym(wrapped, steps, actions),
-                "before_per_member": plain(before)}
+    variants = {"raw": block(gym.make(ENV), None), "floor": block(gym.make(ENV), floor),
+                "wrapper": block(LearnedRewardWrapper(gym.make(ENV), reward), None),
+                "before_per_member": block(gym.make(ENV), before)}
     times = {k: [] for k in variants}
+    cpu = {k: [] for k in variants}
     order = list(variants)
     for r in range(rounds):
         for k in order[r % len(order):] + order[:r % len(order)]:
-            times[k].append(1e6 * variants[k]())
+            w, c = variants[k]()
+            times[k].append(1e6 * w)
+            cpu[k].append(1e6 * c)
 
-    def hot(fn) -> float:
-        t = time.perf_counter()
+    def hot(fn):
+        c, t = time.thread_time(), time.perf_counter()
         for _ in range(hot_calls):
             fn(x)
-        return 1e6 * (time.perf_counter() - t) / hot_calls
+        return 1e6 * (time.perf_counter() - t) / hot_calls, 1e6 * (time.thread_time() - c) / hot_calls
 
     hot_times = {"floor": [], "kernel": [], "before_per_member": []}
+    hot_cpu = {k: [] for k in hot_times}
     for _ in range(rounds):
         for k, fn in (("floor", floor), ("kernel", kernel), ("before_per_member", before)):
-            hot_times[k].append(hot(fn))
-    raw, fl, wr, bf = (np.array(times[k]) for k in ("raw", "floor", "wrapper", "before_per_member"))
+            w, c = hot(fn)
+            hot_times[k].append(w)
+            hot_cpu[k].append(c)
+
+    def compare(t: Dict[str, list], h: Dict[str, list]) -> dict:
+        raw, fl, wr, bf = (np.array(t[k]) for k in ("raw", "floor", "wrapper", "before_per_member"))
+        return {
+            "step_us": {k: _spread(v) for k, v in t.items()},
+            "overhead_us": {"wrapper": _spread(wr - raw), "floor": _spread(fl - raw),
+                            "before_per_member": _spread(bf - raw)},
+            "ratio_wrapper_overhead_to_floor": _spread((wr - raw) / (fl - raw)),
+            "ratio_of_median_overheads": float(np.median(wr - raw) / np.median(fl - raw)),
+            "ratio_before_overhead_to_floor": _spread((bf - raw) / (fl - raw)),
+            "ratio_of_median_overheads_before": float(np.median(bf - raw) / np.median(fl - raw)),
+            "wrapper_step_to_raw_step": _spread(wr / raw),
+            "hot_loop_us": {k: _spread(v) for k, v in h.items()},
+            "hot_ratio_kernel_to_floor": _spread(np.array(h["kernel"]) / np.array(h["floor"])),
+            "hot_ratio_before_to_floor": _spread(np.array(h["before_per_member"]) / np.array(h["floor"])),
+        }
+
+    by_cpu, by_wall = compare(cpu, hot_cpu), compare(times, hot_times)
     return {
         "what": "HalfCheetah-v4 steps; the default reward (3 members x 2x256); per round one block of each "
-                "variant, rotated order; us per step",
-        "steps_per_block": steps, "rounds": rounds, "reward_weights": n_weights,
+                "variant, rotated order; us per step, as the timing thread's CPU time (cpu: what an idle "
+                "machine would show; the decision) and as wall time (wall: includes the waits of a loaded machine)",
+        "steps_per_block": steps, "rounds": rounds, "hot_calls": hot_calls, "reward_weights": n_weights,
         "reward_weights_mib": n_weights * 4 / 2**20,
         "floor_what": f"one np.dot of a preallocated ({len(floor_w)}, 256) float32 matrix with a preallocated "
                       "vector: the reward's weights streamed once plus one native call",
-        "step_us": {k: _spread(v) for k, v in times.items()},
-        "overhead_us": {"wrapper": _spread(wr - raw), "floor": _spread(fl - raw),
-                        "before_per_member": _spread(bf - raw)},
-        "ratio_wrapper_overhead_to_floor": _spread((wr - raw) / (fl - raw)),
-        "ratio_of_median_overheads": float(np.median(wr - raw) / np.median(fl - raw)),
-        "ratio_before_overhead_to_floor": _spread((bf - raw) / (fl - raw)),
-        "wrapper_step_to_raw_step": _spread(wr / raw),
-        "hot_loop_us": {k: _spread(v) for k, v in hot_times.items()},
-        "hot_ratio_kernel_to_floor": _spread(np.array(hot_times["kernel"]) / np.array(hot_times["floor"])),
-        "target": "wrapper overhead <= 1.5x the floor's",
-        "target_met": bool(np.median((wr - raw) / (fl - raw)) <= 1.5),
+        "cpu": by_cpu, "wall": by_wall,
+        "target": "wrapper overhead <= 1.5x the floor's (per-round median ratio, CPU time)",
+        "target_met": bool(by_cpu["ratio_wrapper_overhead_to_floor"]["median"] <= 1.5),
     }
 
 
@@ -251,18 +267,21 @@ def bench_ppo(steps_1env: int, steps_8env: int, repeats: int, seed: int = 0) -> 
             env = LearnedRewardVecWrapper(env, reward) if learned else env
             steps = steps_8env
         model = PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0)
-        t = time.perf_counter()
+        c0, t = os.times(), time.perf_counter()
         model.learn(steps)
         wall = time.perf_counter() - t
+        c1 = os.times()
         env.close()
-        return {"wall_s": wall, "timesteps": int(model.num_timesteps)}
+        return {"wall_s": wall, "cpu_s": (c1.user + c1.system) - (c0.user + c0.system),
+                "timesteps": int(model.num_timesteps)}
 
     variants = [("1env_raw", 1, False), ("1env_learned", 1, True), ("8env_raw", 8, False), ("8env_learned", 8, True)]
     runs = {name: [] for name, _, _ in variants}
     for r in range(repeats):
         for name, n, learned in variants[r % 4:] + variants[:r % 4]:
             runs[name].append(run(n, learned))
-            print(f"  ppo repeat {r} {name}: {runs[name][-1]['wall_s']:.1f} s", flush=True)
+            print(f"  ppo repeat {r} {name}: {runs[name][-1]['wall_s']:.1f} s wall, "
+                  f"{runs[name][-1]['cpu_s']:.1f} CPU-s", flush=True)
     out = {
         "what": "SB3 PPO('MlpPolicy', env) with SB3's default settings, learn(timesteps) wall time; raw env vs "
                 "LearnedRewardWrapper (1 env) / make_vec_env + LearnedRewardVecWrapper (8 envs), default reward "
@@ -270,12 +289,16 @@ def bench_ppo(steps_1env: int, steps_8env: int, repeats: int, seed: int = 0) -> 
         "repeats": repeats, "seed": seed, "torch_threads": th.get_num_threads(), "runs": runs,
     }
     for n in ("1env", "8env"):
-        ratios = [a["wall_s"] / b["wall_s"] for a, b in zip(runs[f"{n}_learned"], runs[f"{n}_raw"])]
-        out[f"ratio_{n}"] = {**_spread(ratios), "values": ratios}
-        out[f"wall_s_{n}_raw"] = _spread(x["wall_s"] for x in runs[f"{n}_raw"])
-        out[f"wall_s_{n}_learned"] = _spread(x["wall_s"] for x in runs[f"{n}_learned"])
-    out["target"] = "learned / raw <= 1.05 at 1 env and at 8 envs"
-    out["target_met"] = bool(out["ratio_1env"]["median"] <= 1.05 and out["ratio_8env"]["median"] <= 1.05)
+        for unit in ("wall_s", "cpu_s"):
+            ratios = [a[unit] / b[unit] for a, b in zip(runs[f"{n}_learned"], runs[f"{n}_raw"])]
+            tag = "" if unit == "wall_s" else "_cpu"
+            out[f"ratio_{n}{tag}"] = {**_spread(ratios), "values": ratios}
+            out[f"{unit}_{n}_raw"] = _spread(x[unit] for x in runs[f"{n}_raw"])
+            out[f"{unit}_{n}_learned"] = _spread(x[unit] for x in runs[f"{n}_learned"])
+    out["target"] = ("learned / raw <= 1.05 at 1 env and at 8 envs (median over repeats; ratio_*: wall time, "
+                     "ratio_*_cpu: the process's CPU time, which a loaded machine disturbs less)")
+    out["target_met_wall"] = bool(out["ratio_1env"]["median"] <= 1.05 and out["ratio_8env"]["median"] <= 1.05)
+    out["target_met_cpu"] = bool(out["ratio_1env_cpu"]["median"] <= 1.05 and out["ratio_8env_cpu"]["median"] <= 1.05)
     return out
 
 

@@ -157,6 +157,7 @@ def main(argv: Optional[Sequence[str]] = None) -> Dict[str, Any]:
         "phase1_speedup": speedup_p1,
         "phase1_parallel_efficiency": speedup_p1 / args.jobs,
         "levels_bound_speedup": bound,
+        "phase1_fraction_of_bound": speedup_p1 / bound,
         "levels_bound_note": f"{n_levels} equal levels on {args.jobs} workers need "
                              f"{math.ceil(n_levels / args.jobs)} rounds: at most {bound:.2f}x",
         "identical_reward": identical,
