@@ -138,7 +138,8 @@ def _spread(values) -> dict:
 def _per_member_kernel(pred):
     """The previous batch-1 kernel (before issue 19), rebuilt from a predictor's weights
     as the before of the same run: the members' first layers fused, then one ``dot`` per
-    member for each middle layer, biases folded through constant units."""
+    member for each middle layer, biases folded through constant units, ReLU against a
+    scalar 0."""
     first, stacked, w_last = pred._first1, [list(w) for w in pred._stacked1], pred._w_last1
     m_count = pred.n_members
     x1 = np.ones(first.shape[0], dtype=np.float32)
@@ -168,12 +169,18 @@ def bench_batch1(steps: int, rounds: int, hot_calls: int) -> dict:
     pred = reward.numpy_predictor()
     kernel, before = pred.batch1(), _per_member_kernel(pred)
     n_weights = int(sum(p.numel() for p in reward.members.parameters()))
-    floor_w = np.random.default_rng(1).standard_normal(((n_weights + 255) // 256, 256)).astype(np.float32)
+    # the floor: vector @ (256, n / 256) matrix, the faster orientation of the two here
+    # (the other, matrix @ vector, is timed alone in the hot loop as floor_matrix_vector)
+    floor_w = np.random.default_rng(1).standard_normal((256, (n_weights + 255) // 256)).astype(np.float32)
     floor_v = np.random.default_rng(2).standard_normal(256).astype(np.float32)
-    floor_y = np.empty(len(floor_w), dtype=np.float32)
+    floor_y = np.empty(floor_w.shape[1], dtype=np.float32)
+    floor_wt = np.ascontiguousarray(floor_w.T)
 
     def floor(_obs=None):
-        np.dot(floor_w, floor_v, out=floor_y)
+        np.dot(floor_v, floor_w, out=floor_y)
+
+    def floor_matrix_vector(_obs=None):
+        np.dot(floor_wt, floor_v, out=floor_y)
 
     env0 = gym.make(ENV)
     actions = np.random.default_rng(0).uniform(-1, 1, (steps,) + env0.action_space.shape).astype(np.float32)
@@ -214,10 +221,11 @@ def bench_batch1(steps: int, rounds: int, hot_calls: int) -> dict:
             fn(x)
         return 1e6 * (time.perf_counter() - t) / hot_calls, 1e6 * (time.thread_time() - c) / hot_calls
 
-    hot_times = {"floor": [], "kernel": [], "before_per_member": []}
+    hot_times = {"floor": [], "floor_matrix_vector": [], "kernel": [], "before_per_member": []}
     hot_cpu = {k: [] for k in hot_times}
     for _ in range(rounds):
-        for k, fn in (("floor", floor), ("kernel", kernel), ("before_per_member", before)):
+        for k, fn in (("floor", floor), ("floor_matrix_vector", floor_matrix_vector), ("kernel", kernel),
+                      ("before_per_member", before)):
             w, c = hot(fn)
             hot_times[k].append(w)
             hot_cpu[k].append(c)
@@ -245,8 +253,9 @@ def bench_batch1(steps: int, rounds: int, hot_calls: int) -> dict:
                 "machine would show; the decision) and as wall time (wall: includes the waits of a loaded machine)",
         "steps_per_block": steps, "rounds": rounds, "hot_calls": hot_calls, "reward_weights": n_weights,
         "reward_weights_mib": n_weights * 4 / 2**20,
-        "floor_what": f"one np.dot of a preallocated ({len(floor_w)}, 256) float32 matrix with a preallocated "
-                      "vector: the reward's weights streamed once plus one native call",
+        "floor_what": f"one np.dot of a preallocated 256-vector with a preallocated (256, {floor_w.shape[1]}) "
+                      "float32 matrix into a preallocated output: the reward's weights streamed once plus one "
+                      "native call",
         "cpu": by_cpu, "wall": by_wall,
         "target": "wrapper overhead <= 1.5x the floor's (per-round median ratio, CPU time)",
         "target_met": bool(by_cpu["ratio_wrapper_overhead_to_floor"]["median"] <= 1.5),
@@ -376,6 +385,8 @@ def main(argv=None) -> int:
                    help="torch threads (1: a steadier timing on a shared machine; recorded)")
     p.add_argument("--regression-iterations", type=int, default=300)
     p.add_argument("--out", default="benchmarks/results/overhead.json")
+    p.add_argument("--merge", action="store_true",
+                   help="keep the other sections already in --out (each section records its own command and time)")
     a = p.parse_args(argv)
     th.set_num_threads(a.torch_threads)
     result = {
@@ -387,6 +398,13 @@ def main(argv=None) -> int:
     }
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    if a.merge and out.is_file():
+        old = json.loads(out.read_text())
+        kept = {k: old[k] for k in SECTIONS if k in old and k not in a.sections}
+        runs = old.get("section_runs", {})
+        result = {**old, **result, **kept, "section_runs": runs}
+        result["section_wall_s"] = {k: v for k, v in old.get("section_wall_s", {}).items() if k in kept}
+    result.setdefault("section_runs", {})
     for section in a.sections:
         t = time.perf_counter()
         if section == "batch1":
@@ -398,6 +416,9 @@ def main(argv=None) -> int:
         else:
             result["regression"] = bench_regression(a.regression_iterations)
         result.setdefault("section_wall_s", {})[section] = time.perf_counter() - t
+        result["section_runs"][section] = {"command": result["command"],
+                                           "finished": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
+                                           "load_average": list(os.getloadavg())}
         result["machine"]["load_average_now"] = list(os.getloadavg())
         print(json.dumps({section: result[section]}, indent=2)[:4000], flush=True)
         out.write_text(json.dumps(result, indent=2))

@@ -322,6 +322,9 @@ def test_quickstart_subcommand_forwards_to_the_quickstart(monkeypatch, capsys):
     assert code == 0 and json.loads(out) == {"ok": True}
     assert seen["env_id"] == "Pendulum-v1" and seen["seed"] == 4 and seen["budget"] == quickstart.TINY
     assert seen["progress"] is False
+    for flags, budget in ((["--full"], quickstart.FULL), ([], quickstart.QuickstartBudget())):
+        code, _, _ = main_inproc(["quickstart", *flags, "-q"], capsys)
+        assert code == 0 and seen["budget"] == budget
 
 
 @pytest.mark.slow

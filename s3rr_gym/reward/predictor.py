@@ -90,17 +90,21 @@ def _batch1_kernel(x1, first, stacked, w_last, hidden, views):
 
     Per call: one copy of the input (cast to float32 into ``x1``), one product per
     layer (the middle ones a single batched ``matmul`` over the members), one in-place
-    ReLU per hidden layer and the final dot; the arrays and functions are bound as
+    ReLU per hidden layer (against a zero array) and the final dot; the arrays and functions are bound as
     locals, so no attribute is looked up per step.
     """
-    dot, maximum, matmul, zero = np.dot, np.maximum, np.matmul, np.float32(0.0)
+    dot, maximum, matmul = np.dot, np.maximum, np.matmul
     x_in = x1[:-1]
     h0 = hidden[0]
     h_last = hidden[-1]
-    middle = [(views[i], w, views[i + 1], hidden[i + 1]) for i, w in enumerate(stacked)]
+    # ReLU against a preallocated zero array: half the cost of a scalar 0 (whose
+    # conversion and broadcast dominate a 771-element maximum)
+    zeros = [np.zeros_like(h) for h in hidden]
+    zero0 = zeros[0]
+    middle = [(views[i], w, views[i + 1], hidden[i + 1], zeros[i + 1]) for i, w in enumerate(stacked)]
 
     if len(middle) == 1:  # the default 2 hidden layers: unrolled
-        v_in, w_mid, v_out, h_out = middle[0]
+        v_in, w_mid, v_out, h_out, zero_out = middle[0]
 
         def one(x):
             try:
@@ -108,9 +112,9 @@ def _batch1_kernel(x1, first, stacked, w_last, hidden, views):
             except ValueError:
                 x_in[...] = np.ravel(x)
             dot(x1, first, out=h0)
-            maximum(h0, zero, out=h0)
+            maximum(h0, zero0, out=h0)
             matmul(v_in, w_mid, out=v_out)
-            maximum(h_out, zero, out=h_out)
+            maximum(h_out, zero_out, out=h_out)
             return float(dot(h_last, w_last))
     else:
 
@@ -120,10 +124,10 @@ def _batch1_kernel(x1, first, stacked, w_last, hidden, views):
             except ValueError:
                 x_in[...] = np.ravel(x)
             dot(x1, first, out=h0)
-            maximum(h0, zero, out=h0)
-            for v_in, w_mid, v_out, h_out in middle:
+            maximum(h0, zero0, out=h0)
+            for v_in, w_mid, v_out, h_out, zero_out in middle:
                 matmul(v_in, w_mid, out=v_out)
-                maximum(h_out, zero, out=h_out)
+                maximum(h_out, zero_out, out=h_out)
             return float(dot(h_last, w_last))
 
     return one
