@@ -190,6 +190,7 @@ class NumpyRewardPredictor:
         for a in [self.w0, self.b0, self.w_last] + [t for layer in self.middle for pair in layer for t in pair]:
             a[np.abs(a) < _TINY] = 0.0
         self._build_single(m_count)
+        self._build_stacked(m_count)
 
     def _build_single(self, m_count: int) -> None:
         """Batch-1 form: the ensemble stacked, every bias folded into its matrix.
@@ -238,6 +239,28 @@ class NumpyRewardPredictor:
         self.batch1_weights = first.size + sum(w.size for w in stacked) + w_last.size
         self._one = _batch1_kernel(x1, first, stacked, w_last, hidden, views)
 
+    def _build_stacked(self, m_count: int) -> None:
+        """Small-batch form (the vec wrapper's 2-256 rows): every layer of all members as
+        one batched ``matmul`` over ``(M, rows, width)`` activations, so a call costs a
+        few numpy calls whatever the ensemble size (not one product per member)."""
+        d, w0 = self.w0.shape[0], self.widths[0]
+        self._s_w0 = np.ascontiguousarray(self.w0.reshape(d, m_count, w0).transpose(1, 0, 2))
+        self._s_b0 = self.b0.reshape(m_count, 1, w0).copy()
+        self._s_mid = [(np.stack([wm for wm, _ in layer]), np.stack([bm for _, bm in layer])[:, None, :])
+                       for layer in self.middle]
+        self._s_last = (self.w_last.reshape(m_count, self.widths[-1], 1)).copy()
+
+    def _stacked(self, x: np.ndarray) -> np.ndarray:
+        h = np.matmul(x, self._s_w0)  # (M, n, w): x broadcast over the members
+        h += self._s_b0
+        np.maximum(h, 0.0, out=h)
+        for wm, bm in self._s_mid:
+            h = np.matmul(h, wm)
+            h += bm
+            np.maximum(h, 0.0, out=h)
+        r = np.matmul(h, self._s_last)  # (M, n, 1); the last weights are already over M
+        return r.sum(axis=0, dtype=np.float64)[:, 0] + self.b_last
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Ensemble-mean reward ``(n,)`` (float64) of raw input rows ``x``."""
         x = np.asarray(x, dtype=np.float32)
@@ -253,7 +276,7 @@ class NumpyRewardPredictor:
         if len(x) > 256:  # large batches (offline scoring) may use every BLAS thread
             return self._batch(x)
         with _single_threaded_blas:
-            return self._batch(x)
+            return self._stacked(x)
 
     def _batch(self, x: np.ndarray) -> np.ndarray:
         h = x @ self.w0
