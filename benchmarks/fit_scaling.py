@@ -119,7 +119,7 @@ def run_cell(c: Dict[str, Any], args: argparse.Namespace) -> Dict[str, Any]:
                  "airl_timesteps": learner.airl.total_timesteps,
                  "regression_iterations": learner.regression.iterations,
                  "ensemble_size": learner.regression.ensemble_size},
-        "demos": {"mean_return": meta.get("mean_return"), "ppo_timesteps": meta.get("ppo_timesteps")},
+        "demo_source": {"mean_return": meta.get("mean_return"), "ppo_timesteps": meta.get("ppo_timesteps")},
         "load_average_before": load_before,
         "load_average_after": list(os.getloadavg()),
     }
