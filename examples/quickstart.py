@@ -1,7 +1,7 @@
 """Quickstart: suboptimal demos -> fit -> held-out correlation -> PPO on the learned
 reward beside PPO on the true reward (same settings, seed and steps).
 
-    python examples/quickstart.py          # under 5 minutes on 2 idle cores (HalfCheetah-v4)
+    python examples/quickstart.py          # aimed at 5 minutes on 2 idle cores (HalfCheetah-v4)
     python examples/quickstart.py --full   # the fit at the package's defaults (20-35 minutes)
     python examples/quickstart.py --tiny   # a seconds-long smoke run
 """

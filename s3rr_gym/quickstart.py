@@ -1,6 +1,6 @@
 """The quickstart: suboptimal demos → S3RR/SSRR fit → held-out correlation → SB3 agent.
 
-The built-in default (:class:`QuickstartBudget`) is sized to finish in under 5 minutes on
+The built-in default (:class:`QuickstartBudget`) aims at finishing in under 5 minutes on
 2 idle CPU cores (HalfCheetah-v4): the package's AIRL and phase-3 settings with fewer
 steps and iterations, a shorter demonstrator and shorter final agents. :data:`FULL` is
 the fit at the package's defaults (``AIRLConfig()``, ``RegressionConfig()``; 20-35
@@ -48,7 +48,7 @@ OPTIONAL_FIELDS = ("airl_timesteps", "airl_n_envs", "regression_iterations", "en
 class QuickstartBudget:
     """Budgets of one quickstart run.
 
-    The defaults are the quickstart's own 5-minute budget (HalfCheetah-v4, 2 idle cores;
+    The defaults are the quickstart's own budget, aimed at 5 minutes (HalfCheetah-v4, 2 idle cores;
     quickstart-only settings: the package's defaults are :data:`FULL`'s). Where its
     time goes and what it measured: ``benchmarks/results/quickstart_seeds_5min.json``.
     :data:`TINY` is a seconds-long smoke run.
