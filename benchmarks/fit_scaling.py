@@ -182,7 +182,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     doc.setdefault("what", "fit wall time against levels, demos and env at the package's defaults, split by phase")
     doc.setdefault("cells", {})
     doc.update({"toy": bool(args.toy), "design": args.design, "machine": machine_info(),
-                "command": " ".join(["python", "benchmarks/fit_scaling.py", *(argv if argv is not None else sys.argv[1:])])})
+                "command": " ".join(["python", "benchmarks/fit_scaling.py",
+                                     *(argv if argv is not None else sys.argv[1:])])})
     todo = [c for c in cells(args.design, args.factors, args.envs, args.levels, args.demos)
             if doc["cells"].get(cell_key(c), {}).get("status") != "done"]
     print(f"{len(todo)} cell(s) to run -> {args.out}", flush=True)

@@ -3,7 +3,8 @@
 Sections (``--sections``, all by default, in this order; the JSON is rewritten after each):
 
 * ``batch1``: the batch-1 reward against its floor, timed as the thread's CPU time (the
-  decision: on a shared machine wall time mostly measures the other jobs) and as wall time. Interleaved rounds of HalfCheetah-v4
+  decision: on a shared machine wall time mostly measures the other jobs) and as wall time.
+  Interleaved rounds of HalfCheetah-v4
   steps, each round one block per variant with the same actions: the raw env; the raw
   env plus the *floor* (one native call that streams as many float32 weights as the
   default reward has: one ``np.dot`` of a preallocated ``(n / 256, 256)`` matrix with a
@@ -379,7 +380,8 @@ def main(argv=None) -> int:
     p.add_argument("--batch1-rounds", type=int, default=30, help="interleaved rounds (batch1)")
     p.add_argument("--hot-calls", type=int, default=300, help="kernel calls per hot-loop timing (batch1)")
     p.add_argument("--ppo-steps-1env", type=int, default=10_240, help="PPO timesteps at 1 env (5 rollouts of 2,048)")
-    p.add_argument("--ppo-steps-8env", type=int, default=16_384, help="PPO timesteps at 8 envs (1 rollout of 8 x 2,048)")
+    p.add_argument("--ppo-steps-8env", type=int, default=16_384,
+                   help="PPO timesteps at 8 envs (1 rollout of 8 x 2,048)")
     p.add_argument("--ppo-repeats", type=int, default=3)
     p.add_argument("--torch-threads", type=int, default=1,
                    help="torch threads (1: a steadier timing on a shared machine; recorded)")

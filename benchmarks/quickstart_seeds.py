@@ -117,7 +117,8 @@ def quickstart_command(seed: int, run_dir: Path, args: argparse.Namespace) -> Li
 
 
 #: The results file of each budget (``--out`` overrides it).
-OUT_FILES = {"default": "quickstart_seeds_5min.json", "full": "quickstart_seeds.json", "tiny": "quickstart_seeds_tiny.json"}
+OUT_FILES = {"default": "quickstart_seeds_5min.json", "full": "quickstart_seeds.json",
+             "tiny": "quickstart_seeds_tiny.json"}
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -148,7 +149,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                                        else ["benchmarks/quickstart_seeds.py", *argv])),
         "env_id": args.env, "degrader": args.degrader, "tiny": args.tiny, "seeds": list(args.seeds),
         "machine": {**machine_info(), "cpu_model": cpu_model(), "load_average_at_start": list(os.getloadavg())},
-        "runs": "a temporary folder" if args.runs is None else portable(str(runs)), "status": "partial", "per_seed": [], "failed": [],
+        "runs": "a temporary folder" if args.runs is None else portable(str(runs)),
+        "status": "partial", "per_seed": [], "failed": [],
         "started": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
     }
     for seed in args.seeds:

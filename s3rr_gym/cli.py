@@ -593,7 +593,8 @@ def build_parser() -> argparse.ArgumentParser:
     if _quickstart_module() is not None:
         q = sub.add_parser("quickstart", parents=[common],
                            help="demos → fit → evaluation → agent, end to end",
-                           description="The quickstart pipeline on a built-in budget (aimed at 5 minutes on 2 idle cores).")
+                           description="The quickstart pipeline on a built-in budget "
+                                       "(aimed at 5 minutes on 2 idle cores).")
         q.add_argument("--env", default="HalfCheetah-v4")
         q.add_argument("--degrader", default="noise")
         q.add_argument("--seed", type=int, default=0)
