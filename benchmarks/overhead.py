@@ -7,8 +7,8 @@ Sections (``--sections``, all by default, in this order; the JSON is rewritten a
   Interleaved rounds of HalfCheetah-v4
   steps, each round one block per variant with the same actions: the raw env; the raw
   env plus the *floor* (one native call that streams as many float32 weights as the
-  default reward has: one ``np.dot`` of a preallocated ``(n / 256, 256)`` matrix with a
-  preallocated vector); ``LearnedRewardWrapper`` with the default reward (an ensemble of
+  default reward has: one ``np.dot`` of a preallocated 256-vector with a preallocated
+  ``(256, n / 256)`` matrix, the faster orientation here); ``LearnedRewardWrapper`` with the default reward (an ensemble of
   3 × 2×256); and the raw env plus the previous per-member kernel (one product per member
   and layer), kept here as the before. Per round: overhead = wrapper − raw, floor =
   floor step − raw, ratio = overhead / floor; the median and quartiles over the rounds.
