@@ -49,8 +49,8 @@ class QuickstartBudget:
     """Budgets of one quickstart run.
 
     The defaults are the quickstart's own budget, aimed at 5 minutes (HalfCheetah-v4, 2 idle cores;
-    quickstart-only settings: the package's defaults are :data:`FULL`'s). Where its
-    time goes and what it measured: ``benchmarks/results/quickstart_seeds_5min.json``.
+    quickstart-only settings: the package's defaults are :data:`FULL`'s). What it
+    measures: ``python benchmarks/quickstart_seeds.py`` (→ ``quickstart_seeds_5min.json``).
     :data:`TINY` is a seconds-long smoke run.
     """
 
