@@ -85,6 +85,54 @@ _single_threaded_blas = _SingleThreadedBlas()
 _TINY = 1e-20
 
 
+def _batch1_kernel(x1, first, stacked, w_last, hidden, views):
+    """The batch-1 forward pass as a closure over preallocated arrays.
+
+    Per call: one copy of the input (cast to float32 into ``x1``), one product per
+    layer (the middle ones a single batched ``matmul`` over the members), one in-place
+    ReLU per hidden layer (against a zero array) and the final dot; the arrays and functions are bound as
+    locals, so no attribute is looked up per step.
+    """
+    dot, maximum, matmul = np.dot, np.maximum, np.matmul
+    x_in = x1[:-1]
+    h0 = hidden[0]
+    h_last = hidden[-1]
+    # ReLU against a preallocated zero array: half the cost of a scalar 0 (whose
+    # conversion and broadcast dominate a 771-element maximum)
+    zeros = [np.zeros_like(h) for h in hidden]
+    zero0 = zeros[0]
+    middle = [(views[i], w, views[i + 1], hidden[i + 1], zeros[i + 1]) for i, w in enumerate(stacked)]
+
+    if len(middle) == 1:  # the default 2 hidden layers: unrolled
+        v_in, w_mid, v_out, h_out, zero_out = middle[0]
+
+        def one(x):
+            try:
+                x_in[...] = x
+            except ValueError:
+                x_in[...] = np.ravel(x)
+            dot(x1, first, out=h0)
+            maximum(h0, zero0, out=h0)
+            matmul(v_in, w_mid, out=v_out)
+            maximum(h_out, zero_out, out=h_out)
+            return float(dot(h_last, w_last))
+    else:
+
+        def one(x):
+            try:
+                x_in[...] = x
+            except ValueError:
+                x_in[...] = np.ravel(x)
+            dot(x1, first, out=h0)
+            maximum(h0, zero0, out=h0)
+            for v_in, w_mid, v_out, h_out, zero_out in middle:
+                matmul(v_in, w_mid, out=v_out)
+                maximum(h_out, zero_out, out=h_out)
+            return float(dot(h_last, w_last))
+
+    return one
+
+
 class NumpyRewardPredictor:
     """A numpy copy of a :class:`LearnedReward`'s weights for per-step use.
 
@@ -143,36 +191,39 @@ class NumpyRewardPredictor:
         for a in [self.w0, self.b0, self.w_last] + [t for layer in self.middle for pair in layer for t in pair]:
             a[np.abs(a) < _TINY] = 0.0
         self._build_single(m_count)
+        self._build_stacked(m_count)
 
     def _build_single(self, m_count: int) -> None:
-        """Batch-1 form: every bias folded into its matrix through a constant unit.
+        """Batch-1 form: the ensemble stacked, every bias folded into its matrix.
 
         The input gets a trailing 1 and each member's hidden block a unit that is
-        always 1 (zero weights, bias 1, unchanged by ReLU), so a layer is one ``dot``
-        and one in-place ReLU: per-call overhead, not arithmetic, dominates here.
+        always 1 (zero weights, bias 1, unchanged by ReLU), so a layer is one native
+        product and one in-place ReLU: at batch 1 per-call overhead, not arithmetic,
+        dominates once the weights are streamed. The first layer is one
+        ``(in + 1, M * (w + 1))`` matrix; each middle layer is the members' matrices
+        stacked into one ``(M, w_in + 1, w_out + 1)`` array, multiplied in one batched
+        ``matmul``; the last layer is one dot with the members' last weights over M
+        (their biases ride on the constant units). Measured against one native product
+        over the same weights in ``benchmarks/overhead.py`` (``batch1_floor``).
         """
         d = self.w0.shape[0]
-        self._x1 = np.ones(d + 1, dtype=np.float32)
-        blocks = []
-        for layer_i, width in enumerate(self.widths):
-            if layer_i == 0:
-                w = np.zeros((d + 1, m_count * (width + 1)), dtype=np.float32)
-                for m in range(m_count):
-                    cols = slice(m * (width + 1), m * (width + 1) + width)
-                    w[:d, cols] = self.w0[:, m * width:(m + 1) * width]
-                    w[d, cols] = self.b0[m * width:(m + 1) * width]
-                    w[d, m * (width + 1) + width] = 1.0
-                blocks.append([w])
-            else:
-                width_in = self.widths[layer_i - 1]
-                per_member = []
-                for wm, bm in self.middle[layer_i - 1]:
-                    w = np.zeros((width_in + 1, width + 1), dtype=np.float32)
-                    w[:width_in, :width] = wm
-                    w[width_in, :width] = bm
-                    w[width_in, width] = 1.0
-                    per_member.append(w)
-                blocks.append(per_member)
+        x1 = np.ones(d + 1, dtype=np.float32)
+        first = np.zeros((d + 1, m_count * (self.widths[0] + 1)), dtype=np.float32)
+        width = self.widths[0]
+        for m in range(m_count):
+            cols = slice(m * (width + 1), m * (width + 1) + width)
+            first[:d, cols] = self.w0[:, m * width:(m + 1) * width]
+            first[d, cols] = self.b0[m * width:(m + 1) * width]
+            first[d, m * (width + 1) + width] = 1.0
+        stacked = []
+        for layer_i in range(1, len(self.widths)):
+            width_in, width = self.widths[layer_i - 1], self.widths[layer_i]
+            w = np.zeros((m_count, width_in + 1, width + 1), dtype=np.float32)
+            for m, (wm, bm) in enumerate(self.middle[layer_i - 1]):
+                w[m, :width_in, :width] = wm
+                w[m, width_in, :width] = bm
+                w[m, width_in, width] = 1.0
+            stacked.append(w)
         last_width = self.widths[-1]
         w_last = np.zeros(m_count * (last_width + 1), dtype=np.float32)
         for m in range(m_count):
@@ -181,10 +232,35 @@ class NumpyRewardPredictor:
             )
         # the constant units carry the mean of the last biases
         w_last[last_width::last_width + 1] = self.b_last / m_count
-        self._blocks = blocks
-        self._w_last1 = w_last
-        self._h1 = [np.empty(m_count * (w + 1), dtype=np.float32) for w in self.widths]
-        self._zero = np.float32(0.0)
+        # one flat buffer per hidden layer, and its (M, 1, w + 1) view for the batched product
+        hidden = [np.empty(m_count * (w + 1), dtype=np.float32) for w in self.widths]
+        views = [h.reshape(m_count, 1, -1) for h in hidden]
+        self._first1, self._stacked1, self._w_last1 = first, stacked, w_last
+        self._x1, self._h1 = x1, hidden
+        self.batch1_weights = first.size + sum(w.size for w in stacked) + w_last.size
+        self._one = _batch1_kernel(x1, first, stacked, w_last, hidden, views)
+
+    def _build_stacked(self, m_count: int) -> None:
+        """Small-batch form (the vec wrapper's 2-256 rows): every layer of all members as
+        one batched ``matmul`` over ``(M, rows, width)`` activations, so a call costs a
+        few numpy calls whatever the ensemble size (not one product per member)."""
+        d, w0 = self.w0.shape[0], self.widths[0]
+        self._s_w0 = np.ascontiguousarray(self.w0.reshape(d, m_count, w0).transpose(1, 0, 2))
+        self._s_b0 = self.b0.reshape(m_count, 1, w0).copy()
+        self._s_mid = [(np.stack([wm for wm, _ in layer]), np.stack([bm for _, bm in layer])[:, None, :])
+                       for layer in self.middle]
+        self._s_last = (self.w_last.reshape(m_count, self.widths[-1], 1)).copy()
+
+    def _stacked(self, x: np.ndarray) -> np.ndarray:
+        h = np.matmul(x, self._s_w0)  # (M, n, w): x broadcast over the members
+        h += self._s_b0
+        np.maximum(h, 0.0, out=h)
+        for wm, bm in self._s_mid:
+            h = np.matmul(h, wm)
+            h += bm
+            np.maximum(h, 0.0, out=h)
+        r = np.matmul(h, self._s_last)  # (M, n, 1); the last weights are already over M
+        return r.sum(axis=0, dtype=np.float64)[:, 0] + self.b_last
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Ensemble-mean reward ``(n,)`` (float64) of raw input rows ``x``."""
@@ -201,7 +277,7 @@ class NumpyRewardPredictor:
         if len(x) > 256:  # large batches (offline scoring) may use every BLAS thread
             return self._batch(x)
         with _single_threaded_blas:
-            return self._batch(x)
+            return self._stacked(x)
 
     def _batch(self, x: np.ndarray) -> np.ndarray:
         h = x @ self.w0
@@ -219,25 +295,19 @@ class NumpyRewardPredictor:
         return (h @ self.w_last).astype(np.float64) + self.b_last
 
     def single(self, x: np.ndarray) -> float:
-        """The reward of one raw input row (1-d, any float dtype), as a float."""
+        """The reward of one raw input row (``in_size`` values, any float dtype), as a float.
+
+        The per-step path of :class:`~s3rr_gym.wrappers.LearnedRewardWrapper`: no checks
+        beyond numpy's own (a row of the wrong size raises ``ValueError``).
+        """
         if self.linear:
-            return float(np.dot(np.asarray(x, dtype=np.float32), self.w_lin)) + self.b_lin
+            return float(np.dot(np.asarray(x, dtype=np.float32).ravel(), self.w_lin)) + self.b_lin
         return self._one(x)
 
-    def _one(self, x: np.ndarray) -> float:
-        xa = self._x1
-        xa[:-1] = x
-        h = self._h1[0]
-        np.dot(xa, self._blocks[0][0], out=h)
-        np.maximum(h, self._zero, out=h)
-        for li in range(1, len(self._blocks)):
-            nxt = self._h1[li]
-            wi, wo = self.widths[li - 1] + 1, self.widths[li] + 1
-            for m, wm in enumerate(self._blocks[li]):
-                np.dot(h[m * wi:(m + 1) * wi], wm, out=nxt[m * wo:(m + 1) * wo])
-            np.maximum(nxt, self._zero, out=nxt)
-            h = nxt
-        return float(np.dot(h, self._w_last1))
+    def batch1(self) -> Callable[[np.ndarray], float]:
+        """The fastest callable for one raw input row: ``f(row) -> float``, as
+        :meth:`single` without its Python frame (what the wrapper calls each step)."""
+        return self.single if self.linear else self._one
 
     def predict(self, obs: Any, acts: Any, next_obs: Any) -> np.ndarray:
         return self(self.inputs(obs, acts, next_obs))
