@@ -49,6 +49,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
+from s3rr_gym._compat import make_env, quiet_mujoco_compile
 from s3rr_gym._util import jsonable
 from s3rr_gym.errors import (
     ArtifactError,
@@ -247,7 +248,7 @@ def rollouts(act: ActionFn, env_id: str, n_episodes: int, *, seed: int,
     do not reset the stream training continues from.
     """
     kwargs = dict(env_kwargs or {})
-    env_fn = lambda: gym.make(env_id, **kwargs)  # noqa: E731
+    env_fn = lambda: make_env(env_id, **kwargs)  # noqa: E731
     if not fork_torch_rng:
         return collect_episodes(act, env_fn, int(n_episodes), seed=int(seed), max_episode_steps=max_episode_steps)
     with th.random.fork_rng(devices=[]):
@@ -448,8 +449,9 @@ def _make_venv(env_id: str, hp: Mapping[str, Any], *, n_envs: int, seed: int, en
                wrapper: Optional[Callable[[gym.Env], gym.Env]], reward: Optional[LearnedReward],
                normalize_reward: bool, allow_env_mismatch: bool = False) -> Tuple[VecEnv, Optional[VecNormalize]]:
     # Monitor (added by make_vec_env) sits innermost: its episode returns are the true ones
-    venv: VecEnv = make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=dict(env_kwargs),
-                                wrapper_class=wrapper)
+    with quiet_mujoco_compile():  # DummyVecEnv makes its envs here
+        venv: VecEnv = make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=dict(env_kwargs),
+                                    wrapper_class=wrapper)
     if reward is not None:
         try:
             venv = LearnedRewardVecWrapper(venv, reward, normalize=normalize_reward,
@@ -646,7 +648,7 @@ def train_on_reward(
     started = time.perf_counter()
     # Monitor inside the wrapper (SB3 then adds none outside): episode returns in
     # model.ep_info_buffer are the true ones, as with train_ppo's make_vec_env
-    base = Monitor(gym.make(env_id, **env_kwargs))
+    base = Monitor(make_env(env_id, **env_kwargs))
     try:
         env = LearnedRewardWrapper(base, reward, normalize=normalize_reward, allow_env_mismatch=allow_env_mismatch)
     except BaseException:
@@ -717,7 +719,7 @@ def evaluate_agent(
     kwargs = dict(env_kwargs or {})
     episodes = []
     for i in range(n_episodes):
-        env = gym.make(env_id, **kwargs)
+        env = make_env(env_id, **kwargs)
         if reward is not None:
             try:
                 env = LearnedRewardWrapper(env, reward, allow_env_mismatch=allow_env_mismatch)
@@ -749,7 +751,7 @@ def evaluate_agent(
 def check_agent_spaces(model: BaseAlgorithm, env_id: str, env_kwargs: Optional[Mapping[str, Any]] = None,
                        *, where: Any = "the agent") -> None:
     """Raise :class:`SpaceMismatchError` unless ``model`` fits the env's spaces."""
-    env = gym.make(env_id, **dict(env_kwargs or {}))
+    env = make_env(env_id, **dict(env_kwargs or {}))
     try:
         for what, mine, theirs in (("observation", env.observation_space, model.observation_space),
                                    ("action", env.action_space, model.action_space)):

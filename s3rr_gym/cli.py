@@ -32,6 +32,7 @@ from typing import Any, Dict, Iterator, Mapping, Optional, Sequence
 
 import gymnasium as gym
 
+from s3rr_gym._compat import default_env_id, make_env
 from s3rr_gym.errors import ConfigError, EnvironmentMismatchError, S3RRError, UnknownEnvironmentError
 
 PROG = "s3rr-gym"
@@ -190,7 +191,7 @@ def _check_reward_env(reward: Any, env_id: str, env_kwargs: Mapping[str, Any], *
     from s3rr_gym.wrappers import check_reward_matches_env
 
     try:
-        env = gym.make(env_id, **dict(env_kwargs))
+        env = make_env(env_id, **dict(env_kwargs))
     except gym.error.Error as exc:
         raise UnknownEnvironmentError(f"cannot make env {env_id!r}: {exc}") from exc
     except TypeError as exc:
@@ -594,7 +595,7 @@ def build_parser() -> argparse.ArgumentParser:
         q = sub.add_parser("quickstart", parents=[common],
                            help="demos → fit → evaluation → agent, end to end",
                            description="The quickstart pipeline on a small built-in budget.")
-        q.add_argument("--env", default="HalfCheetah-v4")
+        q.add_argument("--env", default=default_env_id("HalfCheetah"))
         q.add_argument("--degrader", default="noise")
         q.add_argument("--seed", type=int, default=0)
         q.add_argument("--tiny", action="store_true", help="a seconds-long smoke budget")

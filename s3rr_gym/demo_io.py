@@ -444,23 +444,41 @@ def _episodes_from_flat(npz: Any, keys: set, path: Path) -> List[Trajectory]:
 
 
 def load_imitation_folder(path: PathLike) -> List[Trajectory]:
-    """Read a folder written by ``imitation.data.serialize.save``."""
-    from imitation.data import serialize
+    """Read a folder written by ``imitation.data.serialize.save`` (a Hugging Face
+    ``datasets`` folder).
 
+    Only the array columns (``obs``, ``acts``, ``rews``, ``terminal``) are read, straight
+    from the Arrow files with ``datasets``; ``imitation.data.serialize.load`` is not used,
+    because its ``infos`` column is decoded with jsonpickle, which can run code from the
+    file. The infos are dropped."""
     try:
-        trajs = list(serialize.load(str(path)))
+        import datasets
+    except ImportError as exc:
+        raise InvalidDemonstrationsError(
+            f"{path} is an imitation trajectory folder; reading it needs the 'datasets' package "
+            "(pip install datasets), or save the demos as .npz (s3rr_gym.save_demos)"
+        ) from exc
+    try:
+        ds = datasets.load_from_disk(str(path))
+        if not isinstance(ds, datasets.Dataset):
+            raise TypeError(f"expected one datasets.Dataset, got {type(ds).__name__}")
+        missing = {"obs", "acts"} - set(ds.column_names)
+        if missing:
+            raise KeyError(f"no column(s) {sorted(missing)}; columns: {ds.column_names}")
+        ds = ds.remove_columns([c for c in ds.column_names if c not in ("obs", "acts", "rews", "terminal")])
+        rows = [ds[i] for i in range(len(ds))]
     except Exception as exc:  # datasets raises many kinds on a damaged folder
         raise InvalidDemonstrationsError(
             f"cannot read {path} as an imitation trajectory folder ({type(exc).__name__}: {exc})"
         ) from exc
-    if not trajs:
+    if not rows:
         raise InvalidDemonstrationsError(f"{path} holds no trajectories")
-    out = []
-    for i, t in enumerate(trajs):
-        rews = getattr(t, "rews", None)
-        out.append(_episode(np.asarray(t.obs), np.asarray(t.acts), rews, bool(t.terminal),
-                            f"{path}, episode {i}"))
-    return out
+    return [
+        _episode(np.asarray(row["obs"]), np.asarray(row["acts"]),
+                 None if row.get("rews") is None else np.asarray(row["rews"]),
+                 bool(row.get("terminal", True)), f"{path}, episode {i}")
+        for i, row in enumerate(rows)
+    ]
 
 
 # -- Minari ------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 
+from s3rr_gym._compat import make_env
 from s3rr_gym._util import preserved_global_rng
 from s3rr_gym.config import (
     AIRLConfig,
@@ -284,7 +285,7 @@ def _probe_spaces(env_id: str, env_kwargs: Mapping[str, Any]) -> Tuple[gym.Space
     if not isinstance(env_id, str):
         raise UnknownEnvironmentError(f"env_id must be a string, got {type(env_id).__name__}")
     try:
-        env = gym.make(env_id, **env_kwargs)
+        env = make_env(env_id, **env_kwargs)
     except gym.error.Error as exc:
         raise UnknownEnvironmentError(f"cannot make env {env_id!r}: {exc}") from exc
     except TypeError as exc:  # an unknown or ill-typed keyword reaches the env's __init__

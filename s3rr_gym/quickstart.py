@@ -1,6 +1,7 @@
 """The quickstart: suboptimal demos → S3RR/SSRR fit → held-out correlation → SB3 agent.
 
-Runs on a built-in default in about 10 minutes on 2 busy CPU cores (HalfCheetah-v4; the
+Runs on a built-in default in about 10 minutes on 2 busy CPU cores (HalfCheetah-v5 on
+gymnasium >= 1.0, HalfCheetah-v4 before; the
 fit is the package's defaults: ``AIRLConfig()`` and ``RegressionConfig()``)::
 
     s3rr-gym quickstart            # or: python examples/quickstart.py
@@ -28,6 +29,7 @@ from typing import Dict, List, Optional, Sequence
 import gymnasium as gym
 import numpy as np
 
+from s3rr_gym._compat import default_env_id, make_env
 from s3rr_gym.agents import ActionFn, plain_hyperparams, rollouts, train_on_reward, train_ppo
 from s3rr_gym.config import AIRLConfig, RegressionConfig, config_to_dict
 from s3rr_gym.errors import ConfigError
@@ -137,7 +139,7 @@ def train_demonstrator(env_id: str, timesteps: int, n_checkpoints: int, seed: in
 
 
 def run(
-    env_id: str = "HalfCheetah-v4",
+    env_id: Optional[str] = None,
     *,
     degrader: str = "noise",
     seed: int = 0,
@@ -148,7 +150,10 @@ def run(
 ) -> Dict[str, object]:
     """Run the quickstart and return (and print) its report; with ``out``, also save
     the run folder there (an existing run is refused before any work unless
-    ``overwrite``)."""
+    ``overwrite``). ``env_id`` defaults to HalfCheetah-v5 on gymnasium >= 1.0 and
+    HalfCheetah-v4 before (:func:`s3rr_gym._compat.default_env_id`)."""
+    if env_id is None:
+        env_id = default_env_id("HalfCheetah")
     started = time.perf_counter()
     log = (lambda msg: print(msg, flush=True)) if progress else (lambda msg: None)
     if out:
@@ -163,7 +168,7 @@ def run(
     held_out = []
     for i, ck in enumerate(checkpoints[:-1]):
         held_out += rollouts(ck, env_id, 2, seed=seed + 2000 + 10 * i, env_kwargs=env_kwargs)
-    space = gym.make(env_id, **env_kwargs).action_space
+    space = make_env(env_id, **env_kwargs).action_space
     rng = np.random.default_rng(seed)
     held_out += rollouts(lambda o: rng.uniform(space.low, space.high, (len(o),) + space.shape), env_id, 2,
                          seed=seed + 3000, env_kwargs=env_kwargs)
@@ -261,7 +266,7 @@ def run(
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     p = argparse.ArgumentParser(prog="s3rr-gym quickstart", description=__doc__.splitlines()[0])
-    p.add_argument("--env", default="HalfCheetah-v4")
+    p.add_argument("--env", default=default_env_id("HalfCheetah"))
     p.add_argument("--degrader", default="noise")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--tiny", action="store_true", help="a seconds-long smoke budget")

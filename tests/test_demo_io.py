@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import warnings
@@ -96,6 +97,26 @@ def test_imitation_trajectory_folder(tmp_path):
     eps = _episodes()
     serialize.save(tmp_path / "trajs", as_trajectories(eps))
     _same(load_demos(tmp_path / "trajs"), eps)
+
+
+def test_imitation_folder_is_read_without_serialize_or_jsonpickle(tmp_path, monkeypatch):
+    # imitation's serialize.load decodes the infos column with jsonpickle (which can run code
+    # from the file); the package reads the array columns itself and never decodes infos
+    import jsonpickle
+    from imitation.data import serialize
+
+    eps = _episodes()
+    trajs = [dataclasses.replace(t, infos=np.array([{"k": i}] * len(t.acts))) for i, t in enumerate(as_trajectories(eps))]
+    serialize.save(tmp_path / "trajs", trajs)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("must not be called")
+
+    monkeypatch.setattr(serialize, "load", refuse)
+    monkeypatch.setattr(jsonpickle, "decode", refuse)
+    back = load_demos(tmp_path / "trajs")
+    _same(back, eps)
+    assert all(t.infos is None for t in back)
 
 
 # -- broken files --------------------------------------------------------------------------------

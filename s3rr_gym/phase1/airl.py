@@ -30,6 +30,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from s3rr_gym._compat import make_env, quiet_mujoco_compile
 from s3rr_gym.config import AIRLConfig
 from s3rr_gym.errors import ConfigError
 from s3rr_gym.logs import current_metrics
@@ -94,7 +95,7 @@ class AIRLRun:
 def make_env_fn(env_id: str, env_kwargs: Optional[Mapping[str, Any]]) -> Callable[[], gym.Env]:
     """A zero-argument factory for the env (used for rollouts and wrappers)."""
     kwargs = dict(env_kwargs or {})
-    return lambda: gym.make(env_id, **kwargs)
+    return lambda: make_env(env_id, **kwargs)
 
 
 def build_reward_net(
@@ -357,10 +358,11 @@ def _make_venv(env_id: str, config: AIRLConfig, rng: np.random.Generator, env_kw
     make_kwargs = dict(env_kwargs or {})
     # imitation's make_vec_env passes max_episode_steps to gym.make itself
     max_steps = make_kwargs.pop("max_episode_steps", None)
-    venv = make_vec_env(
-        env_id, rng=rng, n_envs=config.n_envs, post_wrappers=post,
-        env_make_kwargs=make_kwargs, max_episode_steps=max_steps,
-    )
+    with quiet_mujoco_compile():  # imitation's DummyVecEnv makes its envs here
+        venv = make_vec_env(
+            env_id, rng=rng, n_envs=config.n_envs, post_wrappers=post,
+            env_make_kwargs=make_kwargs, max_episode_steps=max_steps,
+        )
     if fast and isinstance(venv, DummyVecEnv) and isinstance(venv.observation_space, gym.spaces.Box):
         venv = LeanVecEnv(venv.envs)  # the same envs, stepped without deep-copying infos
     return venv
