@@ -39,6 +39,7 @@ import torch as th
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from s3rr_gym._compat import default_env_id  # noqa: E402
 from benchmarks.common import RESULTS, jsonable, machine_info, ppo_demos, write_atomic  # noqa: E402
 from s3rr_gym.config import AIRLConfig, PPOConfig  # noqa: E402
 from s3rr_gym.phase1.airl import make_env_fn, train_airl  # noqa: E402
@@ -355,7 +356,7 @@ def main(argv: Optional[List[str]] = None) -> None:
     p.add_argument("--steps", type=int, default=1_000_000)
     p.add_argument("--eval-every", type=int, default=49_152)
     p.add_argument("--episodes", type=int, default=5)
-    p.add_argument("--env", default="HalfCheetah-v4")
+    p.add_argument("--env", default=default_env_id("HalfCheetah"))
     p.add_argument("--demo-env", default=None, help="env of the demo PPO run (default: --env)")
     p.add_argument("--demo-timesteps", type=int, default=30_000)
     p.add_argument("--set", nargs="*", default=[], help="config overrides key=json, ppo.key=json")

@@ -23,6 +23,7 @@ from typing import Any, Dict, Optional
 
 import numpy as np
 
+from s3rr_gym._compat import default_env_id
 from s3rr_gym._util import jsonable  # noqa: F401  (re-exported for the benchmark scripts)
 from s3rr_gym.agents import plain_hyperparams, train_ppo
 from s3rr_gym.demo_io import load_npz, save_npz
@@ -37,7 +38,7 @@ def demo_cache_path(env_id: str, timesteps: int, n_episodes: int, seed: int,
 
 
 def ppo_demos(
-    env_id: str = "HalfCheetah-v4",
+    env_id: str = default_env_id("HalfCheetah"),
     *,
     timesteps: int = 30_000,
     n_episodes: int = 10,

@@ -53,6 +53,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from s3rr_gym._compat import default_env_id  # noqa: E402
 from benchmarks.common import jsonable, machine_info, ppo_demos, write_atomic  # noqa: E402
 
 DEFAULT_DEGRADERS = "noise,demo_reduction,model_capacity,weight_sparsity"
@@ -62,7 +63,7 @@ ALIASES = {"noise_noisy_airl": ("noise", {"noisy_airl": True})}
 
 def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--env", default="HalfCheetah-v4", help="Gymnasium env id (default HalfCheetah-v4)")
+    p.add_argument("--env", default=default_env_id("HalfCheetah"), help="Gymnasium env id (default HalfCheetah-v5 on gymnasium >= 1.0, else -v4)")
     p.add_argument("--airl-timesteps", type=int, default=None, help="generator steps of every AIRL run (default: AIRLConfig's)")
     p.add_argument("--rollouts", type=int, default=5, help="rollouts per level")
     p.add_argument("--degraders", default=DEFAULT_DEGRADERS,

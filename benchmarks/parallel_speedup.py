@@ -41,12 +41,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from s3rr_gym._compat import default_env_id  # noqa: E402
 from benchmarks.common import jsonable, machine_info, ppo_demos, write_atomic  # noqa: E402
 
 
 def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--env", default="HalfCheetah-v4", help="Gymnasium env id (default HalfCheetah-v4)")
+    p.add_argument("--env", default=default_env_id("HalfCheetah"), help="Gymnasium env id (default HalfCheetah-v5 on gymnasium >= 1.0, else -v4)")
     p.add_argument("--degrader", default="weight_sparsity", help="registered degrader (default weight_sparsity)")
     p.add_argument("--jobs", type=int, default=2, help="n_jobs of the parallel fit (default 2)")
     p.add_argument("--airl-timesteps", type=int, default=20_000, help="generator steps of every AIRL run")

@@ -36,6 +36,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(ROOT))
 
+from s3rr_gym._compat import default_env_id  # noqa: E402
 from benchmarks.common import RESULTS, jsonable, machine_info, write_atomic  # noqa: E402
 
 SUMMARY_KEYS = ("held_out_pearson", "held_out_spearman", "held_out_with_agents_pearson",
@@ -110,7 +111,7 @@ def quickstart_command(seed: int, run_dir: Path, args: argparse.Namespace) -> Li
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--env", default="HalfCheetah-v4")
+    ap.add_argument("--env", default=default_env_id("HalfCheetah"))
     ap.add_argument("--degrader", default="noise")
     ap.add_argument("--tiny", action="store_true", help="the quickstart's smoke budget (a check of this script)")
     ap.add_argument("--nice", type=int, default=5, help="niceness of each quickstart process")

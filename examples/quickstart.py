@@ -1,7 +1,7 @@
 """Quickstart: suboptimal demos -> fit -> held-out correlation -> PPO on the learned
 reward beside PPO on the true reward (same settings, seed and steps).
 
-    python examples/quickstart.py          # about 10 minutes on 2 busy cores (HalfCheetah-v4)
+    python examples/quickstart.py          # about 10 minutes on 2 busy cores (HalfCheetah-v5; -v4 on gymnasium 0.29)
     python examples/quickstart.py --tiny   # a seconds-long smoke run
 """
 

@@ -1,8 +1,8 @@
 """Train on a learned reward from rl-zoo hyperparameters (its ``env_wrapper`` setting).
 
-    python -m rl_zoo3.train --algo sac --env HalfCheetah-v4 -conf examples/rl_zoo_hyperparams.yml
+    python -m rl_zoo3.train --algo sac --env HalfCheetah-v5 -conf examples/rl_zoo_hyperparams.yml
     # or, without rl-zoo, the same file read by this script:
-    python examples/rl_zoo_env_wrapper.py --env HalfCheetah-v4 --reward runs/cheetah
+    python examples/rl_zoo_env_wrapper.py --env HalfCheetah-v5 --reward runs/cheetah
     python examples/rl_zoo_env_wrapper.py --env Pendulum-v1 --reward runs/pendulum --tiny
 
 The YAML names ``s3rr_gym.wrappers.rl_zoo_wrapper`` with its keyword arguments; rl-zoo

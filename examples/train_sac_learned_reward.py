@@ -1,6 +1,6 @@
 """Train SB3 SAC on a learned reward (one Gymnasium env), then score it on the true reward.
 
-    s3rr-gym fit demos.npz HalfCheetah-v4 --degrader weight_sparsity -o runs/cheetah
+    s3rr-gym fit demos.npz HalfCheetah-v5 --degrader weight_sparsity -o runs/cheetah
     python examples/train_sac_learned_reward.py --reward runs/cheetah            # 100k steps
     python examples/train_sac_learned_reward.py --reward runs/cheetah --tiny     # smoke run
 

@@ -240,6 +240,15 @@ class LearnedRewardVecWrapper(VecEnvWrapper):
         self, venv: VecEnv, reward: LearnedReward, *, normalize: bool = False, update_stats: bool = True,
         allow_env_mismatch: bool = False,
     ):
+        if isinstance(venv, gym.vector.VectorEnv):
+            # gymnasium's vector envs have other step/reset signatures and autoreset rules
+            # (1.x: the reset happens on the step after the episode's end); wrapping each
+            # sub-env handles both conventions
+            raise ConfigError(
+                f"LearnedRewardVecWrapper wraps an SB3 VecEnv, got gymnasium's {type(venv).__name__}; "
+                "wrap each sub-env with LearnedRewardWrapper instead, e.g. gymnasium.vector.SyncVectorEnv("
+                "[lambda: LearnedRewardWrapper(gymnasium.make(env_id), reward)] * n)"
+            )
         super().__init__(venv)
         self.reward = _check_reward(reward)
         check_reward_matches_env(self.reward, venv, allow_env_mismatch=allow_env_mismatch)

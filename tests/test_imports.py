@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent / PACKAGE
 #: Lowest layer first. A module belongs to the layer of its longest matching prefix.
 #: A module may import from its own layer and the layers below it, never above.
 LAYERS: Tuple[Tuple[str, ...], ...] = (
-    ("s3rr_gym.errors", "s3rr_gym._util", "s3rr_gym._io"),
+    ("s3rr_gym.errors", "s3rr_gym._util", "s3rr_gym._io", "s3rr_gym._compat"),
     ("s3rr_gym.config", "s3rr_gym.logs", "s3rr_gym.progress"),
     ("s3rr_gym.demo_io", "s3rr_gym.data"),
     # phase 2 is numbers in, numbers out (config + errors only): below the degraders,

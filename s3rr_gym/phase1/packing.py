@@ -228,7 +228,8 @@ class _Unpacker:
             raise ArtifactError(f"packed data refers to a missing array {node.get('key')!r}") from exc
 
     def space(self, node: Mapping[str, Any]) -> gym.spaces.Box:
-        return gym.spaces.Box(self.array(node["low"]), self.array(node["high"]), dtype=np.dtype(node["dtype"]))
+        dtype = np.dtype(node["dtype"])  # bounds in the space's dtype: gymnasium 1.x warns when Box casts them
+        return gym.spaces.Box(self.array(node["low"]).astype(dtype), self.array(node["high"]).astype(dtype), dtype=dtype)
 
     def unpack(self, node: Any) -> Any:
         if isinstance(node, list):

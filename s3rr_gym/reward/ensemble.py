@@ -311,8 +311,10 @@ class LearnedReward(nn.Module):
                         f"{mpath} gives the {name} shape {shape}, but the saved bounds in "
                         f"{wpath.name} have shape {low.shape}"
                     )
+                dtype = np.dtype(manifest[name]["dtype"])
+                # bounds in the space's own dtype: gymnasium 1.x warns when Box casts them
                 spaces[name] = gym.spaces.Box(
-                    low.reshape(shape), high.reshape(shape), dtype=np.dtype(manifest[name]["dtype"])
+                    low.reshape(shape).astype(dtype), high.reshape(shape).astype(dtype), dtype=dtype
                 )
             _check_tensor_shapes(tensors, manifest, wpath)
             reward = cls(
