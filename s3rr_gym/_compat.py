@@ -26,7 +26,8 @@ from typing import Any, Iterator
 
 import gymnasium as gym
 
-__all__ = ["GYMNASIUM_1", "MUJOCO_VERSION", "default_env_id", "env_attr", "make_env", "quiet_mujoco_compile"]
+__all__ = ["GYMNASIUM_1", "MUJOCO_VERSION", "default_env_id", "env_attr", "make_env", "quiet_mujoco_compile",
+           "wrapper_attr"]
 
 
 def _version(text: str) -> tuple:
@@ -58,6 +59,13 @@ def env_attr(env: Any, name: str, default: Any = None) -> Any:
         except AttributeError:
             return default
     return getattr(env, name, default)
+
+
+def wrapper_attr(env: Any, name: str) -> Any:
+    """Like :func:`env_attr` but raises ``AttributeError`` when no env in the stack has ``name``
+    (SB3 2.9's ``DummyVecEnv.get_attr`` behaviour)."""
+    getter = getattr(env, "get_wrapper_attr", None)
+    return getter(name) if getter is not None else getattr(env, name)
 
 
 # MuJoCo >= 3.16 prints "WARNING: compiler attribute 'settotalmass' is deprecated ..." each time

@@ -64,6 +64,20 @@ def test_wrapper_on_the_default_mujoco_env(reward_factory):
         LearnedRewardVecWrapper(DummyVecEnv([lambda: make_env(other)]), reward)
 
 
+def test_lean_vec_env_reads_attributes_through_the_wrapper_stack():
+    # the AIRL round's LeanVecEnv steps the envs of imitation's DummyVecEnv; SB3 and imitation ask
+    # it for attributes of the inner env (gymnasium 1.x wrappers no longer forward them)
+    from s3rr_gym.phase1.airl_round import LeanVecEnv
+
+    venv = LeanVecEnv([make_env("HalfCheetah-v4") for _ in range(2)])
+    assert venv.get_attr("frame_skip") == [5, 5]
+    assert venv.get_attr("spec", [1])[0].id == "HalfCheetah-v4"
+    assert len(venv.env_method("get_body_com", "torso", indices=[0])[0]) == 3
+    with pytest.raises(AttributeError):
+        venv.get_attr("no_such_attribute")
+    venv.close()
+
+
 @pytest.mark.parametrize("n_envs", [1, 2])
 def test_gymnasium_vector_env_autoreset(n_envs, reward_factory):
     # A gymnasium vector env of LearnedRewardWrapper sub-envs: each sub-env's own step computes

@@ -65,6 +65,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_util import is_wrapped
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
+from s3rr_gym._compat import wrapper_attr
 from s3rr_gym.errors import ConfigError
 
 #: The round orders :class:`FastAIRL` knows.
@@ -153,14 +154,15 @@ class LeanVecEnv(VecEnv):
         return [self.envs[i] for i in indices]
 
     def get_attr(self, attr_name: str, indices: Any = None) -> List[Any]:
-        return [getattr(env, attr_name) for env in self._targets(indices)]
+        # through the wrapper stack: gymnasium 1.x wrappers no longer forward attributes
+        return [wrapper_attr(env, attr_name) for env in self._targets(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
         for env in self._targets(indices):
             setattr(env, attr_name, value)
 
     def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> List[Any]:
-        return [getattr(env, method_name)(*method_args, **method_kwargs) for env in self._targets(indices)]
+        return [wrapper_attr(env, method_name)(*method_args, **method_kwargs) for env in self._targets(indices)]
 
     def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> List[bool]:
         return [is_wrapped(env, wrapper_class) for env in self._targets(indices)]
