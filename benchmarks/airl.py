@@ -39,8 +39,8 @@ import torch as th
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from s3rr_gym._compat import default_env_id  # noqa: E402
 from benchmarks.common import RESULTS, jsonable, machine_info, ppo_demos, write_atomic  # noqa: E402
+from s3rr_gym._compat import default_env_id  # noqa: E402
 from s3rr_gym.config import AIRLConfig, PPOConfig  # noqa: E402
 from s3rr_gym.phase1.airl import make_env_fn, train_airl  # noqa: E402
 from s3rr_gym.phase1.rollouts import collect_episodes, policy_action_fn  # noqa: E402

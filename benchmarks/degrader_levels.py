@@ -53,8 +53,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from s3rr_gym._compat import default_env_id  # noqa: E402
 from benchmarks.common import jsonable, machine_info, ppo_demos, write_atomic  # noqa: E402
+from s3rr_gym._compat import default_env_id  # noqa: E402
 
 DEFAULT_DEGRADERS = "noise,demo_reduction,model_capacity,weight_sparsity"
 #: ``--degraders`` names besides the registered ones.

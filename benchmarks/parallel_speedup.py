@@ -41,8 +41,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from s3rr_gym._compat import default_env_id  # noqa: E402
 from benchmarks.common import jsonable, machine_info, ppo_demos, write_atomic  # noqa: E402
+from s3rr_gym._compat import default_env_id  # noqa: E402
 
 
 def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:

@@ -36,8 +36,8 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(ROOT))
 
-from s3rr_gym._compat import default_env_id  # noqa: E402
 from benchmarks.common import RESULTS, jsonable, machine_info, write_atomic  # noqa: E402
+from s3rr_gym._compat import default_env_id  # noqa: E402
 
 SUMMARY_KEYS = ("held_out_pearson", "held_out_spearman", "held_out_with_agents_pearson",
                 "held_out_with_agents_spearman", "pooled_pearson", "learned_reward_agent_true_return",

@@ -26,7 +26,6 @@ import time
 from dataclasses import asdict, dataclass, fields
 from typing import Dict, List, Optional, Sequence
 
-import gymnasium as gym
 import numpy as np
 
 from s3rr_gym._compat import default_env_id, make_env

@@ -17,7 +17,6 @@ import s3rr_gym
 from s3rr_gym import LearnedRewardVecWrapper, LearnedRewardWrapper
 from s3rr_gym._compat import GYMNASIUM_1, default_env_id, env_attr, make_env, quiet_mujoco_compile
 from s3rr_gym.errors import ConfigError, EnvironmentMismatchError
-from s3rr_gym.reward import LearnedReward
 
 PACKAGE = Path(s3rr_gym.__file__).resolve().parent
 
