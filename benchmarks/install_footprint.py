@@ -10,11 +10,12 @@ downloaded, as on a fresh machine):
 * ``lean``: as modern with ``overrides-lean.txt`` (imitation's dependencies that s3rr-gym never
   imports dropped).
 
-Then checks the install runs the package: imports every s3rr_gym module and runs the tiny
-quickstart (demos -> noise fit -> held-out correlation -> agent) on Pendulum-v1. Writes
+Then checks the install runs the package: imports every s3rr_gym module, fits a reward on
+Pendulum-v1 with a seconds-long budget (imitation's AIRL, noise levels, the sigmoid curve,
+phase 3), saves and loads the run and trains PPO on the learned reward. Writes
 ``benchmarks/results/install_footprint.json``::
 
-    python benchmarks/install_footprint.py                 # all three, ~5-10 min
+    PYTHONPATH=. .venv/bin/python benchmarks/install_footprint.py   # all three, ~5-10 min
     python benchmarks/install_footprint.py --installs lean
 """
 
@@ -47,14 +48,44 @@ INSTALLS: Dict[str, Dict[str, Any]] = {
 VERSIONS = ("torch", "numpy", "gymnasium", "stable_baselines3", "mujoco", "imitation", "tensorboard", "datasets",
             "optuna", "sacred", "seals", "scikit-learn", "huggingface-sb3", "pandas", "pyarrow")
 SMOKE = """
-import importlib, pkgutil, sys, s3rr_gym
+import importlib, pkgutil, tempfile, s3rr_gym
 mods = [m.name for m in pkgutil.walk_packages(s3rr_gym.__path__, "s3rr_gym.")]
 for m in mods:
     importlib.import_module(m)
 print("imported", len(mods) + 1, "modules")
-from s3rr_gym import quickstart
-quickstart.run("Pendulum-v1", budget=quickstart.TINY, progress=False)
-print("tiny quickstart ok")
+import gymnasium as gym
+import numpy as np
+from imitation.data.types import TrajectoryWithRew
+from stable_baselines3 import PPO
+from s3rr_gym import (AIRLConfig, LearnedReward, LearnedRewardWrapper, PPOConfig, RegressionConfig,
+                      RolloutConfig, S3RRRewardLearner)
+env = gym.make("Pendulum-v1", max_episode_steps=50)
+rng = np.random.default_rng(0)
+demos = []
+for k in range(2):
+    obs, _ = env.reset(seed=k)
+    o, a, r = [obs], [], []
+    for _ in range(50):
+        act = env.action_space.sample()
+        obs, rew, term, trunc, _ = env.step(act)
+        o.append(obs); a.append(act); r.append(rew)
+    demos.append(TrajectoryWithRew(obs=np.array(o), acts=np.array(a), infos=None, terminal=False,
+                                   rews=np.array(r, dtype=np.float32)))
+learner = S3RRRewardLearner(
+    seed=0, progress=False,
+    airl=AIRLConfig(total_timesteps=256, n_envs=2, demo_batch_size=64, n_disc_updates_per_round=2,
+                    ppo=PPOConfig(n_steps=64, batch_size=64, n_epochs=1, net_arch=(16, 16)),
+                    reward_hid_sizes=(16,), potential_hid_sizes=(16,)),
+    rollout=RolloutConfig(rollouts_per_level=2),
+    regression=RegressionConfig(hidden_sizes=(16, 16), ensemble_size=2, iterations=30, n_snippets=200,
+                                snippet_min_length=10, snippet_max_length=40))
+result = learner.fit(demos, "Pendulum-v1", degrader="noise", env_kwargs={"max_episode_steps": 50})
+with tempfile.TemporaryDirectory() as tmp:
+    result.save(tmp + "/run")
+    reward = LearnedReward.load(tmp + "/run")
+PPO("MlpPolicy", LearnedRewardWrapper(gym.make("Pendulum-v1"), reward), n_steps=64, batch_size=64,
+    n_epochs=1, seed=0).learn(64)
+print("tiny fit, save, load and PPO on the learned reward: ok")
 """
 
 
