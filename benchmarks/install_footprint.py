@@ -56,9 +56,8 @@ print("imported", len(mods) + 1, "modules")
 import gymnasium as gym
 import numpy as np
 from imitation.data.types import TrajectoryWithRew
-from stable_baselines3 import PPO
-from s3rr_gym import (AIRLConfig, LearnedReward, LearnedRewardWrapper, PPOConfig, RegressionConfig,
-                      RolloutConfig, S3RRRewardLearner)
+from s3rr_gym import AIRLConfig, LearnedReward, PPOConfig, RegressionConfig, RolloutConfig, S3RRRewardLearner
+from s3rr_gym.agents import train_on_reward
 env = gym.make("Pendulum-v1", max_episode_steps=50)
 rng = np.random.default_rng(0)
 demos = []
@@ -83,8 +82,7 @@ result = learner.fit(demos, "Pendulum-v1", degrader="noise", env_kwargs={"max_ep
 with tempfile.TemporaryDirectory() as tmp:
     result.save(tmp + "/run")
     reward = LearnedReward.load(tmp + "/run")
-PPO("MlpPolicy", LearnedRewardWrapper(gym.make("Pendulum-v1"), reward), n_steps=64, batch_size=64,
-    n_epochs=1, seed=0).learn(64)
+train_on_reward(reward, "Pendulum-v1", 64, hyperparams={"n_steps": 64, "batch_size": 64, "n_epochs": 1})
 print("tiny fit, save, load and PPO on the learned reward: ok")
 """
 
