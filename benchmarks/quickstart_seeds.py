@@ -41,6 +41,7 @@ if str(ROOT) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(ROOT))
 
 from benchmarks.common import RESULTS, jsonable, machine_info, portable, write_atomic  # noqa: E402
+from s3rr_gym._compat import default_env_id  # noqa: E402
 
 SUMMARY_KEYS = ("held_out_pearson", "held_out_spearman", "held_out_with_agents_pearson",
                 "held_out_with_agents_spearman", "pooled_pearson", "learned_reward_agent_true_return",
@@ -119,7 +120,7 @@ OUT_FILES = {"default": "quickstart_seeds_5min.json", "full": "quickstart_seeds.
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--env", default="HalfCheetah-v4")
+    ap.add_argument("--env", default=default_env_id("HalfCheetah"))
     ap.add_argument("--degrader", default="noise")
     size = ap.add_mutually_exclusive_group()
     size.add_argument("--tiny", action="store_true", help="the quickstart's smoke budget (a check of this script)")

@@ -32,6 +32,7 @@ from typing import Any, Dict, Iterator, Mapping, Optional, Sequence
 
 import gymnasium as gym
 
+from s3rr_gym._compat import default_env_id, make_env
 from s3rr_gym.errors import ConfigError, EnvironmentMismatchError, S3RRError, UnknownEnvironmentError
 
 PROG = "s3rr-gym"
@@ -190,7 +191,7 @@ def _check_reward_env(reward: Any, env_id: str, env_kwargs: Mapping[str, Any], *
     from s3rr_gym.wrappers import check_reward_matches_env
 
     try:
-        env = gym.make(env_id, **dict(env_kwargs))
+        env = make_env(env_id, **dict(env_kwargs))
     except gym.error.Error as exc:
         raise UnknownEnvironmentError(f"cannot make env {env_id!r}: {exc}") from exc
     except TypeError as exc:
@@ -608,7 +609,7 @@ def build_parser() -> argparse.ArgumentParser:
                            help="demos → fit → evaluation → agent, end to end",
                            description="The quickstart pipeline on a built-in budget "
                                        "(the quickstart's small budget; --full: the package's defaults).")
-        q.add_argument("--env", default="HalfCheetah-v4")
+        q.add_argument("--env", default=default_env_id("HalfCheetah"))
         q.add_argument("--degrader", default="noise")
         q.add_argument("--seed", type=int, default=0)
         size = q.add_mutually_exclusive_group()

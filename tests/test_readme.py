@@ -37,7 +37,9 @@ def test_the_readme_is_short_and_its_links_resolve():
     assert {"docs/degraders.md", "docs/usage.md", "docs/cli.md", "docs/results.md", "docs/design.md"} <= set(links)
     missing = [link for link in links if not link.startswith("http") and not (REPO / link).exists()]
     assert missing == []
-    assert "<!-- install: modern stack -->" in README  # where the modern stack's one-liner goes
+    # the modern stack's one-liner, as CI's modern lane installs it
+    assert "pip install torch==2.13.0 uv && uv pip install --override overrides.txt -e ." in README
+    assert "uv pip install --override overrides.txt -e" in (REPO / ".ci" / "run").read_text()
 
 
 def test_the_two_fresh_machine_commands():
@@ -51,7 +53,7 @@ def test_the_two_fresh_machine_commands():
     # CI runs the README's test command: the same installs and `python -m pytest -q`
     ci = (REPO / ".ci" / "run").read_text()
     for step in ('pip install torch==2.13.0', 'pip install -e ".[test,ray]"', "pip install ./examples/plugin_degrader",
-                 'python -m pytest -q "$@"'):
+                 'python -m pytest -q -rs "$@"'):
         assert step in ci, step
 
 
