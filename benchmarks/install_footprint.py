@@ -132,7 +132,7 @@ def measure(name: str, work: Path) -> Dict[str, Any]:
                             "total": round(torch_s + rest_s, 1)},
         "versions": versions,
         "runs_package": smoke.returncode == 0, "smoke_seconds": round(smoke_s, 1),
-        "smoke_tail": (smoke.stdout + smoke.stderr)[-1500:],
+        "smoke_tail": (smoke.stdout + smoke.stderr).replace(str(ROOT) + os.sep, "").replace(str(work), "<tmp>")[-1500:],
     }
     print(f"{name}: {out['packages']} packages, {out['venv_gb']} GB, install {out['install_seconds']['total']} s "
           f"(torch step {out['install_seconds']['torch_step']} s), runs the package: {out['runs_package']}", flush=True)
