@@ -150,3 +150,17 @@ def test_the_s3rr_defaults_fine_tune_with_a_random_level():
     assert [s.params["width"] for s in ModelCapacityDegrader().levels([])[:-1]] == [32, 16, 8, 4, 2]
     assert [s.params["l1"] for s in WeightSparsityDegrader().levels([])[:-1]] == [1.2, 1.0, 0.9, 0.6, 0.0]
     assert WeightSparsityDegrader(procedure="scratch").config()["lambdas"] == [0.9, 0.8, 0.7, 0.6, 0.5]
+
+
+def test_finetune_levels_in_worker_processes_match_the_serial_fit():
+    # the base run travels to the workers packed (no pickle) and each level continues it there
+    from conftest import tiny_learner as session_learner
+
+    demos = make_demos([20, 20])
+    deg = WeightSparsityDegrader(lambdas=(0.0, 50.0), finetune_timesteps=128, random_level=False)
+    serial = session_learner(0).fit(demos, ENV, degrader=deg)
+    parallel = session_learner(0, n_jobs=2).fit(demos, ENV, degrader=deg)
+    assert parallel.diagnostics["execution"]["executor"] == "process"
+    assert [d.eta for d in parallel.dataset] == [d.eta for d in serial.dataset]
+    for a, b in zip(parallel.dataset, serial.dataset):
+        assert np.array_equal(a.trajectory.obs, b.trajectory.obs) and a.reference_return == b.reference_return
