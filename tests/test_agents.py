@@ -122,10 +122,13 @@ def _phase1_or_agents(path: Path) -> bool:
 def test_one_ppo_loop_in_the_package_and_the_benchmarks():
     """PPO on a true or learned reward is built in s3rr_gym/agents.py only (the four
     copies are gone; AIRL's generator is built by phase 1 with its own settings)."""
+    # the overhead benchmark times SB3's own PPO at SB3's defaults: what a user without the
+    # package's settings runs, on the raw env and on the learned-reward env
+    allowed = {"benchmarks/overhead.py"}
     hits = []
     for folder in ("s3rr_gym", "benchmarks"):
         for path in (ROOT / folder).rglob("*.py"):
             text = "\n".join(ln for ln in path.read_text().splitlines() if ">>>" not in ln)
             if re.search(r"\bPPO\(\s*[\"']MlpPolicy", text) and not _phase1_or_agents(path):
                 hits.append(str(path.relative_to(ROOT)))
-    assert hits == []
+    assert sorted(set(hits) - allowed) == []

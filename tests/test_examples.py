@@ -69,13 +69,16 @@ def test_rl_zoo_yaml_names_an_importable_wrapper(run_folder):
     from s3rr_gym.wrappers import LearnedRewardWrapper, rl_zoo_wrapper
 
     conf = yaml.safe_load((EXAMPLES / "rl_zoo_hyperparams.yml").read_text())
-    assert set(conf) == {"HalfCheetah-v4", "Pendulum-v1"}
+    assert set(conf) == {"HalfCheetah-v4", "HalfCheetah-v5", "Pendulum-v1"}
     for env_id, hp in conf.items():
         (name, kwargs), = hp["env_wrapper"][0].items()
         module, _, attr = name.rpartition(".")
         factory = getattr(importlib.import_module(module), attr)
         assert factory is rl_zoo_wrapper, f"{env_id}: {name}"
         assert set(kwargs) == {"reward_path", "normalize"} and kwargs["normalize"] is True
+        if env_id not in gym.registry:  # MuJoCo -v5 envs came with gymnasium 1.0 (the modern lane)
+            assert env_id.endswith("-v5") and int(gym.__version__.split(".")[0]) < 1, env_id
+            continue
         # every entry is called the way rl-zoo calls it, on the session's Pendulum reward
         env = gym.make(env_id)
         if env_id != "Pendulum-v1":
