@@ -306,14 +306,14 @@ def test_candidates_stay_within_the_cost_limit_and_the_skipped_are_listed():
     demos = make_demos([20] * 10)
     ctx = DegradationContext(env_id="Pendulum-v1", env_kwargs={}, airl=AIRLConfig(), rollout=RolloutConfig(), seed=0)
     auto = AutoDegrader(["noise", "weight_sparsity", "model_capacity", "demo_reduction"])
-    kept, skipped = auto.within_cost(demos, ctx)
+    kept, skipped, costs = auto.within_cost(demos, ctx)
     # noise pays the base run; each fine-tune candidate adds its levels x 0.25 runs (demo_reduction
     # has 4 levels on 200 transitions: all, 100, 30, 10)
     assert [s for _, s in kept] == ["noise", "weight_sparsity", "model_capacity", "demo_reduction"] and not skipped
-    assert auto._costs == {"noise": 1.0, "weight_sparsity": 1.25, "model_capacity": 1.25, "demo_reduction": 1.0}
+    assert costs == {"noise": 1.0, "weight_sparsity": 1.25, "model_capacity": 1.25, "demo_reduction": 1.0}
     # the paper's procedure: a fresh run per level, so a limit of 6 keeps noise + one S3RR degrader
     paper = AutoDegrader(["noise", WeightSparsityDegrader(procedure="scratch"), "model_capacity"], cost_limit=6.0)
-    kept, skipped = paper.within_cost(demos, ctx)
+    kept, skipped, _ = paper.within_cost(demos, ctx)
     assert [s for _, s in kept] == ["noise", "weight_sparsity"]
     assert skipped == [{"source": "model_capacity", "cost": 1.25}]
     with pytest.raises(ConfigError, match="cost_limit"):

@@ -361,7 +361,6 @@ class AutoDegrader(CompositeDegrader):
         pool_fraction: float = 0.8,
         cost_limit: Optional[float] = DEFAULT_COST_LIMIT,
     ):
-        self._costs: Dict[str, float] = {}
         if isinstance(candidates, str) and candidates == "installed":
             names = [n for n in available() if n != self.name]
             candidates = [n for n in INSTALLED_ORDER if n in names] + [n for n in names if n not in INSTALLED_ORDER]
@@ -439,22 +438,23 @@ class AutoDegrader(CompositeDegrader):
 
     def within_cost(
         self, demos: Sequence[Trajectory], ctx: DegradationContext
-    ) -> Tuple[List[Tuple[Degrader, str]], List[Dict[str, Any]]]:
+    ) -> Tuple[List[Tuple[Degrader, str]], List[Dict[str, Any]], Dict[str, float]]:
         """The candidates run, in order, while their AIRL cost (a shared step that an
-        earlier kept candidate names alike paid once) stays within the cost limit, and the
-        ones skipped with their cost. The first candidate always runs."""
+        earlier kept candidate names alike paid once) stays within the cost limit; the
+        ones skipped with their cost; every candidate's cost. The first candidate always
+        runs."""
         kept: List[Tuple[Degrader, str]] = []
         skipped: List[Dict[str, Any]] = []
         paid: set = set()
         total = 0.0
-        self._costs: Dict[str, float] = {}
+        costs: Dict[str, float] = {}
         for cand, source in zip(self._children, self._sources):
             cost = cand.airl_cost(list(demos), ctx)
             cost = 1.0 if cost is None else float(cost)
             key = cand.shared_step_key() if cand.has_shared_step else None
             if key is not None and key in paid:
                 cost = max(0.0, cost - 1.0)
-            self._costs[source] = cost
+            costs[source] = cost
             if kept and self._cost_limit is not None and total + cost > self._cost_limit + 1e-9:
                 skipped.append({"source": source, "cost": cost})
                 continue
@@ -462,7 +462,7 @@ class AutoDegrader(CompositeDegrader):
             total += cost
             if key is not None:
                 paid.add(key)
-        return kept, skipped
+        return kept, skipped, costs
 
     # -- selection ----------------------------------------------------------------------
     def select(
@@ -517,7 +517,7 @@ class AutoDegrader(CompositeDegrader):
         """
         outputs: Dict[str, DegradationOutput] = {}
         shared_cache: Dict[str, Any] = {}  # candidates with the same shared step train it once
-        kept, skipped = self.within_cost(demos, ctx)
+        kept, skipped, costs = self.within_cost(demos, ctx)
         for cand, source in kept:
             sub = None if checkpoint_dir is None else os.path.join(os.fspath(checkpoint_dir), source)
             outputs[source] = cand.degrade(demos, ctx, executor=executor, checkpoint_dir=sub,
@@ -525,7 +525,7 @@ class AutoDegrader(CompositeDegrader):
         decision = self.select([
             (s, out.levels, out.reference_reward, out.reference_source) for s, out in outputs.items()
         ], demos=demos)
-        decision["costs"] = {s: c for s, c in self._costs.items()}
+        decision["costs"] = costs
         decision["skipped"] = skipped
         if skipped:
             decision["reason"] += "; skipped over the cost limit: " + ", ".join(

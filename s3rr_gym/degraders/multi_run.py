@@ -23,8 +23,6 @@ ReferenceOption = Union[str, ReferenceReward, ReferenceFn]
 """``"lowest_eta"``, a fixed :class:`~s3rr_gym.phase1.airl.ReferenceReward`, or a callable
 ``fn(level_results) -> ReferenceReward | (ReferenceReward, description)``."""
 
-#: Salt of the AIRL seed (the noise degrader's single AIRL run uses the same salt).
-_AIRL_SALT = AIRL_SALT
 #: Salt of the seed every level's fine-tuning run shares (common random numbers).
 _FINETUNE_SALT = 2
 #: ``"finetune"``: one base AIRL run, then each level continues it under its degradation;
@@ -219,7 +217,7 @@ class MultiRunDegrader(Degrader):
         :meth:`levels` order); with the fine-tune procedure: the base AIRL run on every
         demo; otherwise nothing."""
         if self._procedure == "finetune":
-            return self.train_airl(demos, ctx, f"{self.name}: base AIRL", seed=ctx.level_seed(0, salt=_AIRL_SALT))
+            return self.train_airl(demos, ctx, f"{self.name}: base AIRL", seed=ctx.level_seed(0, salt=AIRL_SALT))
         if not self._shared:
             return None
         specs = [s for s in self.levels(demos) if not s.params.get("random_actions")]
@@ -244,7 +242,7 @@ class MultiRunDegrader(Degrader):
             label = f"{self.name}: AIRL, {len(specs)} generators, one discriminator"
             cb = lambda done, total: ctx.progress(label, done, total)  # noqa: E731
         runs = train_airl_shared(
-            demos, ctx.env_id, ctx.airl, generators, seed=ctx.level_seed(0, salt=_AIRL_SALT),
+            demos, ctx.env_id, ctx.airl, generators, seed=ctx.level_seed(0, salt=AIRL_SALT),
             env_kwargs=ctx.env_kwargs, disc_updates=self._disc_updates, round_callback=cb,
         )
         return tuple(runs)
@@ -271,7 +269,7 @@ class MultiRunDegrader(Degrader):
         self, spec: LevelSpec, demos: Sequence[Trajectory], ctx: DegradationContext, shared: Any
     ) -> LevelResult:
         index = int(spec.params["index"])
-        airl_seed = ctx.level_seed(0, salt=_AIRL_SALT)
+        airl_seed = ctx.level_seed(0, salt=AIRL_SALT)
         if spec.params.get("random_actions"):
             return self._random_actions_level(spec, ctx)
         if self._procedure == "finetune":
