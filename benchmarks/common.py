@@ -27,7 +27,7 @@ import numpy as np
 from s3rr_gym._compat import default_env_id
 from s3rr_gym._util import jsonable  # noqa: F401  (re-exported for the benchmark scripts)
 from s3rr_gym.agents import plain_hyperparams, train_ppo
-from s3rr_gym.demo_io import load_npz, save_npz
+from s3rr_gym.demos.formats import load_npz, save_npz
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"

@@ -39,7 +39,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from s3rr_gym import S3RRRewardLearner
-    from s3rr_gym.demo_io import load_npz
+    from s3rr_gym.demos.formats import load_npz
 
     demos = load_npz(args.demos_file)
     old = json.loads(args.out.read_text()) if args.resume and args.out.is_file() else {}

@@ -257,7 +257,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 2
     started = time.perf_counter()
     if args.demos_file is not None:
-        from s3rr_gym.demo_io import load_npz
+        from s3rr_gym.demos.formats import load_npz
 
         demos = load_npz(args.demos_file)
         returns = [float(np.sum(d.rews)) for d in demos if getattr(d, "rews", None) is not None]

@@ -82,8 +82,8 @@ def _large_run(run: Path, out: Path) -> Path:
     import numpy as np
     from imitation.data.types import TrajectoryWithRew
 
-    from s3rr_gym.data import DegradationDataset, DegradedTrajectory
     from s3rr_gym.learner import S3RRResult
+    from s3rr_gym.phase1.dataset import DegradationDataset, DegradedTrajectory
     from s3rr_gym.run_folder import save_run
 
     small = S3RRResult.load(run)

@@ -52,9 +52,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 import s3rr_gym
 from s3rr_gym import LearnedReward, LearnedRewardVecWrapper, LearnedRewardWrapper, RegressionConfig
 from s3rr_gym._compat import default_env_id
-from s3rr_gym.curve import fit_sigmoid
-from s3rr_gym.data import DegradationDataset, DegradedTrajectory
-from s3rr_gym.regression import regress
+from s3rr_gym.phase1.dataset import DegradationDataset, DegradedTrajectory
+from s3rr_gym.phase2.curve import fit_sigmoid
+from s3rr_gym.phase3.regression import regress
 
 ENV = default_env_id("HalfCheetah")
 

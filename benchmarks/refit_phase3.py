@@ -55,10 +55,10 @@ def with_random_level(result: Any, learner: S3RRRewardLearner, env_id: str, env_
     import gymnasium as gym
 
     from s3rr_gym import DegradationDataset, DegradedTrajectory, LearnedReward
-    from s3rr_gym.curve import fit_curve
     from s3rr_gym.degraders.multi_run import RANDOM_LEVEL_SQUEEZE
     from s3rr_gym.phase1.rollouts import random_episodes
-    from s3rr_gym.regression import regress
+    from s3rr_gym.phase2.curve import fit_curve
+    from s3rr_gym.phase3.regression import regress
 
     def env_fn():
         return gym.make(env_id, **env_kwargs)

@@ -51,9 +51,9 @@ sys.path.insert(0, str(ROOT))
 from benchmarks.common import jsonable, machine_info, write_atomic  # noqa: E402
 from benchmarks.phase3_data import DATA, load_heldout  # noqa: E402
 from s3rr_gym import LearnedReward, RegressionConfig  # noqa: E402
-from s3rr_gym.curve import SigmoidCurve  # noqa: E402
-from s3rr_gym.data import DegradationDataset, DegradedTrajectory  # noqa: E402
-from s3rr_gym.regression import (  # noqa: E402
+from s3rr_gym.phase1.dataset import DegradationDataset, DegradedTrajectory  # noqa: E402
+from s3rr_gym.phase2.curve import SigmoidCurve  # noqa: E402
+from s3rr_gym.phase3.regression import (  # noqa: E402
     _batch_loss,
     _demo_setup,
     _flatten,

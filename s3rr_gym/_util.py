@@ -23,7 +23,7 @@ import random
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping, Optional
+from typing import Any, Callable, Iterator, Mapping, Optional, Union
 
 import numpy as np
 import torch as th
@@ -158,9 +158,26 @@ def write_temp(path: Path, data: bytes) -> str:
     return tmp
 
 
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so a reader sees the old file or the new one, never a part."""
-    tmp = write_temp(path, data)
+def atomic_write(path: Path, data: Union[bytes, Callable[[Path], None]]) -> None:
+    """The package's one writer of files a reader sees whole or not at all: ``data``
+    (bytes, or a function that writes the temporary path it is given, e.g. an SB3
+    ``model.save``) goes to a hidden temporary file beside ``path`` (same suffix), is
+    synced and renamed into place; on any failure the temporary file is removed and
+    ``path`` is untouched."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if callable(data):
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.tmp-", suffix=path.suffix)
+        os.close(fd)
+        try:
+            data(Path(tmp))
+            fsync_path(Path(tmp))
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+    else:
+        tmp = write_temp(path, data)
     try:
         os.replace(tmp, path)
     except BaseException:

@@ -17,25 +17,25 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
-import os
 import warnings
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Mapping, Optional, Tuple
 
 import numpy as np
-import torch as th
 
+from s3rr_gym._validate import (
+    boolean,
+    choice,
+    kind_of,
+    number,
+    positive,
+    positive_int,
+    torch_device,
+)
 from s3rr_gym.errors import ConfigError
 
 #: Values of ``CurveConfig.method``.
 CURVE_FIT_METHODS = ("sigmoid", "sigmoid_unconstrained", "isotonic")
-
-
-def _kind(value: Any) -> str:
-    """A bad value and its type for error messages: ``'256' (a str)``."""
-    kind = type(value).__name__
-    return f"{value!r} ({'an' if kind[:1].lower() in 'aeiou' else 'a'} {kind})"
 
 
 #: Upper bounds that keep a config from exhausting memory before any work is done.
@@ -63,200 +63,6 @@ MAX_EPISODE_STEPS = 10**6
 """Longest episode cap of a rollout."""
 
 
-def _number(
-    name: str,
-    value: Any,
-    *,
-    low: Optional[float] = None,
-    high: Optional[float] = None,
-    low_open: bool = True,
-    high_open: bool = False,
-) -> None:
-    """A finite real number (not a bool) within [low, high] (ends open as asked)."""
-    lo = "" if low is None else (f"> {low:g}" if low_open else f">= {low:g}")
-    hi = "" if high is None else (f"< {high:g}" if high_open else f"<= {high:g}")
-    accepted = "a finite number" + (f" {lo}" if lo else "") + (" and" if lo and hi else "") + (f" {hi}" if hi else "")
-    if not isinstance(value, numbers.Real) or isinstance(value, (bool, np.bool_)):
-        raise ConfigError(f"{name} must be {accepted}, got {_kind(value)}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ConfigError(f"{name} must be {accepted}, got {value!r} (inf and nan are refused)")
-    if low is not None and (v <= low if low_open else v < low):
-        raise ConfigError(f"{name} must be {accepted}, got {value!r}")
-    if high is not None and (v >= high if high_open else v > high):
-        raise ConfigError(f"{name} must be {accepted}, got {value!r}")
-
-
-def _positive(name: str, value: Any, *, allow_zero: bool = False) -> None:
-    """A finite number > 0 (>= 0 with ``allow_zero``)."""
-    _number(name, value, low=0.0, low_open=not allow_zero)
-
-
-def _int_positive(name: str, value: Any, *, maximum: Optional[int] = None) -> None:
-    """A positive Python int (not a bool or a float), at most ``maximum`` (a memory cap,
-    see the ``MAX_*`` constants)."""
-    upto = "" if maximum is None else f" <= {maximum:,}"
-    if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
-        raise ConfigError(f"{name} must be a positive int{upto}, got {_kind(value)}")
-    if maximum is not None and value > maximum:
-        raise ConfigError(
-            f"{name} must be a positive int{upto}, got {value:,}: larger values would exhaust "
-            "memory before the fit gets anywhere (caps: s3rr_gym.config.MAX_*)"
-        )
-
-
-def _bool(name: str, value: Any) -> None:
-    """``True`` or ``False`` (a string such as ``"no"`` would be silently truthy)."""
-    if not isinstance(value, (bool, np.bool_)):
-        raise ConfigError(f"{name} must be True or False, got {_kind(value)}")
-
-
-def _choice(name: str, value: Any, choices: Tuple[str, ...]) -> None:
-    """One of the strings in ``choices``."""
-    if not isinstance(value, str) or value not in choices:
-        raise ConfigError(f"{name} must be one of {', '.join(map(repr, choices))}; got {value!r}")
-
-
-def _device(name: str, value: Any) -> None:
-    """A torch device string such as ``"cpu"``, ``"cuda"``, ``"cuda:1"`` or ``"auto"``
-    (syntax only: whether it is available is checked where a fit starts, see
-    :func:`check_device_available`, so a config can be written on another machine)."""
-    accepted = "a torch device string such as 'cpu', 'cuda', 'cuda:0', 'mps' or 'auto'"
-    if isinstance(value, th.device):
-        return
-    if not isinstance(value, str):
-        raise ConfigError(f"{name} must be {accepted}, got {_kind(value)}")
-    if value == "auto":
-        return
-    try:
-        th.device(value)
-    except (RuntimeError, ValueError, TypeError) as exc:
-        raise ConfigError(f"{name} must be {accepted}, got {value!r}") from exc
-
-
-def check_device_available(device: Any, name: str = "device") -> None:
-    """Raise :class:`ConfigError` unless torch can use ``device`` on this machine.
-
-    Args:
-        device: a torch device (string or ``torch.device``); ``"auto"`` always passes.
-        name: the setting's name for the message.
-
-    Example:
-        >>> check_device_available("cpu")
-    """
-    _device(name, device)
-    if isinstance(device, str) and device == "auto":
-        return
-    dev = th.device(device)
-    if dev.type == "cuda":
-        if not th.cuda.is_available():
-            raise ConfigError(
-                f"{name}={str(device)!r} but CUDA is not available on this machine "
-                "(torch.cuda.is_available() is False); use device='cpu' or 'auto'"
-            )
-        if dev.index is not None and dev.index >= th.cuda.device_count():
-            raise ConfigError(
-                f"{name}={str(device)!r} but this machine has {th.cuda.device_count()} CUDA "
-                f"device(s) (cuda:0..cuda:{th.cuda.device_count() - 1}); use one of those or 'cpu'"
-            )
-    elif dev.type == "mps":
-        if not (hasattr(th.backends, "mps") and th.backends.mps.is_available()):
-            raise ConfigError(f"{name}={str(device)!r} but MPS is not available here; use 'cpu' or 'auto'")
-    elif dev.type != "cpu":
-        raise ConfigError(f"{name}={str(device)!r}: s3rr_gym runs on 'cpu', 'cuda' or 'mps' devices")
-
-
-MAX_SEED = 2**63 - 1
-"""Largest seed: torch's ``manual_seed`` and numpy's generators take 0 .. 2**63 - 1."""
-
-
-def check_seed(seed: Any, name: str = "seed") -> int:
-    """A seed as a Python int in 0 .. 2**63 - 1 (bools and floats refused).
-
-    Raises:
-        ConfigError: anything else, naming the accepted range.
-
-    Example:
-        >>> check_seed(3)
-        3
-    """
-    accepted = "an int between 0 and 2**63 - 1"
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
-        raise ConfigError(f"{name} must be {accepted}, got {_kind(seed)}")
-    if not 0 <= int(seed) <= MAX_SEED:
-        raise ConfigError(f"{name} must be {accepted}, got {int(seed)}")
-    return int(seed)
-
-
-def check_env_kwargs(env_kwargs: Any, name: str = "env_kwargs") -> dict:
-    """``env_kwargs`` as a plain dict with string keys (``None`` gives ``{}``).
-
-    Raises:
-        ConfigError: not a mapping, or a key that is not a string.
-    """
-    if env_kwargs is None:
-        return {}
-    if not isinstance(env_kwargs, Mapping):
-        raise ConfigError(
-            f"{name} must be a mapping of gymnasium.make keyword arguments, e.g. "
-            f"{{'max_episode_steps': 500}}, or None; got {_kind(env_kwargs)}"
-        )
-    bad = [k for k in env_kwargs if not isinstance(k, str)]
-    if bad:
-        raise ConfigError(f"{name} keys must be strings (keyword names), got {bad!r}")
-
-    def check(value: Any, where: str, depth: int = 0) -> None:
-        if depth > 16:
-            raise ConfigError(f"{where} is nested too deeply")
-        if isinstance(value, (float, np.floating)) and not math.isfinite(float(value)):
-            raise ConfigError(f"{where} must be a finite number, got {value!r} (inf and nan are refused)")
-        if isinstance(value, Mapping):
-            for k, v in value.items():
-                check(v, f"{where}[{k!r}]", depth + 1)
-        elif isinstance(value, (list, tuple)):
-            for i, v in enumerate(value):
-                check(v, f"{where}[{i}]", depth + 1)
-
-    for key, value in env_kwargs.items():
-        check(value, f"{name}[{key!r}]")
-    if "max_episode_steps" in env_kwargs and env_kwargs["max_episode_steps"] is not None:
-        steps = env_kwargs["max_episode_steps"]
-        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps <= 0:
-            raise ConfigError(f"{name}['max_episode_steps'] must be a positive int (or None for the env's own "
-                              f"limit), got {steps!r}")
-    return dict(env_kwargs)
-
-
-def check_folder_path(path: Any, name: str) -> Path:
-    """A folder path that is or can become a writable folder (nothing is created).
-
-    Raises:
-        ConfigError: not a ``str`` / ``os.PathLike``, an empty string, an existing
-            file, a path under a file, or an unwritable parent.
-    """
-    if isinstance(path, bytes) or not isinstance(path, (str, os.PathLike)):
-        raise ConfigError(f"{name} must be a folder path (str or os.PathLike) or None, got {_kind(path)}")
-    text = os.fspath(path)
-    if isinstance(text, bytes) or not text.strip():
-        raise ConfigError(f"{name} is an empty path; pass None for none, or a folder such as 'runs/ckpt'")
-    folder = Path(text).expanduser()
-    if folder.exists() and not folder.is_dir():
-        raise ConfigError(f"{name}={text!r} is an existing file, not a folder; choose a folder path")
-    parent = folder
-    while not parent.exists():
-        if parent.parent == parent:
-            break
-        parent = parent.parent
-    if parent.exists() and not parent.is_dir():
-        raise ConfigError(
-            f"{name}={text!r} lies under {str(parent)!r}, which is a file, so the folder cannot "
-            "be created; choose another path"
-        )
-    if parent.exists() and not os.access(parent, os.W_OK | os.X_OK):
-        raise ConfigError(f"{name}={text!r}: {str(parent)!r} is not writable; choose another folder")
-    return folder
-
-
 def _sizes(name: str, value: Any, *, allow_empty: bool = True) -> Tuple[int, ...]:
     """Hidden layer widths: a sequence of positive ints (integral floats such as 64.0
     from a JSON file are accepted; strings and fractional widths are refused).
@@ -269,7 +75,7 @@ def _sizes(name: str, value: Any, *, allow_empty: bool = True) -> Tuple[int, ...
         " or () for no hidden layer" if allow_empty else ""
     )
     if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple, range, np.ndarray)):
-        raise ConfigError(f"{name} must be {accepted}; got {_kind(value)}")
+        raise ConfigError(f"{name} must be {accepted}; got {kind_of(value)}")
     sizes = []
     for v in value:
         integral = isinstance(v, numbers.Integral) or (
@@ -358,16 +164,16 @@ class PPOConfig(Replaceable):
 
     def __post_init__(self) -> None:
         for name in ("learning_rate", "clip_range", "max_grad_norm"):
-            _positive(name, getattr(self, name))
+            positive(name, getattr(self, name))
         for name in ("ent_coef", "vf_coef"):
-            _positive(name, getattr(self, name), allow_zero=True)
-        _int_positive("n_steps", self.n_steps, maximum=MAX_ROUND_TIMESTEPS)
+            positive(name, getattr(self, name), allow_zero=True)
+        positive_int("n_steps", self.n_steps, maximum=MAX_ROUND_TIMESTEPS)
         for name in ("batch_size", "n_epochs"):
-            _int_positive(name, getattr(self, name))
+            positive_int(name, getattr(self, name))
         for name in ("gamma", "gae_lambda"):
-            _number(name, getattr(self, name), low=0.0, high=1.0)
+            number(name, getattr(self, name), low=0.0, high=1.0)
         object.__setattr__(self, "net_arch", _sizes("net_arch", self.net_arch))
-        _number("log_std_init", self.log_std_init, low=-20.0, high=5.0, low_open=False)
+        number("log_std_init", self.log_std_init, low=-20.0, high=5.0, low_open=False)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -419,18 +225,18 @@ class AIRLConfig(Replaceable):
     setting is ignored."""
 
     def __post_init__(self) -> None:
-        _bool("fast_round", self.fast_round)
-        _choice("round_order", self.round_order, ("algorithm1", "imitation"))
+        boolean("fast_round", self.fast_round)
+        choice("round_order", self.round_order, ("algorithm1", "imitation"))
         for name in ("total_timesteps", "n_disc_updates_per_round"):
-            _int_positive(name, getattr(self, name))
-        _int_positive("n_envs", self.n_envs, maximum=MAX_N_ENVS)
-        _int_positive("demo_batch_size", self.demo_batch_size, maximum=MAX_ROUND_TIMESTEPS)
-        _positive("disc_learning_rate", self.disc_learning_rate)
-        _bool("normalize_reward", self.normalize_reward)
-        _device("device", self.device)
+            positive_int(name, getattr(self, name))
+        positive_int("n_envs", self.n_envs, maximum=MAX_N_ENVS)
+        positive_int("demo_batch_size", self.demo_batch_size, maximum=MAX_ROUND_TIMESTEPS)
+        positive("disc_learning_rate", self.disc_learning_rate)
+        boolean("normalize_reward", self.normalize_reward)
+        torch_device("device", self.device)
         cap = self.gen_replay_buffer_capacity
         if cap is not None:
-            _int_positive("gen_replay_buffer_capacity", cap, maximum=MAX_ROUND_TIMESTEPS)
+            positive_int("gen_replay_buffer_capacity", cap, maximum=MAX_ROUND_TIMESTEPS)
             if cap < self.demo_batch_size:
                 raise ConfigError(
                     f"gen_replay_buffer_capacity={cap} is below demo_batch_size="
@@ -472,14 +278,14 @@ class RolloutConfig(Replaceable):
     """Episode cap; ``None`` uses the env's own time limit (1000 for MuJoCo)."""
 
     def __post_init__(self) -> None:
-        _int_positive("rollouts_per_level", self.rollouts_per_level, maximum=MAX_ROLLOUTS_PER_LEVEL)
+        positive_int("rollouts_per_level", self.rollouts_per_level, maximum=MAX_ROLLOUTS_PER_LEVEL)
         if self.max_episode_steps is not None:
-            _int_positive("max_episode_steps", self.max_episode_steps, maximum=MAX_EPISODE_STEPS)
+            positive_int("max_episode_steps", self.max_episode_steps, maximum=MAX_EPISODE_STEPS)
 
 
 @dataclass(frozen=True, kw_only=True)
 class CurveConfig(Replaceable):
-    """Phase 2: the fit of the degradation-performance curve (see :mod:`s3rr_gym.curve`)."""
+    """Phase 2: the fit of the degradation-performance curve (see :mod:`s3rr_gym.phase2.curve`)."""
 
     method: str = "sigmoid"
     """``"sigmoid"``: the sigmoid constrained to be non-increasing in eta with its
@@ -508,10 +314,10 @@ class CurveConfig(Replaceable):
     data's range instead, so they are never near-flat unless the data are."""
 
     def __post_init__(self) -> None:
-        _choice("method", self.method, CURVE_FIT_METHODS)
-        _bool("normalize", self.normalize)
-        _int_positive("max_evaluations", self.max_evaluations)
-        _positive("max_steepness", self.max_steepness)
+        choice("method", self.method, CURVE_FIT_METHODS)
+        boolean("normalize", self.normalize)
+        positive_int("max_evaluations", self.max_evaluations)
+        positive("max_steepness", self.max_steepness)
         if not math.isfinite(self.max_steepness):
             raise ConfigError(f"max_steepness must be finite, got {self.max_steepness!r}")
         for name, lo in (("min_r2", -math.inf), ("max_spearman", -1.0), ("min_gap", 0.0),
@@ -609,10 +415,10 @@ class RegressionConfig(Replaceable):
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden_sizes", _sizes("hidden_sizes", self.hidden_sizes))
         for name in ("init_std", "learning_rate", "target_scale"):
-            _positive(name, getattr(self, name))
-        _positive("l2", self.l2, allow_zero=True)
-        _bool("use_actions", self.use_actions)
-        _bool("normalize_inputs", self.normalize_inputs)
+            positive(name, getattr(self, name))
+        positive("l2", self.l2, allow_zero=True)
+        boolean("use_actions", self.use_actions)
+        boolean("normalize_inputs", self.normalize_inputs)
         if self.normalize_by not in ("dataset", "demos"):
             raise ConfigError(f"normalize_by must be 'dataset' or 'demos', got {self.normalize_by!r}")
         if self.normalize_by == "demos" and not self.use_demos:
@@ -621,9 +427,9 @@ class RegressionConfig(Replaceable):
             "snippet_min_length", "snippet_max_length", "batch_size", "iterations",
             "ranking_snippet_length",
         ):
-            _int_positive(name, getattr(self, name))
-        _int_positive("n_snippets", self.n_snippets, maximum=MAX_SNIPPETS)
-        _int_positive("ensemble_size", self.ensemble_size, maximum=MAX_ENSEMBLE_SIZE)
+            positive_int(name, getattr(self, name))
+        positive_int("n_snippets", self.n_snippets, maximum=MAX_SNIPPETS)
+        positive_int("ensemble_size", self.ensemble_size, maximum=MAX_ENSEMBLE_SIZE)
         rows = self.batch_size * max(self.snippet_max_length, 2 * self.ranking_snippet_length)
         if rows > MAX_BATCH_ROWS:
             raise ConfigError(
@@ -635,21 +441,21 @@ class RegressionConfig(Replaceable):
                 f"snippet_max_length ({self.snippet_max_length}) must exceed "
                 f"snippet_min_length ({self.snippet_min_length})"
             )
-        _choice("loss", self.loss, ("regression", "ranking", "both"))
-        _choice("formulation", self.formulation, ("gather", "prefix"))
-        _int_positive("trajectories_per_batch", self.trajectories_per_batch)
-        _positive("ranking_weight", self.ranking_weight)
-        _positive("demo_margin", self.demo_margin, allow_zero=True)
-        _bool("use_demos", self.use_demos)
-        _bool("flush_denormal", self.flush_denormal)
-        _number("validation_fraction", self.validation_fraction, low=0.0, low_open=False, high=1.0, high_open=True)
-        _positive("ranking_min_eta_gap", self.ranking_min_eta_gap, allow_zero=True)
+        choice("loss", self.loss, ("regression", "ranking", "both"))
+        choice("formulation", self.formulation, ("gather", "prefix"))
+        positive_int("trajectories_per_batch", self.trajectories_per_batch)
+        positive("ranking_weight", self.ranking_weight)
+        positive("demo_margin", self.demo_margin, allow_zero=True)
+        boolean("use_demos", self.use_demos)
+        boolean("flush_denormal", self.flush_denormal)
+        number("validation_fraction", self.validation_fraction, low=0.0, low_open=False, high=1.0, high_open=True)
+        positive("ranking_min_eta_gap", self.ranking_min_eta_gap, allow_zero=True)
         if self.horizon is not None:
-            _int_positive("horizon", self.horizon)
+            positive_int("horizon", self.horizon)
         if self.survival_offset is not None:
-            _number("survival_offset", self.survival_offset, low=0.0, low_open=False, high=100.0, high_open=False)
+            number("survival_offset", self.survival_offset, low=0.0, low_open=False, high=100.0, high_open=False)
         if self.torch_threads is not None:
-            _int_positive("torch_threads", self.torch_threads)
+            positive_int("torch_threads", self.torch_threads)
             warnings.warn(
                 "RegressionConfig(torch_threads=...) is deprecated and will be removed; pass "
                 "S3RRRewardLearner(torch_threads=...) (or torch_threads in a fit config file), "

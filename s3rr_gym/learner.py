@@ -15,27 +15,20 @@ import torch as th
 
 from s3rr_gym._compat import make_env
 from s3rr_gym._util import preserved_global_rng
-from s3rr_gym.config import (
-    AIRLConfig,
-    CurveConfig,
-    RegressionConfig,
-    RolloutConfig,
-    check_device_available,
-    check_env_kwargs,
-    check_folder_path,
-    check_seed,
-)
-from s3rr_gym.curve import SigmoidCurve, fit_sigmoid
-from s3rr_gym.data import DegradationDataset, as_trajectories, validate_demos
+from s3rr_gym._validate import check_device_available, check_env_kwargs, check_folder_path, check_seed
+from s3rr_gym.config import AIRLConfig, CurveConfig, PPOConfig, RegressionConfig, RolloutConfig
 from s3rr_gym.degraders.base import DegradationContext, Degrader
 from s3rr_gym.degraders.registry import resolve
+from s3rr_gym.demos.convert import as_trajectories, validate_demos
 from s3rr_gym.errors import ConfigError, SpaceMismatchError, UnknownEnvironmentError
 from s3rr_gym.evaluation.report import fit_diagnostics
 from s3rr_gym.logs import get_logger, open_metrics
 from s3rr_gym.phase1.airl import ReferenceReward
+from s3rr_gym.phase1.dataset import DegradationDataset
 from s3rr_gym.phase1.executors import make_executor
+from s3rr_gym.phase2.curve import SigmoidCurve, fit_sigmoid
+from s3rr_gym.phase3.regression import regress
 from s3rr_gym.progress import Progress as _Progress
-from s3rr_gym.regression import regress
 from s3rr_gym.reward import LearnedReward
 from s3rr_gym.run_folder import read_run, save_run
 
@@ -50,17 +43,12 @@ class S3RRResult:
         curve: the fitted degradation curve (``curve.degenerate`` flags bad fits).
         diagnostics: per-phase wall times, AIRL stats, per-level returns, fit quality.
 
-    Example (a budget of seconds on Pendulum-v1; ``S3RRRewardLearner(seed=0)`` alone is
-    the package's real budget):
-        >>> from s3rr_gym.config import PPOConfig
+    Example (a budget of seconds on Pendulum-v1, :meth:`S3RRRewardLearner.tiny`;
+    ``S3RRRewardLearner(seed=0)`` is the package's real budget):
         >>> from s3rr_gym.degraders.noise import NoiseDegrader
         >>> from s3rr_gym.phase1.rollouts import random_episodes
         >>> demos = random_episodes(lambda: gym.make("Pendulum-v1"), 2, seed=0)
-        >>> tiny = AIRLConfig(total_timesteps=256, n_envs=2, demo_batch_size=64,
-        ...                   ppo=PPOConfig(n_steps=64, batch_size=64))
-        >>> learner = S3RRRewardLearner(seed=0, airl=tiny, rollouts_per_level=1, progress=False,
-        ...                             regression=RegressionConfig(iterations=20, ensemble_size=1, n_snippets=100))
-        >>> result = learner.fit(demos, "Pendulum-v1", degrader=NoiseDegrader(levels=[0.0, 1.0]))
+        >>> result = S3RRRewardLearner.tiny().fit(demos, "Pendulum-v1", degrader=NoiseDegrader(levels=[0.0, 1.0]))
         >>> result.dataset.levels, result.reward_net.ensemble_size
         ((0.0, 1.0), 1)
         >>> LearnedReward.load(result.save("runs/pendulum", report=False)).env_id
@@ -190,6 +178,26 @@ class S3RRRewardLearner:
                                       torch_threads, ray_address=ray_address)
         self.torch_threads = torch_threads if torch_threads is None or torch_threads == "auto" else int(torch_threads)
 
+    @classmethod
+    def tiny(cls, *, seed: int = 0, **settings: Any) -> "S3RRRewardLearner":
+        """A learner with a budget of seconds (256 AIRL steps on 2 envs, one rollout a
+        level, one reward net of 20 iterations, no progress lines): for examples, smoke
+        tests and checking an install, not for a reward worth using. ``settings``
+        replace any of these (the keywords of the constructor).
+
+        Example:
+            >>> S3RRRewardLearner.tiny().airl.total_timesteps
+            256
+        """
+        budget: Dict[str, Any] = {
+            "airl": AIRLConfig(total_timesteps=256, n_envs=2, demo_batch_size=64,
+                               ppo=PPOConfig(n_steps=64, batch_size=64)),
+            "rollouts_per_level": 1,
+            "progress": False,
+            "regression": RegressionConfig(iterations=20, ensemble_size=1, n_snippets=100),
+        }
+        return cls(seed=seed, **{**budget, **settings})
+
     def fit(
         self,
         demos: Any,
@@ -217,7 +225,7 @@ class S3RRRewardLearner:
             demo_bounds: demos outside the env's observation / action bounds:
                 ``"warn"`` (a :class:`~s3rr_gym.errors.DemoBoundsWarning` with the
                 fraction outside), ``"error"`` or ``"ignore"``
-                (see :func:`s3rr_gym.data.check_demo_bounds`).
+                (see :func:`s3rr_gym.demos.convert.check_demo_bounds`).
 
         Raises:
             InvalidDemonstrationsError, SpaceMismatchError, UnsupportedSpaceError,

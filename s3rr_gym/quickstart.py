@@ -295,8 +295,8 @@ def budget_for(*, tiny: bool = False, full: bool = False) -> QuickstartBudget:
     return TINY if tiny else FULL if full else QuickstartBudget()
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    p = argparse.ArgumentParser(prog="s3rr-gym quickstart", description=__doc__.splitlines()[0])
+def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """The quickstart's flags (``python examples/quickstart.py`` and ``s3rr-gym quickstart``)."""
     p.add_argument("--env", default=default_env_id("HalfCheetah"))
     p.add_argument("--degrader", default="noise")
     p.add_argument("--seed", type=int, default=0)
@@ -304,8 +304,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     size.add_argument("--tiny", action="store_true", help="a seconds-long smoke budget")
     size.add_argument("--full", action="store_true",
                       help="the fit at the package's defaults (wall times: benchmarks/results/quickstart_seeds.json)")
-    p.add_argument("-o", "--out", default=None, help="save the run folder here")
+    p.add_argument("-o", "--output", "--out", dest="out", default=None, help="save the run folder here")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run folder at --out")
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    p = add_arguments(argparse.ArgumentParser(prog="s3rr-gym quickstart", description=__doc__.splitlines()[0]))
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)
     report = run(a.env, degrader=a.degrader, seed=a.seed, budget=budget_for(tiny=a.tiny, full=a.full),

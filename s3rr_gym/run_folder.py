@@ -40,20 +40,13 @@ digests and are read unchecked.
 then; writers call it before any work starts.
 
 Example:
-    A fit's result saved (``save_run(result, path)`` is ``result.save(path)``) and read back;
-    the fit is the one of :class:`~s3rr_gym.learner.S3RRResult`'s example:
+    A fit's result saved (``save_run(result, path)`` is ``result.save(path)``) and read back
+    (a fit of seconds, :meth:`~s3rr_gym.learner.S3RRRewardLearner.tiny`):
 
-    >>> import gymnasium as gym
-    >>> from s3rr_gym.config import AIRLConfig, PPOConfig, RegressionConfig
-    >>> from s3rr_gym.degraders.noise import NoiseDegrader
     >>> from s3rr_gym.learner import S3RRRewardLearner
     >>> from s3rr_gym.phase1.rollouts import random_episodes
-    >>> demos = random_episodes(lambda: gym.make("Pendulum-v1"), 2, seed=0)
-    >>> tiny = AIRLConfig(total_timesteps=256, n_envs=2, demo_batch_size=64,
-    ...                   ppo=PPOConfig(n_steps=64, batch_size=64))
-    >>> learner = S3RRRewardLearner(seed=0, airl=tiny, rollouts_per_level=1, progress=False,
-    ...                             regression=RegressionConfig(iterations=20, ensemble_size=1, n_snippets=100))
-    >>> result = learner.fit(demos, "Pendulum-v1", degrader=NoiseDegrader(levels=[0.0, 1.0]))
+    >>> from gymnasium import make
+    >>> result = S3RRRewardLearner.tiny().fit(random_episodes(lambda: make("Pendulum-v1"), 2, seed=0), "Pendulum-v1")
     >>> path = save_run(result, "runs/pendulum", report=False)
     >>> run = read_run(path)
     >>> run.env_id, run.env_kwargs, run.reward().env_id, len(run.dataset()) == len(result.dataset)
@@ -71,21 +64,16 @@ import re
 import secrets
 import shutil
 import sys
-import zipfile
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Set, Tuple, Union
 
-import numpy as np
-
 from s3rr_gym._util import atomic_write, canonical_json, fsync_dir, fsync_path, jsonable, package_version
-from s3rr_gym.curve import SigmoidCurve
-from s3rr_gym.data import DegradationDataset, DegradedTrajectory
-from s3rr_gym.demo_io import load_npz, save_npz
 from s3rr_gym.errors import ArtifactError, OutputExistsError
 from s3rr_gym.evaluation.report import REPORT_FILE, build_report, write_plots
 from s3rr_gym.logs import get_logger
+from s3rr_gym.phase1.dataset import DegradationDataset, load_dataset, save_dataset
+from s3rr_gym.phase2.curve import SigmoidCurve
 from s3rr_gym.reward.ensemble import MANIFEST_FILE, RUN_FILES, RUN_MARKER, LearnedReward
 from s3rr_gym.trust import damaged, file_env_id, sha256_bytes, sha256_file
 
@@ -316,7 +304,7 @@ class RunWriter:
         result.reward_net.save(folder / REWARD_DIR)
         (folder / CURVE_FILE).write_text(json.dumps(result.curve.to_dict(), indent=2))
         _write_json(folder / DIAGNOSTICS_FILE, diag)
-        write_dataset(folder / DATASET_FILE, result.dataset)
+        save_dataset(folder / DATASET_FILE, result.dataset)
         _write_json(folder / CONFIG_FILE, run_config(diag, degrader=degrader))
         if report:
             extras: Dict[str, Any] = {k: None for k in REPORT_EXTRA_KEYS}
@@ -414,58 +402,12 @@ def save_run(result: Any, path: PathLike, *, report: bool = True, plots: bool = 
     return writer.path
 
 
-def write_dataset(path: PathLike, dataset: Sequence[DegradedTrajectory]) -> Path:
-    """``dataset.npz``: the trajectories in the demo layout (``obs_i``, ``acts_i``,
-    ``rews_i``, ``terminal_i``) plus one entry per trajectory in ``eta``,
-    ``reference_return``, ``true_return`` and ``source``."""
-    items = list(dataset)
-    return save_npz(
-        path, [d.trajectory for d in items],
-        eta=np.array([d.eta for d in items], dtype=np.float64),
-        reference_return=np.array([d.reference_return for d in items], dtype=np.float64),
-        true_return=np.array([d.true_return for d in items], dtype=np.float64),
-        source=np.array([str(d.source) for d in items]),
-    )
-
-
 # -- reading ---------------------------------------------------------------------------------
 def read_dataset(path: PathLike) -> DegradationDataset:
-    """Read a ``dataset.npz`` (or the one of a run folder, checked against its
-    ``run.json`` digest) back into a dataset.
-
-    Raises:
-        ArtifactError: missing, non-finite or out-of-range per-trajectory entries
-            (η outside [0, 1]), or a file that does not match its digest.
-        InvalidDemonstrationsError: malformed or damaged trajectories.
-    """
+    """Read a ``dataset.npz`` (:func:`~s3rr_gym.phase1.dataset.load_dataset`), or the one
+    of a run folder, checked against its ``run.json`` digest."""
     p = Path(path)
-    if p.is_dir():
-        return read_run(p).dataset()
-    trajs = load_npz(p)
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            missing = [k for k in ("eta", "reference_return") if k not in z.files]
-            if missing:
-                raise ArtifactError(f"{p} is not a run's dataset: it lacks {', '.join(missing)}")
-            eta = np.asarray(z["eta"])
-            ref = np.asarray(z["reference_return"])
-            source = np.asarray(z["source"]) if "source" in z.files else np.array([""] * len(trajs))
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, MemoryError) as exc:
-        if isinstance(exc, ArtifactError):
-            raise
-        raise damaged(p, exc, ".npz file") from exc
-    if eta.ndim != 1 or ref.ndim != 1 or source.ndim != 1 or eta.dtype.kind not in "fiu" \
-            or ref.dtype.kind not in "fiu" or source.dtype.kind != "U":
-        raise ArtifactError(f"{p}: eta and reference_return must be 1-d numbers and source 1-d strings")
-    if not (len(eta) == len(ref) == len(source) == len(trajs)):
-        raise ArtifactError(f"{p}: {len(trajs)} trajectories but {len(eta)} eta / {len(ref)} reference returns")
-    if not (np.all(np.isfinite(eta)) and np.all((eta >= 0) & (eta <= 1)) and np.all(np.isfinite(ref))):
-        raise ArtifactError(f"{p}: eta must be finite and within [0, 1] and reference_return finite "
-                            "(a NaN / inf / out-of-range value was read)")
-    return DegradationDataset([
-        DegradedTrajectory(eta=float(e), trajectory=t, reference_return=float(r), source=str(s))
-        for t, e, r, s in zip(trajs, eta, ref, source)
-    ])
+    return read_run(p).dataset() if p.is_dir() else load_dataset(p)
 
 
 def _parse_json(raw: bytes, path: Path) -> Dict[str, Any]:
@@ -546,7 +488,7 @@ class RunFolder:
     def dataset(self) -> DegradationDataset:
         """The degradation dataset (``dataset.npz``), terminal flags included."""
         self.verified(DATASET_FILE)
-        return read_dataset(self.path / DATASET_FILE)
+        return load_dataset(self.path / DATASET_FILE)
 
     def curve(self) -> SigmoidCurve:
         """The fitted curve (``curve.json``)."""

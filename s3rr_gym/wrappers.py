@@ -12,6 +12,7 @@ from typing import Any, Optional, Tuple
 
 import gymnasium as gym
 import numpy as np
+from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from s3rr_gym.errors import (  # noqa: F401  (ResetNeeded: re-exported, its old home)
@@ -24,20 +25,18 @@ from s3rr_gym.reward import LearnedReward
 from s3rr_gym.trust import check_raw_observations
 
 
-class RunningRewardScale:
-    """Running mean / variance (Welford, batched) used to scale learned rewards."""
+class RunningRewardScale(RunningMeanStd):
+    """SB3's running mean / variance of the learned rewards (``RunningMeanStd``, counted
+    from no sample at all) and the scale it gives them."""
 
     def __init__(self, epsilon: float = 1e-8):
-        self.mean, self.var, self.count, self.epsilon = 0.0, 1.0, 0.0, epsilon
+        super().__init__(epsilon=0.0, shape=())  # SB3's default starts from a pseudo-count of 1e-4
+        self.epsilon = epsilon
 
     def update(self, x: np.ndarray) -> None:
         x = np.asarray(x, dtype=np.float64).ravel()
-        if not len(x):
-            return
-        bm, bv, bn = float(x.mean()), float(x.var()), float(len(x))
-        delta, tot = bm - self.mean, self.count + bn
-        m2 = self.var * self.count + bv * bn + delta**2 * self.count * bn / tot
-        self.mean, self.var, self.count = self.mean + delta * bn / tot, m2 / tot, tot
+        if len(x):
+            super().update(x)
 
     def scale(self, x: np.ndarray) -> np.ndarray:
         # one sample has no spread (var 0): dividing by sqrt(epsilon) would blow the
@@ -59,6 +58,17 @@ def _check_flags(**flags: Any) -> None:
     for name, value in flags.items():
         if not isinstance(value, (bool, np.bool_)):
             raise ConfigError(f"{name} must be True or False, got {value!r}")
+
+
+def _setup(wrapper: Any, reward: Any, env: Any, *, normalize: Any, update_stats: Any, allow_env_mismatch: bool,
+           allow_normalized_observations: bool) -> None:
+    """What both wrappers check and set up before wrapping ``env`` with ``reward``."""
+    wrapper.reward = _check_reward(reward)
+    check_reward_matches_env(wrapper.reward, env, allow_env_mismatch=allow_env_mismatch)
+    check_raw_observations(env, allow=allow_normalized_observations, what=type(wrapper).__name__)
+    _check_flags(normalize=normalize, update_stats=update_stats)
+    wrapper.normalize, wrapper.update_stats = normalize, update_stats
+    wrapper.stats = RunningRewardScale()
 
 
 def _snapshot(reward: LearnedReward):
@@ -180,12 +190,8 @@ class LearnedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             allow_env_mismatch=allow_env_mismatch, allow_normalized_observations=allow_normalized_observations,
         )
         gym.Wrapper.__init__(self, env)
-        self.reward = _check_reward(reward)
-        check_reward_matches_env(self.reward, env, allow_env_mismatch=allow_env_mismatch)
-        check_raw_observations(env, allow=allow_normalized_observations, what="LearnedRewardWrapper")
-        _check_flags(normalize=normalize, update_stats=update_stats)
-        self.normalize, self.update_stats = normalize, update_stats
-        self.stats = RunningRewardScale()
+        _setup(self, reward, env, normalize=normalize, update_stats=update_stats,
+               allow_env_mismatch=allow_env_mismatch, allow_normalized_observations=allow_normalized_observations)
         self._last_obs: Optional[np.ndarray] = None
         self._obs_dim = self.reward.obs_dim
         self.refresh()
@@ -265,12 +271,8 @@ class LearnedRewardVecWrapper(VecEnvWrapper):
                 "[lambda: LearnedRewardWrapper(gymnasium.make(env_id), reward)] * n)"
             )
         super().__init__(venv)
-        self.reward = _check_reward(reward)
-        check_reward_matches_env(self.reward, venv, allow_env_mismatch=allow_env_mismatch)
-        check_raw_observations(venv, allow=allow_normalized_observations, what="LearnedRewardVecWrapper")
-        _check_flags(normalize=normalize, update_stats=update_stats)
-        self.normalize, self.update_stats = normalize, update_stats
-        self.stats = RunningRewardScale()
+        _setup(self, reward, venv, normalize=normalize, update_stats=update_stats,
+               allow_env_mismatch=allow_env_mismatch, allow_normalized_observations=allow_normalized_observations)
         self._predict = _snapshot(self.reward)
         self._last_obs: Optional[np.ndarray] = None
         self._actions: Optional[np.ndarray] = None

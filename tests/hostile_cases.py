@@ -211,8 +211,8 @@ def open_run_fully(path: Path) -> Dict[str, Any]:
 
 def open_checkpoint_fully(ck: Path, arguments: Dict[str, Any]) -> Dict[str, Any]:
     """Every unit of a checkpoint, loaded and unpacked (AIRL generators included)."""
-    from s3rr_gym.phase1.packing import unpack
-    from s3rr_gym.phase1.store import Checkpoint
+    from s3rr_gym.phase1.checkpoint import Checkpoint
+    from s3rr_gym.phase1.serialize import unpack
 
     checkpoint = Checkpoint(ck, arguments)
     out: Dict[str, Any] = {}
@@ -443,7 +443,7 @@ def _case_dataset_flip_compressed(c: Ctx) -> None:
 
 
 def _case_demos_flip_compressed_load(c: Ctx) -> None:
-    from s3rr_gym.demo_io import load_demos
+    from s3rr_gym.demos.formats import load_demos
 
     demos = c.copy("demos")
     flip_byte(demos, zip_compressed_offset(demos, "obs_0.npy"), 5)
@@ -458,7 +458,7 @@ def _case_demos_flip_compressed_fit(c: Ctx) -> None:
 
 def _case_demos_forged_shape(c: Ctx) -> None:
     """An .npy header claiming 10**12 elements (the data stays small)."""
-    from s3rr_gym.demo_io import load_demos
+    from s3rr_gym.demos.formats import load_demos
 
     demos = c.copy("demos")
 
@@ -484,7 +484,7 @@ def _resume(c: Ctx, ck: Path) -> Any:
     from conftest import tiny_learner  # noqa: E402  (the tests' tiny settings)
     from counting_degrader import CountingDegrader
 
-    from s3rr_gym.demo_io import load_demos
+    from s3rr_gym.demos.formats import load_demos
 
     return tiny_learner(0).fit(load_demos(c.m.demos), "Pendulum-v1", degrader=CountingDegrader(LEVELS),
                                checkpoint_dir=ck)
@@ -501,7 +501,7 @@ def _learner_fit(c: Ctx, env_id: str = "Pendulum-v1", **kwargs: Any) -> Any:
     from conftest import tiny_learner  # noqa: E402
     from counting_degrader import CountingDegrader
 
-    from s3rr_gym.demo_io import load_demos
+    from s3rr_gym.demos.formats import load_demos
 
     kwargs.setdefault("degrader", CountingDegrader(LEVELS, counter=str(c.tmp / "levels-started.txt")))
     return tiny_learner(0).fit(load_demos(c.m.demos), env_id, **kwargs)
@@ -647,7 +647,7 @@ def _case_two_fits_race_one_checkpoint(c: Ctx) -> None:
     """Two fits with other seeds open one empty checkpoint_dir at the same moment."""
     import threading
 
-    from s3rr_gym.phase1.store import Checkpoint
+    from s3rr_gym.phase1.checkpoint import Checkpoint
 
     ck = c.tmp / "shared_ckpt"
     ck.mkdir()
@@ -677,8 +677,8 @@ def _case_save_race_leaves_no_staging(c: Ctx) -> None:
     """The loser of two saves of one unit must leave no staging folder behind."""
     import threading
 
-    from s3rr_gym.phase1.packing import pack
-    from s3rr_gym.phase1.store import Checkpoint
+    from s3rr_gym.phase1.checkpoint import Checkpoint
+    from s3rr_gym.phase1.serialize import pack
 
     ck = Checkpoint(c.tmp / "race", {"seed": 0})
     barrier = threading.Barrier(4)
@@ -791,7 +791,7 @@ def build_materials(root: Path) -> Materials:
     from counting_degrader import CountingDegrader
     from stable_baselines3 import PPO
 
-    from s3rr_gym.demo_io import save_npz
+    from s3rr_gym.demos.formats import save_npz
 
     root.mkdir(parents=True, exist_ok=True)
     demos = random_demos("Pendulum-v1", 2, seed=100)

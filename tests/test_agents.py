@@ -116,11 +116,11 @@ def test_agent_files_refuse_overwrite_and_drop_stale_statistics(tmp_path):
 
 
 def _phase1_or_agents(path: Path) -> bool:
-    return path.name == "agents.py" or path.name.startswith("airl") or "phase1" in path.parts
+    return "agents" in path.parts or path.name.startswith("airl") or "phase1" in path.parts
 
 
 def test_one_ppo_loop_in_the_package_and_the_benchmarks():
-    """PPO on a true or learned reward is built in s3rr_gym/agents.py only (the four
+    """PPO on a true or learned reward is built in s3rr_gym/agents/ only (the four
     copies are gone; AIRL's generator is built by phase 1 with its own settings)."""
     # the overhead benchmark times SB3's own PPO at SB3's defaults: what a user without the
     # package's settings runs, on the raw env and on the learned-reward env

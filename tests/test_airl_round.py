@@ -17,14 +17,8 @@ from imitation.util.util import make_vec_env
 from s3rr_gym.config import AIRLConfig, PPOConfig
 from s3rr_gym.errors import ConfigError
 from s3rr_gym.phase1.airl import build_reward_net, train_airl
-from s3rr_gym.phase1.airl_round import (
-    FastAIRL,
-    LeanVecEnv,
-    RolloutRecorder,
-    fast_trainer_cls,
-    label_rollout_rewards,
-    progressive_normalize,
-)
+from s3rr_gym.phase1.airl_round import FastAIRL, fast_trainer_cls, label_rollout_rewards, progressive_normalize
+from s3rr_gym.phase1.vec_env import LeanVecEnv, RolloutRecorder
 
 ENV = "HalfCheetah-v4"
 

@@ -147,7 +147,7 @@ def test_the_learner_torch_threads_reaches_both_phases(tiny_demos, monkeypatch):
 
 
 def test_regress_takes_the_threads_and_restores_them(tiny_fit):
-    from s3rr_gym.regression import regress
+    from s3rr_gym.phase3.regression import regress
 
     res = tiny_fit.result
     reward = LearnedReward(res.reward_net.observation_space, res.reward_net.action_space, hidden_sizes=(8,),

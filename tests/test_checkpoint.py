@@ -18,13 +18,12 @@ from conftest import TINY_ENV, random_demos, tiny_learner
 from counting_degrader import CountingDegrader, read_counts
 
 import s3rr_gym
-import s3rr_gym.phase1.fingerprint as fingerprint_module
+import s3rr_gym.phase1.checkpoint as fingerprint_module
 from s3rr_gym.degraders.base import DegradationContext, LevelResult, LevelSpec
 from s3rr_gym.errors import ArtifactError, CheckpointMismatchError, S3RRError, SerializationError
 from s3rr_gym.phase1.airl import AIRLRun
-from s3rr_gym.phase1.fingerprint import fit_arguments
-from s3rr_gym.phase1.packing import pack, unpack
-from s3rr_gym.phase1.store import Checkpoint
+from s3rr_gym.phase1.checkpoint import Checkpoint, fit_arguments
+from s3rr_gym.phase1.serialize import pack, unpack
 
 TESTS_DIR = Path(__file__).resolve().parent
 

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from s3rr_gym import LearnedReward, cli, reward_correlation
-from s3rr_gym.demo_io import load_npz, save_npz
+from s3rr_gym.demos.formats import load_npz, save_npz
 from s3rr_gym.phase1.rollouts import collect_episodes
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -66,7 +66,7 @@ def test_wrapper_on_the_default_mujoco_env(reward_factory):
 def test_lean_vec_env_reads_attributes_through_the_wrapper_stack():
     # the AIRL round's LeanVecEnv steps the envs of imitation's DummyVecEnv; SB3 and imitation ask
     # it for attributes of the inner env (gymnasium 1.x wrappers no longer forward them)
-    from s3rr_gym.phase1.airl_round import LeanVecEnv
+    from s3rr_gym.phase1.vec_env import LeanVecEnv
 
     venv = LeanVecEnv([make_env("HalfCheetah-v4") for _ in range(2)])
     assert venv.get_attr("frame_skip") == [5, 5]

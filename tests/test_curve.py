@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from s3rr_gym import ConfigError, CurveConfig, S3RRError
-from s3rr_gym.curve import SigmoidCurve, fit_curve, fit_sigmoid, level_spearman, sigmoid
+from s3rr_gym.phase2.curve import SigmoidCurve, fit_curve, fit_sigmoid, level_spearman, sigmoid
 
 ETA = np.linspace(0.0, 1.0, 21)
 # the paper's free fit (these tests' assertions predate the constrained default)

@@ -13,9 +13,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from s3rr_gym import ArtifactError, ConfigError, SpaceMismatchError, UnknownEnvironmentError
 from s3rr_gym.agents import MUJOCO_PPO, detect_algo, load_agent, ppo_hyperparams, vecnormalize_path
-from s3rr_gym.agents import _Checkpoints as _TargetReturn
-from s3rr_gym.demo_io import load_npz
+from s3rr_gym.agents.training import _Checkpoints as _TargetReturn
 from s3rr_gym.demos import make_demos, save_demos
+from s3rr_gym.demos.formats import load_npz
 
 TINY_PPO = {"n_steps": 64, "n_envs": 2, "batch_size": 64, "n_epochs": 1, "use_sde": False,
             "policy_kwargs": {"net_arch": [16]}}

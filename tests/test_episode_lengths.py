@@ -9,10 +9,10 @@ import pytest
 from imitation.data.types import TrajectoryWithRew
 
 from s3rr_gym import ConfigError, DegradationDataset, DegradedTrajectory, LearnedReward, RegressionConfig
-from s3rr_gym.curve import fit_sigmoid
 from s3rr_gym.degraders.base import LevelResult, LevelSpec
 from s3rr_gym.phase1.levels import DegradationOutput
-from s3rr_gym.regression import regress, survival_offset
+from s3rr_gym.phase2.curve import fit_sigmoid
+from s3rr_gym.phase3.regression import regress, survival_offset
 
 OBS = gym.spaces.Box(-5.0, 5.0, (2,), np.float32)
 ACT = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)

@@ -36,10 +36,10 @@ from s3rr_gym import (
     RolloutConfig,
     S3RRRewardLearner,
 )
-from s3rr_gym.config import check_device_available
-from s3rr_gym.data import as_trajectories, validate_demos
+from s3rr_gym._validate import check_device_available
 from s3rr_gym.degraders.registry import get as get_degrader
-from s3rr_gym.demo_io import load_demos
+from s3rr_gym.demos.convert import as_trajectories, validate_demos
+from s3rr_gym.demos.formats import load_demos
 from s3rr_gym.errors import (
     ArtifactError,
     ConfigError,
@@ -361,7 +361,7 @@ def test_cli_bad_input_is_one_line_and_exit_1(case, demos, tmp_path, capsys):
     import json
 
     from s3rr_gym.cli import main
-    from s3rr_gym.demo_io import save_npz
+    from s3rr_gym.demos.formats import save_npz
 
     _, flags, config, match = case
     save_npz(tmp_path / "demos.npz", demos)
@@ -458,7 +458,7 @@ def cli_run(tiny_fit, tmp_path_factory) -> Any:
     trajectory files the cases read."""
     from conftest import random_demos
 
-    from s3rr_gym.demo_io import save_npz
+    from s3rr_gym.demos.formats import save_npz
 
     if TWIN_ENV not in gym.registry:
         gym.register(id=TWIN_ENV, entry_point="gymnasium.envs.classic_control.pendulum:PendulumEnv",

@@ -25,31 +25,33 @@ ROOT = Path(__file__).resolve().parent.parent / PACKAGE
 #: Lowest layer first. A module belongs to the layer of its longest matching prefix.
 #: A module may import from its own layer and the layers below it, never above.
 LAYERS: Tuple[Tuple[str, ...], ...] = (
-    # the base: errors and helpers import nothing of the package above them
-    ("s3rr_gym.errors", "s3rr_gym._util", "s3rr_gym._compat", "s3rr_gym.trust", "s3rr_gym.sb3_io"),
+    # the base: errors, helpers and the argument checks import nothing of the package above them
+    ("s3rr_gym.errors", "s3rr_gym._util", "s3rr_gym._validate", "s3rr_gym._compat", "s3rr_gym.trust",
+     "s3rr_gym.sb3_io"),
     ("s3rr_gym.config", "s3rr_gym.logs", "s3rr_gym.progress"),
-    # demos in: conversion, validation, files; the degradation dataset
-    ("s3rr_gym.demo_io", "s3rr_gym.data"),
+    # demos in: formats, conversion and checks (make_demos sits higher: it trains agents)
+    ("s3rr_gym.demos",),
     # phase 2 is numbers in, numbers out (config + errors only): below the degraders,
     # so degrader="auto" can judge candidates with the curve phase 2 would fit
-    ("s3rr_gym.curve",),
-    # phase 1's plumbing: AIRL, rollouts, units of work, executors, checkpoints, the driver
+    ("s3rr_gym.phase2",),
+    # phase 1's plumbing: AIRL, rollouts, units of work, executors, checkpoint, the dataset
     ("s3rr_gym.phase1",),
     # phase 1: the degraders and their registry
     ("s3rr_gym.degraders",),
     # the learned reward (phase 3's model), then phase 3 and what uses a reward
     ("s3rr_gym.reward",),
-    ("s3rr_gym.regression", "s3rr_gym.wrappers", "s3rr_gym.evaluation"),
-    ("s3rr_gym.run_folder", "s3rr_gym.agents"),
+    ("s3rr_gym.phase3", "s3rr_gym.wrappers", "s3rr_gym.evaluation"),
+    # agents (PPO / SAC around the fit), the run folder, demonstrators made with PPO
+    ("s3rr_gym.run_folder", "s3rr_gym.agents", "s3rr_gym.demos.make"),
     # the phases in order
     ("s3rr_gym.learner",),
-    ("s3rr_gym.demos", "s3rr_gym.quickstart"),
+    ("s3rr_gym.quickstart",),
     # the front ends
     ("s3rr_gym.cli", "s3rr_gym.__main__", "s3rr_gym"),
 )
 
 #: Modules allowed function-level imports of the package (start-up speed of the CLI).
-LAZY_ALLOWED = ("s3rr_gym.cli",)
+LAZY_ALLOWED = ("s3rr_gym.cli", "s3rr_gym.cli.commands", "s3rr_gym.cli.settings")
 
 
 def module_name(path: Path, root: Path) -> str:
@@ -208,14 +210,14 @@ def test_the_checker_finds_a_cycle_and_an_upward_import(tmp_path):
     (pkg / "errors.py").write_text("from s3rr_gym.config import X\n")
     (pkg / "config.py").write_text("from s3rr_gym import errors\n")
     (pkg / "phase1" / "__init__.py").write_text("")
-    (pkg / "phase1" / "driver.py").write_text("def f():\n    from s3rr_gym.learner import L\n")
-    (pkg / "learner.py").write_text("from .phase1 import driver\n")
+    (pkg / "phase1" / "degradation.py").write_text("def f():\n    from s3rr_gym.learner import L\n")
+    (pkg / "learner.py").write_text("from .phase1 import degradation\n")
     s = summary(pkg)
     assert s["cycles_module_level"] == [["s3rr_gym.config", "s3rr_gym.errors"]]
     assert s["cycles_all_imports"] == [["s3rr_gym.config", "s3rr_gym.errors"],
-                                       ["s3rr_gym.learner", "s3rr_gym.phase1.driver"]]
-    assert len(s["upward_imports"]) == 2  # errors -> config, phase1.driver -> learner
-    assert s["function_level_imports_outside_cli"] == ["s3rr_gym.phase1.driver:2 -> s3rr_gym.learner (function-level)"]
+                                       ["s3rr_gym.learner", "s3rr_gym.phase1.degradation"]]
+    assert len(s["upward_imports"]) == 2  # errors -> config, phase1.degradation -> learner
+    assert s["function_level_imports_outside_cli"] == ["s3rr_gym.phase1.degradation:2 -> s3rr_gym.learner (function-level)"]
 
 
 def test_every_layer_names_a_real_module():

@@ -26,8 +26,8 @@ from s3rr_gym import (
     RolloutConfig,
     S3RRResult,
 )
-from s3rr_gym.curve import SigmoidCurve
 from s3rr_gym.degraders.noise import NoiseDegrader
+from s3rr_gym.phase2.curve import SigmoidCurve
 
 
 def test_result_dataset(tiny_fit):

@@ -12,9 +12,9 @@ from matplotlib import colors as mcolors  # noqa: E402
 from matplotlib import image as mimage  # noqa: E402
 
 from s3rr_gym import CurveConfig, DegradationDataset, DegradedTrajectory  # noqa: E402
-from s3rr_gym.curve import fit_sigmoid  # noqa: E402
 from s3rr_gym.errors import EvaluationError  # noqa: E402
 from s3rr_gym.evaluation import plots  # noqa: E402
+from s3rr_gym.phase2.curve import fit_sigmoid  # noqa: E402
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

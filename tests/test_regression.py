@@ -27,8 +27,8 @@ from s3rr_gym import (
     RegressionConfig,
     S3RRError,
 )
-from s3rr_gym.curve import SigmoidCurve, fit_sigmoid
-from s3rr_gym.regression import _flatten, draw_snippets, regress
+from s3rr_gym.phase2.curve import SigmoidCurve, fit_sigmoid
+from s3rr_gym.phase3.regression import _flatten, draw_snippets, regress
 
 OBS = gym.spaces.Box(-5.0, 5.0, (3,), np.float32)
 ACT = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
@@ -289,7 +289,7 @@ def test_snippets_follow_the_ssrr_recipe():
 
 # -- the prefix-sum formulation, the combined loss, the demos, subnormal floats -------
 
-from s3rr_gym.regression import (  # noqa: E402
+from s3rr_gym.phase3.regression import (  # noqa: E402
     _batch_loss,
     _demo_setup,
     _ranking_pairs,
@@ -447,7 +447,7 @@ def test_new_settings_are_validated(field, value, match):
 
 
 def test_tiny_weights_and_moments_are_zeroed_and_nothing_else():
-    from s3rr_gym.regression import TINY, _zero_tiny_
+    from s3rr_gym.phase3.regression import TINY, _zero_tiny_
 
     net = th.nn.Sequential(th.nn.Linear(3, 4), th.nn.ReLU(), th.nn.Linear(4, 1))
     opt = th.optim.Adam(net.parameters(), lr=1e-3)

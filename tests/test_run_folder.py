@@ -20,9 +20,9 @@ from conftest import TINY_ENV, TINY_LEVELS, tiny_learner
 
 from s3rr_gym import ArtifactError, LearnedReward, S3RRResult, cli
 from s3rr_gym import run_folder as rf
-from s3rr_gym.data import DegradationDataset
 from s3rr_gym.degraders.noise import NoiseDegrader
-from s3rr_gym.demo_io import save_npz
+from s3rr_gym.demos.formats import save_npz
+from s3rr_gym.phase1.dataset import DegradationDataset
 
 ENV_KWARGS = {"max_episode_steps": 40}  # Pendulum's own limit is 200: visible in every episode
 TINY_CLI_CONFIG = {

@@ -15,7 +15,7 @@ from test_degraders import ENV, context, tiny_airl, tiny_learner
 from s3rr_gym import ConfigError
 from s3rr_gym.degraders.multi_run import MultiRunDegrader
 from s3rr_gym.phase1.airl import Generator, train_airl_shared
-from s3rr_gym.phase1.packing import pack, unpack
+from s3rr_gym.phase1.serialize import pack, unpack
 
 
 def airl(**changes):

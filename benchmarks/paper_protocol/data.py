@@ -27,7 +27,7 @@ import numpy as np
 from benchmarks.common import jsonable, write_atomic
 from benchmarks.paper_protocol.profiles import ENV_SPECS, Profile, env_kwargs_for
 from s3rr_gym.agents import rollouts, train_ppo
-from s3rr_gym.demo_io import load_npz, save_npz
+from s3rr_gym.demos.formats import load_npz, save_npz
 
 #: Bumped when the cache layout changes, so old caches are never misread.
 CACHE_VERSION = 2

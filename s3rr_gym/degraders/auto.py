@@ -71,7 +71,6 @@ import numpy as np
 from imitation.data.types import Trajectory
 
 from s3rr_gym.config import CurveConfig
-from s3rr_gym.curve import fit_curve, level_spearman
 from s3rr_gym.degraders.base import (
     DegradationContext,
     DegradationOutput,
@@ -82,6 +81,7 @@ from s3rr_gym.degraders.base import (
 from s3rr_gym.degraders.composite import CompositeDegrader
 from s3rr_gym.degraders.registry import available, resolve
 from s3rr_gym.errors import ConfigError
+from s3rr_gym.phase2.curve import fit_curve, level_spearman
 
 #: The criteria of a candidate's score, in the order they are reported.
 CRITERIA = ("distance_order", "distance_span", "monotonicity", "concordance", "fit", "separation")

@@ -64,7 +64,7 @@ from imitation.data.types import Trajectory, TrajectoryWithRew
 from s3rr_gym._util import ProgressFn
 from s3rr_gym.errors import ConfigError
 from s3rr_gym.phase1.airl import AIRLRun, ReferenceReward, train_airl
-from s3rr_gym.phase1.driver import run_degradation
+from s3rr_gym.phase1.degradation import run_degradation
 from s3rr_gym.phase1.executors import Executor
 from s3rr_gym.phase1.levels import DegradationContext, DegradationOutput, LevelResult, LevelSpec
 from s3rr_gym.phase1.rollouts import collect_episodes, policy_action_fn
@@ -220,13 +220,13 @@ class Degrader(abc.ABC):
         pick the reference reward.
 
         Each unit gets plain inputs and returns plain outputs (see
-        :mod:`s3rr_gym.phase1.packing`), so the same code runs in this process
+        :mod:`s3rr_gym.phase1.serialize`), so the same code runs in this process
         (``executor=None``), in worker processes or on Ray
         (:mod:`s3rr_gym.phase1.executors`), and finished units can be checkpointed to
-        ``checkpoint_dir`` (:mod:`s3rr_gym.phase1.store`) and reused by a restarted
-        fit (:func:`s3rr_gym.phase1.driver.run_degradation` does the work). Levels come back in
+        ``checkpoint_dir`` (:mod:`s3rr_gym.phase1.checkpoint`) and reused by a restarted
+        fit (:func:`s3rr_gym.phase1.degradation.run_degradation` does the work). Levels come back in
         ``levels()`` order whatever order they finished in. Subclasses implement
-        ``shared_cache`` is :func:`~s3rr_gym.phase1.driver.run_degradation`'s (several
+        ``shared_cache`` is :func:`~s3rr_gym.phase1.degradation.run_degradation`'s (several
         degraders of one fit sharing a shared step, see :meth:`shared_step_key`).
         ``levels`` / ``prepare`` / ``run_level`` / ``reference_reward`` / ``config``,
         not this method.

@@ -65,14 +65,10 @@ class DemoReductionDegrader(MultiRunDegrader):
             least two), or None: every transition, then :data:`DEFAULT_TRANSITIONS`
             (unless ``counts`` is given).
         subset_seed: seeds the permutation that picks the subsets.
-        reference: which reward scores all levels (default: the η = 0 run's g(s);
-            see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
-        random_level: add a uniform-random level at η = 1 (default; see
-            :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
-        procedure, finetune_timesteps: ``"finetune"`` (default: each level continues one
-            base AIRL run under its degradation, so levels are ordered by it rather than by
-            AIRL's seed noise) or ``"scratch"`` (the paper's: a fresh AIRL run per level;
-            see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
+        reference, random_level, procedure, finetune_timesteps: the settings every S3RR degrader shares,
+            documented once in :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`
+            (defaults: g(s) of the η = 0 run scores every level, a uniform-random level at
+            η = 1, and levels that continue one base AIRL run under their degradation).
 
     Raises:
         ConfigError: a bad schedule, both ``counts`` and ``transitions``, or (from
@@ -89,8 +85,8 @@ class DemoReductionDegrader(MultiRunDegrader):
     """
 
     name = "demo_reduction"
-    description = ("S3RR: one AIRL run per level on fewer demo transitions (all, 300, 100, 30, 10; "
-                   "the paper's 1, 3, 6, 10 demos with counts=...)")
+    description = ("S3RR: fewer demo transitions (all, 300, 100, 30, 10), each level continuing one base AIRL "
+                   "run (the paper's 1, 3, 6, 10 demos, a fresh run each: counts=..., procedure='scratch')")
 
     def __init__(
         self,

@@ -94,15 +94,11 @@ class ModelCapacityDegrader(MultiRunDegrader):
         widths: the widths of the width schedule (distinct positive ints, ≥ 2;
             default :data:`DEFAULT_WIDTHS`).
         depth: hidden layers of every level of the width schedule.
-        reference: which reward scores all levels (default: the η = 0 run's g(s)).
-        shared_discriminator, disc_updates: train the levels' generators against one
-            discriminator (see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
-        random_level: add a uniform-random level at η = 1 (default; see
-            :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
-        procedure, finetune_timesteps: ``"finetune"`` (default: each level continues one
-            base AIRL run under its degradation, so levels are ordered by it rather than by
-            AIRL's seed noise) or ``"scratch"`` (the paper's: a fresh AIRL run per level;
-            see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
+        reference, random_level, procedure, finetune_timesteps, shared_discriminator,
+            disc_updates: the settings every S3RR degrader shares,
+            documented once in :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`
+            (defaults: g(s) of the η = 0 run scores every level, a uniform-random level at
+            η = 1, and levels that continue one base AIRL run under their degradation).
 
     Raises:
         ConfigError: a bad schedule, or both ``layers`` and ``widths``.
@@ -116,8 +112,8 @@ class ModelCapacityDegrader(MultiRunDegrader):
     """
 
     name = "model_capacity"
-    description = ("S3RR: one AIRL run per level with narrower networks (2 layers of 32, 8, 4, 2, 1 units; "
-                   "the paper's 1..5 layers with layers=...), policy and discriminator")
+    description = ("S3RR: the actor pruned to narrower layers (32, 16, 8, 4, 2 units), each level continuing "
+                   "one base AIRL run (the paper's 1..5 layers, a fresh run each: layers=..., procedure='scratch')")
 
     def __init__(
         self,

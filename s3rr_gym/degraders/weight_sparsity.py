@@ -182,15 +182,11 @@ class WeightSparsityDegrader(MultiRunDegrader):
             ``None``: ``"finetune"`` with ``procedure="finetune"``, else ``"calibrated"``.
         penalty: ``"proximal"`` (default) or ``"subgradient"``.
         sparsity_threshold: |w| below this counts as zero in the level stats.
-        reference: which reward scores all levels (default: the η = 0 run's g(s)).
-        shared_discriminator, disc_updates: train the levels' generators against one
-            discriminator (see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
-        random_level: add a uniform-random level at η = 1 (default; see
-            :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
-        procedure, finetune_timesteps: ``"finetune"`` (default: each level continues one
-            base AIRL run under its degradation, so levels are ordered by it rather than by
-            AIRL's seed noise) or ``"scratch"`` (the paper's: a fresh AIRL run per level;
-            see :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`).
+        reference, random_level, procedure, finetune_timesteps, shared_discriminator,
+            disc_updates: the settings every S3RR degrader shares,
+            documented once in :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`
+            (defaults: g(s) of the η = 0 run scores every level, a uniform-random level at
+            η = 1, and levels that continue one base AIRL run under their degradation).
 
     Example:
         >>> deg = WeightSparsityDegrader(lambdas="paper", random_level=False)
@@ -199,7 +195,8 @@ class WeightSparsityDegrader(MultiRunDegrader):
     """
 
     name = "weight_sparsity"
-    description = "S3RR: one AIRL run per level with an L1 penalty on the actor (proximal step under Adam)"
+    description = ("S3RR: an L1 penalty on the actor (proximal step under Adam), each level continuing one base "
+                   "AIRL run (the paper's fresh run per level: procedure='scratch')")
 
     def __init__(
         self,

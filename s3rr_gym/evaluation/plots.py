@@ -162,7 +162,7 @@ def plot_degradation_curve(dataset: Sequence[Any], curve: Any, path: PathLike, *
     Args:
         dataset: a :class:`~s3rr_gym.DegradationDataset` (items with ``eta``,
             ``reference_return``, ``true_return``).
-        curve: the fitted :class:`~s3rr_gym.curve.SigmoidCurve`.
+        curve: the fitted :class:`~s3rr_gym.phase2.curve.SigmoidCurve`.
         path: output file, ``.png``.
         title: figure title.
 
@@ -174,8 +174,8 @@ def plot_degradation_curve(dataset: Sequence[Any], curve: Any, path: PathLike, *
 
     Example:
         >>> from imitation.data.types import TrajectoryWithRew
-        >>> from s3rr_gym.curve import fit_sigmoid
-        >>> from s3rr_gym.data import DegradationDataset, DegradedTrajectory
+        >>> from s3rr_gym.phase2.curve import fit_sigmoid
+        >>> from s3rr_gym.phase1.dataset import DegradationDataset, DegradedTrajectory
         >>> t = TrajectoryWithRew(obs=np.zeros((3, 1), np.float32), acts=np.zeros((2, 1), np.float32),
         ...                       infos=None, terminal=True, rews=np.zeros(2, np.float32))
         >>> data = DegradationDataset([DegradedTrajectory(eta=e, trajectory=t, reference_return=100 * (1 - e))

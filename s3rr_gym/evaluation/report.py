@@ -10,18 +10,13 @@
 * ``plots/degradation_curve.png`` and ``plots/return_scatter.png`` (learned vs true
   return; needs matplotlib, skipped with a warning without it).
 
-Example (the tiny fit of :class:`~s3rr_gym.learner.S3RRResult`'s example):
+Example (a fit of seconds, :meth:`~s3rr_gym.learner.S3RRRewardLearner.tiny`, on random
+Pendulum-v1 episodes as demos):
     >>> import gymnasium as gym
-    >>> from s3rr_gym.config import AIRLConfig, PPOConfig, RegressionConfig
-    >>> from s3rr_gym.degraders.noise import NoiseDegrader
     >>> from s3rr_gym.learner import S3RRRewardLearner
     >>> from s3rr_gym.phase1.rollouts import random_episodes
-    >>> demos = random_episodes(lambda: gym.make("Pendulum-v1"), 2, seed=0)
-    >>> tiny = AIRLConfig(total_timesteps=256, n_envs=2, demo_batch_size=64,
-    ...                   ppo=PPOConfig(n_steps=64, batch_size=64))
-    >>> learner = S3RRRewardLearner(seed=0, airl=tiny, rollouts_per_level=1, progress=False,
-    ...                             regression=RegressionConfig(iterations=20, ensemble_size=1, n_snippets=100))
-    >>> result = learner.fit(demos, "Pendulum-v1", degrader=NoiseDegrader(levels=[0.0, 1.0]))
+    >>> demos = random_episodes(lambda: gym.make("Pendulum-v1"), 3, seed=1)
+    >>> result = S3RRRewardLearner.tiny(seed=1).fit(demos, "Pendulum-v1", degrader="noise")
     >>> path = result.save("runs/x")  # report.json and plots/ included
     >>> -1.0 <= read_report(path)["correlation"]["degradation_data"]["pearson"] <= 1.0
     True
@@ -40,15 +35,15 @@ import numpy as np
 
 from s3rr_gym._util import jsonable, package_version
 from s3rr_gym.config import config_to_dict
-from s3rr_gym.curve import SigmoidCurve
-from s3rr_gym.data import DegradationDataset
 from s3rr_gym.degraders.base import Degrader
 from s3rr_gym.errors import S3RRError
 from s3rr_gym.evaluation.correlation import reward_correlation
 from s3rr_gym.evaluation.plots import plot_degradation_curve, plot_return_scatter
 from s3rr_gym.logs import get_logger
+from s3rr_gym.phase1.dataset import DegradationDataset
 from s3rr_gym.phase1.levels import DegradationOutput
-from s3rr_gym.regression import RegressionResult
+from s3rr_gym.phase2.curve import SigmoidCurve
+from s3rr_gym.phase3.regression import RegressionResult
 from s3rr_gym.reward import LearnedReward
 
 log = get_logger("report")

@@ -8,12 +8,12 @@ A fit's phase 1 reads in one direction, bottom to top:
 * :mod:`~s3rr_gym.phase1.levels`: the plain data of a degradation (``LevelSpec``,
   ``LevelResult``, ``DegradationContext``, ``DegradationOutput``) and
   :class:`~s3rr_gym.phase1.levels.LevelWork`, what the driver needs from a degrader;
-* :mod:`~s3rr_gym.phase1.packing`: a unit's output as plain data (``pack`` / ``unpack``);
-* :mod:`~s3rr_gym.phase1.fingerprint`: what identifies a fit's phase-1 arguments;
-* :mod:`~s3rr_gym.phase1.store`: the on-disk checkpoint of finished units;
+* :mod:`~s3rr_gym.phase1.serialize`: a unit's output as plain data (``pack`` / ``unpack``);
+* :mod:`~s3rr_gym.phase1.checkpoint`: what identifies a fit's phase-1 arguments;
+* :mod:`~s3rr_gym.phase1.checkpoint`: the on-disk checkpoint of finished units;
 * :mod:`~s3rr_gym.phase1.executors`: running units in this process, in worker
   processes or on Ray;
-* :mod:`~s3rr_gym.phase1.driver`: :func:`~s3rr_gym.phase1.driver.run_degradation`,
+* :mod:`~s3rr_gym.phase1.degradation`: :func:`~s3rr_gym.phase1.degradation.run_degradation`,
   which ties them together (``Degrader.degrade`` calls it).
 
 The degraders themselves (:mod:`s3rr_gym.degraders`) sit on top of this package;

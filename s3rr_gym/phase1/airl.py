@@ -34,7 +34,8 @@ from s3rr_gym._compat import make_env, quiet_mujoco_compile
 from s3rr_gym.config import AIRLConfig
 from s3rr_gym.errors import ConfigError
 from s3rr_gym.logs import current_metrics
-from s3rr_gym.phase1.airl_round import FastAIRL, LeanVecEnv, fast_trainer_cls
+from s3rr_gym.phase1.airl_round import FastAIRL, fast_trainer_cls
+from s3rr_gym.phase1.vec_env import LeanVecEnv
 
 RoundCallback = Callable[[int, int], None]
 """Called as ``callback(round_done, n_rounds)`` after every AIRL round."""

@@ -1,7 +1,7 @@
 """Running a degrader's units of work: in-process, in worker processes, or on Ray.
 
-Phase 1 of a fit is split into units of work (see :mod:`s3rr_gym.phase1.packing`; the
-driver :func:`s3rr_gym.phase1.driver.run_degradation` hands them to an executor): the
+Phase 1 of a fit is split into units of work (see :mod:`s3rr_gym.phase1.serialize`; the
+driver :func:`s3rr_gym.phase1.degradation.run_degradation` hands them to an executor): the
 degrader's shared step ``prepare()`` when it has one (``noise``: its single AIRL run),
 then one unit per level. Every unit gets plain inputs (the degrader, the demos, the
 env id and kwargs, the configs, the seed, the level's spec and the packed output of
@@ -58,7 +58,7 @@ from imitation.data.types import Trajectory
 from s3rr_gym._util import ProgressFn, preserved_global_rng, torch_threads
 from s3rr_gym.errors import ConfigError, MissingDependencyError, ParallelExecutionError
 from s3rr_gym.phase1.levels import DegradationContext, LevelResult, LevelSpec, LevelWork
-from s3rr_gym.phase1.packing import Packed, pack, unpack
+from s3rr_gym.phase1.serialize import Packed, pack, unpack
 
 #: Salts of the global-RNG seed of each kind of unit (distinct from the degraders' own salts).
 _GLOBAL_SEED_SALT = {"prepare": 7_919, "level": 7_907}

@@ -4,7 +4,7 @@ A degrader turns (demos, env, AIRL settings) into degraded policies, one per lev
 η ∈ [0, 1], and one reference reward that scores every rollout. Each level is a unit
 of work described by a plain, JSON-able :class:`LevelSpec`; it returns a
 :class:`LevelResult`; the driver collects them into a :class:`DegradationOutput`,
-which turns into the :class:`~s3rr_gym.data.DegradationDataset` of phase 2 and 3.
+which turns into the :class:`~s3rr_gym.phase1.dataset.DegradationDataset` of phase 2 and 3.
 
 The interface a degrader implements is :class:`LevelWork` (a typing protocol);
 :class:`s3rr_gym.degraders.Degrader` is its base class, with helpers.
@@ -22,9 +22,9 @@ from imitation.data.types import Trajectory, TrajectoryWithRew
 
 from s3rr_gym._util import ProgressFn
 from s3rr_gym.config import AIRLConfig, RolloutConfig
-from s3rr_gym.data import DegradationDataset, DegradedTrajectory
 from s3rr_gym.errors import ConfigError
 from s3rr_gym.phase1.airl import AIRLRun, ReferenceReward, make_env_fn
+from s3rr_gym.phase1.dataset import DegradationDataset, DegradedTrajectory
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ from s3rr_gym._util import atomic_write as _atomic_write
 from s3rr_gym._util import package_version
 from s3rr_gym.config import MAX_ENSEMBLE_SIZE
 from s3rr_gym.config import _sizes as _config_sizes
-from s3rr_gym.data import check_box_space
+from s3rr_gym.demos.convert import check_box_space
 from s3rr_gym.errors import ArtifactError, ConfigError, NonFiniteWeightsError, SpaceMismatchError
 from s3rr_gym.reward.predictor import NumpyRewardPredictor
 from s3rr_gym.trust import file_env_id

@@ -352,7 +352,7 @@ def load_npz(path: PathLike) -> List[Trajectory]:
     if not (magic.startswith(b"PK\x03\x04") or magic.startswith(b"PK\x05\x06") or magic == b"\x93NUMPY"):
         raise InvalidDemonstrationsError(
             f"{path} is not a valid .npz file (it does not start with a zip header); "
-            "write demos with s3rr_gym.demo_io.save_npz or numpy.savez"
+            "write demos with s3rr_gym.demos.formats.save_npz or numpy.savez"
         )
     if magic.startswith(b"PK"):
         check_npz_sizes(path)

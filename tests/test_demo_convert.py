@@ -22,7 +22,7 @@ from s3rr_gym import (
     UnsupportedSpaceError,
     as_trajectories,
 )
-from s3rr_gym.data import validate_demos
+from s3rr_gym.demos.convert import validate_demos
 
 PENDULUM = "Pendulum-v1"
 OBS = gym.spaces.Box(-8.0, 8.0, (3,), np.float32)

@@ -1,4 +1,4 @@
-"""Demonstrations in, degraded trajectories out.
+"""Demonstrations in: whatever the user passes, as imitation trajectories checked against the env.
 
 Demos are converted and validated once, at the boundary (:func:`as_trajectories`,
 :func:`validate_demos`); everything after works on imitation ``Trajectory`` objects.
@@ -6,17 +6,15 @@ Demos are converted and validated once, at the boundary (:func:`as_trajectories`
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import warnings
-from dataclasses import dataclass
-from typing import Any, Iterator, List, Sequence, Tuple, overload
+from typing import Any, List, Sequence, Tuple
 
 import gymnasium as gym
 import numpy as np
-from imitation.data.types import Trajectory, TrajectoryWithRew
+from imitation.data.types import Trajectory
 
-from s3rr_gym.demo_io import DemoLike, load_demos, trajectories_from_items
+from s3rr_gym.demos.formats import DemoLike, load_demos, trajectories_from_items
 from s3rr_gym.errors import (
     ConfigError,
     DemoBoundsWarning,
@@ -25,10 +23,7 @@ from s3rr_gym.errors import (
     UnsupportedSpaceError,
 )
 
-__all__ = [
-    "DemoLike", "DegradationDataset", "DegradedTrajectory", "as_trajectories", "check_box_space",
-    "check_demo_bounds", "validate_demos",
-]
+__all__ = ["DemoLike", "as_trajectories", "check_box_space", "check_demo_bounds", "validate_demos"]
 
 
 def check_box_space(space: gym.Space, what: str) -> gym.spaces.Box:
@@ -51,7 +46,7 @@ def as_trajectories(demos: Any) -> List[Trajectory]:
 
     Accepts a sequence of ``Trajectory`` / ``TrajectoryWithRew``, or of mappings with
     ``obs`` (T+1 rows), ``acts`` (T rows) and optional ``rews`` (T values); or a path
-    to a demonstrations file / a Minari dataset (read by :func:`s3rr_gym.demo_io.load_demos`).
+    to a demonstrations file / a Minari dataset (read by :func:`s3rr_gym.demos.formats.load_demos`).
 
     Raises:
         InvalidDemonstrationsError: empty input, unknown item type, bad lengths.
@@ -183,79 +178,3 @@ def validate_demos(
         if rews is not None and not np.all(np.isfinite(rews)):
             raise InvalidDemonstrationsError(f"demo {i}: rews holds NaN/inf value(s)")
     check_demo_bounds(demos, obs_space, act_space, bounds=bounds, env_id=env_id)
-
-
-@dataclass(frozen=True)
-class DegradedTrajectory:
-    """One rollout of a degraded policy.
-
-    Attributes:
-        eta: degradation level in [0, 1] (0 = best, 1 = most degraded).
-        trajectory: the rollout, with the env's true reward in ``rews``.
-        reference_return: the return under the reference (initial AIRL) reward.
-        source: the degrader that made it (e.g. ``"noise"``).
-    """
-
-    eta: float
-    trajectory: TrajectoryWithRew
-    reference_return: float
-    source: str = ""
-
-    @property
-    def true_return(self) -> float:
-        """The env's ground-truth return of the trajectory."""
-        return float(np.sum(self.trajectory.rews))
-
-
-class DegradationDataset(Sequence[DegradedTrajectory]):
-    """An immutable sequence of :class:`DegradedTrajectory` with level helpers.
-
-    Example:
-        >>> ds = DegradationDataset([])
-        >>> len(ds), ds.levels
-        (0, ())
-    """
-
-    def __init__(self, items: Sequence[DegradedTrajectory]):
-        self._items: Tuple[DegradedTrajectory, ...] = tuple(items)
-
-    @overload
-    def __getitem__(self, i: int) -> DegradedTrajectory: ...
-    @overload
-    def __getitem__(self, i: slice) -> "DegradationDataset": ...
-
-    def __getitem__(self, i):
-        if isinstance(i, slice):
-            return DegradationDataset(self._items[i])
-        return self._items[i]
-
-    def __len__(self) -> int:
-        return len(self._items)
-
-    def __iter__(self) -> Iterator[DegradedTrajectory]:
-        return iter(self._items)
-
-    def __repr__(self) -> str:
-        return f"DegradationDataset({len(self)} trajectories, {len(self.levels)} levels)"
-
-    @property
-    def levels(self) -> Tuple[float, ...]:
-        """The distinct degradation levels, ascending."""
-        return tuple(sorted({d.eta for d in self._items}))
-
-    def at(self, eta: float) -> "DegradationDataset":
-        """The trajectories at level ``eta``."""
-        return DegradationDataset([d for d in self._items if d.eta == eta])
-
-    def level_means(self, which: str = "reference") -> Tuple[np.ndarray, np.ndarray]:
-        """(levels, mean return per level) for ``which`` in {"reference", "true"}."""
-        if which not in ("reference", "true"):
-            raise ValueError(f"which must be 'reference' or 'true', got {which!r}")
-        levels = np.array(self.levels, dtype=np.float64)
-        key = (lambda d: d.reference_return) if which == "reference" else (lambda d: d.true_return)
-        means = np.array([np.mean([key(d) for d in self.at(e)]) for e in levels])
-        return levels, means
-
-    def with_source(self, source: str) -> "DegradationDataset":
-        """A copy whose items carry ``source``."""
-        return DegradationDataset([dataclasses.replace(d, source=source) for d in self._items])

@@ -1,11 +1,13 @@
 """The on-disk checkpoint of a fit's phase 1: one folder per finished unit of work.
 
-A :class:`Checkpoint` stores each finished unit's :class:`~s3rr_gym.phase1.packing.Packed`
+A :class:`Checkpoint` stores each finished unit's :class:`~s3rr_gym.phase1.serialize.Packed`
 output in its own folder holding ``unit.json`` (the tree and the SHA-256 of every
 file), ``arrays.safetensors`` and the blobs, written to a temporary folder and moved
 into place with one ``os.replace``, so a killed fit leaves either a complete unit or
 none. ``manifest.json`` holds the fingerprint of the fit's arguments
-(:mod:`s3rr_gym.phase1.fingerprint`); a directory written for other arguments is
+(:func:`fit_arguments`: demos, env, degrader and its levels, AIRL and rollout
+settings, seed, package version; :func:`fingerprint` hashes them and
+:func:`diff_arguments` says what changed); a directory written for other arguments is
 refused with :class:`~s3rr_gym.errors.CheckpointMismatchError` naming what differs.
 
 Trust: nothing is unpickled and nothing a file names is imported (arrays through
@@ -27,9 +29,10 @@ import shutil
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, Dict, Mapping, Optional, Tuple, Union
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
+from imitation.data.types import Trajectory
 from safetensors import SafetensorError
 from safetensors.numpy import load as st_load_bytes
 from safetensors.numpy import save as st_save_bytes
@@ -37,8 +40,8 @@ from safetensors.numpy import save as st_save_bytes
 from s3rr_gym._util import canonical_json, jsonable, package_version, write_temp
 from s3rr_gym._util import fsync_dir as _fsync_dir
 from s3rr_gym.errors import ArtifactError, CheckpointMismatchError
-from s3rr_gym.phase1.fingerprint import diff_arguments, fingerprint
-from s3rr_gym.phase1.packing import Packed
+from s3rr_gym.phase1.levels import DegradationContext, LevelSpec, LevelWork
+from s3rr_gym.phase1.serialize import Packed
 
 FORMAT = "s3rr_gym.checkpoint"
 UNIT_FORMAT = "s3rr_gym.checkpoint.unit"
@@ -50,6 +53,74 @@ UNITS_DIR = "units"
 _SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 
 
+# -- what identifies a fit's phase 1: the fingerprint the checkpoint is keyed by ------
+def demos_digest(demos: Sequence[Trajectory]) -> str:
+    """SHA-256 over the demos' arrays (obs, acts, rews if any), terminal flags and order."""
+    h = hashlib.sha256()
+    for traj in demos:
+        arrays = [("obs", traj.obs), ("acts", traj.acts)]
+        rews = getattr(traj, "rews", None)
+        if rews is not None:
+            arrays.append(("rews", rews))
+        for name, a in arrays:
+            a = np.ascontiguousarray(a)
+            h.update(f"{name}:{a.dtype.str}:{a.shape};".encode())
+            h.update(a.tobytes())
+        h.update(b"T" if traj.terminal else b"F")
+    return h.hexdigest()
+
+
+def fit_arguments(
+    degrader: LevelWork, demos: Sequence[Trajectory], ctx: DegradationContext, specs: Sequence[LevelSpec]
+) -> Dict[str, Any]:
+    """What identifies a fit's phase 1: demos, env, degrader and its levels, AIRL and
+    rollout settings, seed and package version (execution options such as ``n_jobs``
+    do not change the result and are not part of it)."""
+    cls = type(degrader)
+    return jsonable({
+        "package_version": package_version(),
+        "demos": {
+            "count": len(demos), "transitions": int(sum(len(t) for t in demos)),
+            "sha256": demos_digest(demos),
+        },
+        "env": {"id": ctx.env_id, "kwargs": dict(ctx.env_kwargs)},
+        "degrader": {"name": degrader.name, "class": f"{cls.__module__}.{cls.__qualname__}", "config": degrader.config()},
+        "levels": [{"eta": s.eta, "params": dict(s.params)} for s in specs],
+        "airl": ctx.airl,
+        "rollout": ctx.rollout,
+        "seed": ctx.seed,
+    })
+
+
+def fingerprint(arguments: Mapping[str, Any]) -> str:
+    """SHA-256 of the canonical JSON of :func:`fit_arguments`."""
+    return hashlib.sha256(canonical_json(arguments).encode()).hexdigest()
+
+
+def _short(x: Any, limit: int = 80) -> str:
+    text = json.dumps(x, sort_keys=True) if not isinstance(x, str) else repr(x)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def diff_arguments(stored: Any, current: Any, prefix: str = "") -> List[str]:
+    """Human-readable differences, one per changed leaf (``airl.n_envs: 8 -> 2``)."""
+    if isinstance(stored, dict) and isinstance(current, dict):
+        out: List[str] = []
+        for k in sorted(set(stored) | set(current)):
+            name = f"{prefix}.{k}" if prefix else str(k)
+            if k not in stored:
+                out.append(f"{name}: (absent) -> {_short(current[k])}")
+            elif k not in current:
+                out.append(f"{name}: {_short(stored[k])} -> (absent)")
+            else:
+                out.extend(diff_arguments(stored[k], current[k], name))
+        return out
+    if stored != current:
+        return [f"{prefix or 'arguments'}: {_short(stored)} -> {_short(current)}"]
+    return []
+
+
+# -- the checkpoint -------------------------------------------------------------------
 def _sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
@@ -107,7 +178,7 @@ class Checkpoint:
 
     Example:
         >>> import tempfile
-        >>> from s3rr_gym.phase1.packing import pack, unpack
+        >>> from s3rr_gym.phase1.serialize import pack, unpack
         >>> ck = Checkpoint(tempfile.mkdtemp(), {"seed": 0})
         >>> ck.save("level-000", pack({"x": 1}))
         >>> unpack(ck.load("level-000"))

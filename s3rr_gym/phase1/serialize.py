@@ -14,7 +14,7 @@ and byte blobs — by :func:`pack`, and rebuilt by :func:`unpack`:
   str-keyed dicts, numbers, strings, ``None``, numpy arrays and torch tensors.
 
 The same packed form crosses process boundaries (worker processes, Ray tasks) and is
-what a :class:`~s3rr_gym.phase1.store.Checkpoint` writes.
+what a :class:`~s3rr_gym.phase1.checkpoint.Checkpoint` writes.
 
 Trust: nothing is unpickled and nothing named by the data is imported. The algorithm
 comes from a fixed table and the SB3 zip is read by :func:`s3rr_gym.sb3_io.load_model`

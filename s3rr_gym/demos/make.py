@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,19 +35,19 @@ import gymnasium as gym
 import numpy as np
 from imitation.data.types import TrajectoryWithRew
 
-from s3rr_gym._util import jsonable
+from s3rr_gym._util import atomic_write, jsonable
+from s3rr_gym._validate import check_output_folder, positive_int, refuse_existing
 from s3rr_gym.agents import (
     TrainedAgent,
     check_agent_spaces,
     check_agent_target,
-    check_output_folder,
     load_agent,
     plain_hyperparams,
     ppo_hyperparams,
     train_ppo,
 )
-from s3rr_gym.demo_io import save_npz
-from s3rr_gym.errors import ConfigError, OutputExistsError
+from s3rr_gym.demos.formats import save_npz
+from s3rr_gym.errors import ConfigError
 from s3rr_gym.logs import get_logger
 from s3rr_gym.progress import as_progress
 
@@ -128,16 +127,13 @@ def make_demos(
         ArtifactError: an unreadable checkpoint.
         OutputExistsError: ``save_agent`` exists and ``overwrite`` is False.
     """
-    if not isinstance(n_episodes, int) or isinstance(n_episodes, bool) or n_episodes <= 0:
-        raise ConfigError(f"n_episodes must be a positive int, got {n_episodes!r}")
+    positive_int("n_episodes", n_episodes)
     if checkpoint is None and target_return is None:
         raise ConfigError("give a target_return to train towards, or a checkpoint to roll out")
     if target_return is not None and not np.isfinite(float(target_return)):
         raise ConfigError(f"target_return must be a finite number, got {target_return!r}")
-    if not isinstance(max_timesteps, int) or isinstance(max_timesteps, bool) or max_timesteps <= 0:
-        raise ConfigError(f"max_timesteps must be a positive int, got {max_timesteps!r}")
-    if not isinstance(eval_episodes, int) or eval_episodes <= 0:
-        raise ConfigError(f"eval_episodes must be a positive int, got {eval_episodes!r}")
+    positive_int("max_timesteps", max_timesteps)
+    positive_int("eval_episodes", eval_episodes)
     env_kwargs = dict(env_kwargs or {})
     hp = ppo_hyperparams(env_id, hyperparams)  # also: an unknown env_id fails here, before any work
     if save_agent is not None:
@@ -209,8 +205,7 @@ def check_demos_target(path: Union[str, os.PathLike], *, overwrite: bool,
     it exists and ``overwrite`` is False, :class:`ConfigError` when its folder lies
     under a file (call it before making the demos)."""
     out = check_output_folder(demos_path(path))
-    if out.exists() and not overwrite:
-        raise OutputExistsError(f"{out} already exists; {hint} to replace it, or choose another path")
+    refuse_existing((out,), overwrite=overwrite, hint=hint)
     return out
 
 
@@ -222,15 +217,6 @@ def save_demos(path: Union[str, os.PathLike], demos: DemoSet, *, overwrite: bool
         OutputExistsError: the file exists and ``overwrite`` is False.
     """
     out = check_demos_target(path, overwrite=overwrite)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.tmp-", suffix=".npz")
-    os.close(fd)
-    try:
-        save_npz(tmp, demos.trajectories, returns=demos.returns,
-                 info_json=np.array(json.dumps(jsonable(demos.info))))
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write(out, lambda tmp: save_npz(tmp, demos.trajectories, returns=demos.returns,
+                                           info_json=np.array(json.dumps(jsonable(demos.info)))))
     return out

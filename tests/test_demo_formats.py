@@ -14,7 +14,7 @@ import pytest
 from imitation.data.types import Trajectory, TrajectoryWithRew
 
 from s3rr_gym import InvalidDemonstrationsError, as_trajectories
-from s3rr_gym.demo_io import load_demos, load_npz, save_npz
+from s3rr_gym.demos.formats import load_demos, load_npz, save_npz
 
 
 def _episodes(n=3, seed=0, obs_dim=3, act_dim=2, rews=True):

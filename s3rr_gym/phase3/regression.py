@@ -29,10 +29,10 @@ import torch as th
 from torch import nn
 
 from s3rr_gym.config import RegressionConfig
-from s3rr_gym.curve import SigmoidCurve
-from s3rr_gym.data import DegradationDataset
 from s3rr_gym.errors import ConfigError
 from s3rr_gym.logs import current_metrics
+from s3rr_gym.phase1.dataset import DegradationDataset
+from s3rr_gym.phase2.curve import SigmoidCurve
 from s3rr_gym.reward import LearnedReward
 
 ProgressFn = Callable[[str, int, int], None]

@@ -7,8 +7,8 @@
    ``noise``) as a unit of its own, reused from the checkpoint when stored there;
 3. every level not in the checkpoint, as units on the executor
    (:mod:`s3rr_gym.phase1.executors`); each finished unit is written to the
-   checkpoint (:mod:`s3rr_gym.phase1.store`) as soon as it arrives;
-4. the outputs unpacked **in level order** (:mod:`s3rr_gym.phase1.packing`) and the
+   checkpoint (:mod:`s3rr_gym.phase1.checkpoint`) as soon as it arrives;
+4. the outputs unpacked **in level order** (:mod:`s3rr_gym.phase1.serialize`) and the
    degrader's reference reward picked, into a
    :class:`~s3rr_gym.phase1.levels.DegradationOutput`.
 """
@@ -24,11 +24,10 @@ from imitation.data.types import Trajectory
 from s3rr_gym._util import ProgressFn, preserved_global_rng
 from s3rr_gym.errors import ArtifactError, ConfigError
 from s3rr_gym.phase1.airl import AIRLRun
+from s3rr_gym.phase1.checkpoint import Checkpoint, fit_arguments
 from s3rr_gym.phase1.executors import Executor, Job, SerialExecutor, UnitTask
-from s3rr_gym.phase1.fingerprint import fit_arguments
 from s3rr_gym.phase1.levels import DegradationContext, DegradationOutput, LevelResult, LevelSpec, LevelWork
-from s3rr_gym.phase1.packing import Packed, unpack
-from s3rr_gym.phase1.store import Checkpoint
+from s3rr_gym.phase1.serialize import Packed, unpack
 
 
 def run_degradation(
