@@ -50,9 +50,9 @@ class QuickstartBudget(Replaceable):
     """Budgets of one quickstart run.
 
     The defaults are the quickstart's own small budget (HalfCheetah-v4; quickstart-only
-    settings: the package's defaults are :data:`FULL`'s; not yet measured end to end,
-    ``python benchmarks/quickstart_seeds.py`` does it). :data:`TINY` is a seconds-long
-    smoke run.
+    settings: the package's defaults are :data:`FULL`'s). Its wall time and what it prints,
+    over seeds: ``benchmarks/results/quickstart_seeds_5min.json`` (``python
+    benchmarks/quickstart_seeds.py``). :data:`TINY` is a seconds-long smoke run.
     """
 
     demo_agent_timesteps: int = 20_000

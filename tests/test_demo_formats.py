@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import json
+import os
 import sys
 import warnings
 import zipfile
@@ -223,8 +225,11 @@ def test_damaged_imitation_folder_and_unknown_folder(tmp_path):
 def minari_dataset(tmp_path, monkeypatch):
     """A 3-episode Pendulum dataset recorded with Minari's own DataCollector, kept
     under tmp_path; returns (dataset id, the episodes as the env produced them)."""
-    pytest.importorskip("minari", reason="Minari datasets need the extra: pip install 's3rr-gym[minari]'")
-    pytest.importorskip("jax", reason="recording a Minari dataset needs pip install 'minari[create]'")
+    for module, install in (("minari", "pip install 's3rr-gym[minari]'"), ("jax", "pip install 'minari[create]'")):
+        if importlib.util.find_spec(module) is None:
+            if os.environ.get("S3RR_REQUIRE_MINARI", "") not in ("", "0"):  # CI's modern lane
+                pytest.fail(f"{module} is not installed but S3RR_REQUIRE_MINARI is set ({install})")
+            pytest.skip(f"recording a Minari dataset needs {module}: {install}")
     from minari import DataCollector
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
