@@ -13,7 +13,8 @@ of a protocol run::
         --out benchmarks/results/refit_phase3.json
 
 A variant is a mapping of ``RegressionConfig`` fields laid over the profile's regression
-settings and the package's defaults. ``--random-level`` also refits every cell with what
+settings and the package's defaults; its key ``"curve"`` (a mapping of ``CurveConfig``
+fields) changes phase 2 too, e.g. ``{"linear": {"curve": {"method": "linear"}}}``. ``--random-level`` also refits every cell with what
 ``random_level=True`` adds to a multi-run degrader: the cell's levels squeezed to η × 0.8
 and a level of uniform-random actions at η = 1 (``rollouts_per_level`` episodes), then
 phases 2–3 on that dataset (variant name suffixed ``+random_level``)::
@@ -118,15 +119,20 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         held, _ = load_heldout(paths)
         base = learner_for(profile, seed)
         for name, changes in variants.items():
+            changes = dict(changes)
+            curve_changes = changes.pop("curve", {})
             regression = RegressionConfig(**{**config_to_dict(base.regression), **changes})
+            curve = base.curve.replace(**curve_changes) if curve_changes else base.curve
             learner = S3RRRewardLearner(seed=seed, progress=False, airl=base.airl, rollout=base.rollout,
-                                        curve=base.curve, regression=regression)
+                                        curve=curve, regression=regression)
             t0 = time.perf_counter()
             result = learner.fit(demos, env_id, degrader=build_degrader(spec["degrader"], spec["kwargs"]),
                                  env_kwargs=env_kwargs_for(env_id, profile), checkpoint_dir=ckpt)
             corr = reward_correlation(result.reward_net, held)
             g = reward_correlation(result.reference_reward, held)
-            row = {"env_id": env_id, "cell": cell, "seed": seed, "variant": name, "changes": changes,
+            row = {"env_id": env_id, "cell": cell, "seed": seed, "variant": name,
+                   "changes": {**changes, **({"curve": curve_changes} if curve_changes else {})},
+                   "curve_method": result.curve.method,
                    "held_out_pearson": corr.pearson, "held_out_spearman": corr.spearman,
                    "g_held_out_pearson": g.pearson, "wall_s": time.perf_counter() - t0}
             doc["fits"].append(row)

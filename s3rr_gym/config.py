@@ -35,7 +35,7 @@ from s3rr_gym._validate import (
 from s3rr_gym.errors import ConfigError
 
 #: Values of ``CurveConfig.method``.
-CURVE_FIT_METHODS = ("sigmoid", "sigmoid_unconstrained", "isotonic")
+CURVE_FIT_METHODS = ("sigmoid", "sigmoid_unconstrained", "isotonic", "linear")
 
 
 #: Upper bounds that keep a config from exhausting memory before any work is done.
@@ -291,7 +291,8 @@ class CurveConfig(Replaceable):
     """``"sigmoid"``: the sigmoid constrained to be non-increasing in eta with its
     inflection in [0, 1], replaced by a monotone (isotonic) curve when it does not fit;
     ``"sigmoid_unconstrained"``: the [SSRR] paper's free least-squares fit;
-    ``"isotonic"``: always the isotonic (non-increasing) curve."""
+    ``"isotonic"``: always the isotonic (non-increasing) curve; ``"linear"``: targets
+    falling evenly with eta over the means' range (the degrader's order alone)."""
     normalize: bool = True
     """Min-max normalise the per-level mean returns to [0, 1] before fitting ([SSRR])."""
     max_evaluations: int = 20_000

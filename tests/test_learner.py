@@ -210,8 +210,11 @@ def test_halfcheetah_end_to_end(demo_factory):
     assert reward.observation_space.shape == (17,) and reward.action_space.shape == (6,)
     env = LearnedRewardWrapper(gym.make("HalfCheetah-v4"), reward)
     env.reset(seed=0)
+    env.action_space.seed(0)
     obs, r, _, _, info = env.step(env.action_space.sample())
-    assert r == pytest.approx(reward.predict(None, None, obs[None])[0], rel=1e-5, abs=0)
+    # float32 both ways, summed in another order: a reward near 0 differs in its last bits
+    # (1.5e-5 relative at 1e-3 was seen), so the tolerance has an absolute floor
+    assert r == pytest.approx(reward.predict(None, None, obs[None])[0], rel=1e-5, abs=1e-6)
     assert "original_reward" in info
     model = PPO("MlpPolicy", env, n_steps=128, batch_size=64, n_epochs=1, seed=0, device="cpu",
                 policy_kwargs=dict(net_arch=[16]))

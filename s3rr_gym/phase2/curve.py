@@ -26,7 +26,9 @@ the targets then carry less of the η ordering than the degrader guaranteed.
 (``""`` when it was). ``CurveConfig(method="sigmoid_unconstrained")`` is the [SSRR]
 paper's free fit, kept as it was (flagged degenerate when x0 leaves [0, 1], linear
 interpolation of the points when least squares fails); ``method="isotonic"`` always
-uses the isotonic curve.
+uses the isotonic curve; ``method="linear"`` always the linear one (targets fall evenly
+with η from the highest level mean to the lowest: the degrader's order alone, g setting
+only the range).
 """
 
 from __future__ import annotations
@@ -307,6 +309,13 @@ def fit_curve(
         return _fit_unconstrained(x, y, config, common)
     if config.method == "isotonic":
         return _monotone(x, y, (float(np.median(x)), float(np.median(y)), 1.0, -1.0), "", common, config)
+    if config.method == "linear":  # the degrader's order alone; g sets only the range
+        kx, ky = np.array([x[0], x[-1]]), np.array([float(y.max()), float(y.min())])
+        rmse, r2 = _quality(_piecewise_linear(x, kx, ky), y)
+        return SigmoidCurve(
+            float(np.median(x)), float(np.median(y)), 1.0, -1.0, method="linear", rmse=rmse, r2=r2,
+            knot_levels=tuple(float(v) for v in kx), knot_values=tuple(float(v) for v in ky), **common,
+        )
 
     p0 = (float(np.median(x)), float(np.median(y)), 1.0, -1.0)
     if len(x) < 4:

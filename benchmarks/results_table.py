@@ -1,0 +1,102 @@
+"""Print docs/results.md's per-env table of a protocol results folder, every number marked.
+
+The rows are generated from ``benchmarks/results/<folder>/results.json`` with the
+``<!-- results: FILE#KEY -->`` markers that ``tests/test_numbers.py`` checks, so a table
+is pasted, never retyped::
+
+    python benchmarks/results_table.py standard_finetune Ant-v4
+    python benchmarks/results_table.py standard_finetune_walker2d Walker2d-v4
+
+A cell or seed that is missing (a run still going) prints as ``n/a``; the line under the
+table gives PPO on the true reward and the demos' best when the folder has them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results"
+
+CELLS = (("weight_sparsity", "S3RR weight_sparsity"), ("model_capacity", "S3RR model_capacity"),
+         ("demo_reduction", "S3RR demo_reduction"), ("noise", "SSRR noise (AIRL)"), ("auto", "`auto`"))
+HEADER = ("| cell | held-out Pearson, seeds 0 / 1 / 2 | AIRL's g | ρ(η, true return) of the levels | "
+          "Table 2: PPO 200k on the learned reward |\n|---|---|---|---|---|")
+
+
+def get(tree: Any, path: str) -> Any:
+    for key in path.split("."):
+        if isinstance(tree, list):
+            tree = tree[int(key)] if key.isdigit() and int(key) < len(tree) else None
+        elif isinstance(tree, dict):
+            tree = tree.get(key)
+        else:
+            return None
+        if tree is None:
+            return None
+    return tree
+
+
+def quote(data: Any, file: str, path: str, fmt: str) -> str:
+    value = get(data, path)
+    if not isinstance(value, (int, float)):
+        return "n/a"
+    text = fmt.format(value).replace("-", "−")
+    return f"{text} <!-- results: {file}#{path} -->"
+
+
+def seeds(data: Any, file: str, base: str, leaf: str, fmt: str, n: Sequence[int]) -> str:
+    return " / ".join(quote(data, file, f"{base}.{s}.{leaf}", fmt) for s in n)
+
+
+def table(folder: str, env: str, n: Sequence[int] = (0, 1, 2)) -> str:
+    file = f"{folder}/results.json"
+    data = json.loads((RESULTS / file).read_text())
+    lines = [HEADER]
+    for cell, label in CELLS:
+        base = f"envs.{env}.cells.{cell}"
+        if get(data, base) is None:
+            continue
+        if cell == "auto":
+            chosen = sorted({str(get(data, f"{base}.{s}.auto.chosen") or "?") for s in n
+                             if get(data, f"{base}.{s}") is not None})
+            label = f"`auto` (chose {', '.join(chosen)})"
+        policy = get(data, f"envs.{env}.policy.{cell}")
+        ppo = "not run"
+        if isinstance(policy, dict) and "eval_true_return_mean" in policy:
+            ppo = quote(data, file, f"envs.{env}.policy.{cell}.eval_true_return_mean", "{:,.0f}")
+            if policy.get("seed") is not None:
+                ppo += f" (seed {policy['seed']})"
+        lines.append(" | ".join([
+            f"| {label}",
+            seeds(data, file, base, "correlation.held_out.pearson", "{:.3f}", n),
+            seeds(data, file, base, "correlation.g_held_out.pearson", "{:.3f}", n),
+            seeds(data, file, base, "monotonic.spearman_eta_true_return", "{:.2f}", n),
+            ppo + " |",
+        ]))
+    foot = []
+    true_ppo = quote(data, file, f"envs.{env}.held_out.true_reward_ppo_eval.mean", "{:,.0f}")
+    if true_ppo != "n/a":
+        foot.append(f"PPO on the true reward at the same steps: {true_ppo}")
+    best = quote(data, file, f"envs.{env}.demos.best", "{:,.0f}")
+    if best != "n/a":
+        foot.append(f"the demos' best: {best}")
+    return "\n".join(lines) + ("\n\n" + "; ".join(foot) + "." if foot else "")
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("folder", help="a results folder under benchmarks/results (e.g. standard_finetune)")
+    ap.add_argument("env")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    a = ap.parse_args(argv)
+    print(table(a.folder, a.env, a.seeds))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
