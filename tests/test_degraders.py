@@ -358,6 +358,14 @@ def test_resolve_turns_a_list_into_a_composite():
     assert [type(c) for c in comp.children] == [NoiseDegrader, ModelCapacityDegrader]
     with pytest.raises(UnknownDegraderError):
         resolve([["noise"]])
+    joined = resolve("weight_sparsity+noise")  # the same from one string (the CLI's --degrader)
+    assert isinstance(joined, CompositeDegrader) and joined.sources == ("weight_sparsity", "noise")
+    assert [c.name for c in joined.children] == ["weight_sparsity", "noise"]
+    for bad in ("noise+", "+noise", "noise++weight_sparsity"):
+        with pytest.raises(UnknownDegraderError, match="join registered names"):
+            resolve(bad)
+    with pytest.raises(UnknownDegraderError):
+        resolve("noise+no_such_degrader")
 
 
 def test_level_specs_are_plain_json():

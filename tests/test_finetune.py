@@ -164,3 +164,35 @@ def test_finetune_levels_in_worker_processes_match_the_serial_fit():
     assert [d.eta for d in parallel.dataset] == [d.eta for d in serial.dataset]
     for a, b in zip(parallel.dataset, serial.dataset):
         assert np.array_equal(a.trajectory.obs, b.trajectory.obs) and a.reference_return == b.reference_return
+
+
+def test_a_composite_of_an_s3rr_degrader_and_noise_trains_the_base_run_once(monkeypatch):
+    """CompositeDegrader([weight_sparsity, noise]): both start from the same base AIRL run,
+    so it is trained once; the pooled data are each child's own levels, scored by one g."""
+    from s3rr_gym.degraders import CompositeDegrader, NoiseDegrader
+    from s3rr_gym.degraders.base import Degrader
+
+    trained = []
+    original = Degrader.train_airl
+
+    def counting(self, demos, ctx, label, seed, **kwargs):
+        trained.append((type(self).__name__, label, "init_from" in kwargs))
+        return original(self, demos, ctx, label, seed, **kwargs)
+
+    monkeypatch.setattr(Degrader, "train_airl", counting)
+    demos = make_demos([20, 20])
+    ctx = context()
+    ws = WeightSparsityDegrader(lambdas=(0.0, 50.0), procedure="finetune", finetune_timesteps=128, random_level=False)
+    noise = NoiseDegrader(levels=(0.0, 1.0))
+    comp = CompositeDegrader([ws, noise])
+    assert comp.airl_cost(demos, ctx) == pytest.approx(ws.airl_cost(demos, ctx))  # noise adds rollouts only
+    out = comp.degrade(demos, ctx)
+    fresh = [t for t in trained if not t[2]]  # runs from scratch (a level's continuation has init_from)
+    assert len(fresh) == 1, trained
+    assert len(trained) == 1 + 2  # the base run, then one continuation per weight_sparsity level
+    sources = sorted({r.stats["source"] for r in out.levels})
+    assert sources == ["noise", "weight_sparsity"]
+    # the base run's g scores every level: the same reward as each child's alone
+    alone = noise.degrade(demos, ctx)
+    obs = np.random.default_rng(0).normal(size=(8, 3)).astype(np.float32)
+    assert np.array_equal(out.reference_reward(obs), alone.reference_reward(obs))

@@ -3,12 +3,15 @@
 The S3RR paper concludes that no single degradation fits every domain; a composite
 lets one fit learn from several at once. Each trajectory keeps its own η and its
 source (the child degrader that made it); one reference reward scores them all, so
-their returns are comparable.
+their returns are comparable. Children whose shared step is the same (the fine-tuned
+S3RR degraders and ``noise`` all start from one base AIRL run) train it once, so
+``CompositeDegrader(["weight_sparsity", "noise"])`` costs weight_sparsity's AIRL runs
+plus noise's rollouts.
 """
 
 from __future__ import annotations
 
-from typing import Any, Dict, List, Sequence, Tuple, Union
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 from imitation.data.types import Trajectory
 
@@ -91,7 +94,29 @@ class CompositeDegrader(Degrader):
         ]
 
     def prepare(self, demos: Sequence[Trajectory], ctx: DegradationContext) -> Tuple[Any, ...]:
-        return tuple(child.prepare(demos, ctx) for child in self._children)
+        """Each child's shared step, a step two children share (the same
+        :meth:`~s3rr_gym.degraders.base.Degrader.shared_step_key`, e.g. the fine-tuned S3RR
+        degraders' base run and noise's run) computed once."""
+        done: Dict[str, Any] = {}
+        out = []
+        for child in self._children:
+            key = child.shared_step_key() if child.has_shared_step else None
+            if key is not None and key in done:
+                out.append(done[key])
+                continue
+            value = child.prepare(demos, ctx)
+            if key is not None:
+                done[key] = value
+            out.append(value)
+        return tuple(out)
+
+    def airl_cost(self, demos: Sequence[Trajectory], ctx: DegradationContext) -> Optional[float]:
+        costs = [child.airl_cost(demos, ctx) for child in self._children]
+        if any(c is None for c in costs):
+            return None
+        keys = [c.shared_step_key() for c in self._children if c.has_shared_step and c.shared_step_key()]
+        shared_once = len(keys) - len(set(keys))  # a base AIRL run trained once, not per child
+        return float(sum(costs)) - float(shared_once)
 
     def _child_spec(self, spec: LevelSpec) -> Tuple[int, LevelSpec]:
         i = int(spec.params["child"])

@@ -205,9 +205,21 @@ def get(name: str, **kwargs: Any) -> Degrader:
 
 def resolve(degrader: Any) -> Degrader:
     """A name, a :class:`Degrader` instance, or a list of them → a degrader instance
-    (a list becomes a :class:`~s3rr_gym.degraders.composite.CompositeDegrader`)."""
+    (a list, or names joined by ``+`` such as ``"weight_sparsity+noise"``, becomes a
+    :class:`~s3rr_gym.degraders.composite.CompositeDegrader`).
+
+    Example:
+        >>> resolve("weight_sparsity+noise").sources
+        ('weight_sparsity', 'noise')
+    """
     if isinstance(degrader, Degrader):
         return degrader
+    if isinstance(degrader, str) and "+" in degrader:
+        parts = [p.strip() for p in degrader.split("+")]
+        if any(not p for p in parts):
+            raise UnknownDegraderError(f"degrader {degrader!r}: join registered names with '+', e.g. "
+                                       f"'weight_sparsity+noise'; available: {', '.join(available())}")
+        return resolve(parts)
     if isinstance(degrader, str):
         return get(degrader)
     if isinstance(degrader, (list, tuple)):

@@ -1,0 +1,105 @@
+"""Phases 2-3 on the pooled phase-1 data of protocol cells that share one base AIRL run.
+
+The fine-tuned S3RR degraders continue the base run that is also the noise degrader's
+run (same seed salt), so their trajectories and noise's are scored by one g and can be
+pooled: what ``CompositeDegrader([s3rr, "noise"])`` would hand phase 2, at the cost of
+noise's rollouts only (the shared base run is trained once). This script reads the run
+folders of finished cells, pools their datasets, fits the curve and regresses a reward
+with the protocol's (or the given) phase-3 settings, and scores it on the env's held-out
+set, so the pooled data can be compared with each cell alone on the same held-out
+trajectories::
+
+    python benchmarks/pool_cells.py --results benchmarks/results/standard_finetune \\
+        --env Ant-v4 --seeds 0 1 2 --pools '{"mc+noise": ["model_capacity", "noise"]}' \\
+        --out benchmarks/results/pool_cells_ant.json
+
+The JSON is rewritten after every fit; run folders and caches are the protocol run's
+(not committed), so it runs where the protocol ran.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any, Dict, Optional, Sequence
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.common import jsonable, machine_info, portable, write_atomic  # noqa: E402
+from benchmarks.paper_protocol.cells import learner_for  # noqa: E402
+from benchmarks.paper_protocol.data import load_heldout, load_trajectories  # noqa: E402
+from benchmarks.paper_protocol.profiles import PROFILES  # noqa: E402
+from benchmarks.paper_protocol.runner import Protocol  # noqa: E402
+from s3rr_gym import LearnedReward, RegressionConfig  # noqa: E402
+from s3rr_gym.config import config_to_dict  # noqa: E402
+from s3rr_gym.evaluation import reward_correlation  # noqa: E402
+from s3rr_gym.phase1.dataset import DegradationDataset  # noqa: E402
+from s3rr_gym.phase2.curve import fit_curve  # noqa: E402
+from s3rr_gym.phase3.regression import regress  # noqa: E402
+from s3rr_gym.run_folder import read_run  # noqa: E402
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--profile", default="standard")
+    ap.add_argument("--results", required=True, help="the protocol's results folder")
+    ap.add_argument("--runs", help="its run folders (default: the results' own run_dir entries)")
+    ap.add_argument("--cache", help="its demo cache (default runs/protocol-cache)")
+    ap.add_argument("--env", required=True)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--pools", required=True, help='JSON: {"name": ["cell", "cell", ...]}')
+    ap.add_argument("--regression", default="{}", help="JSON: RegressionConfig changes over the profile's")
+    ap.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args(argv)
+    profile = PROFILES[args.profile]
+    pools: Dict[str, Sequence[str]] = json.loads(args.pools)
+    proto = Protocol(profile, argparse.Namespace(out=args.results, runs=args.runs, cache=args.cache))
+    results = json.loads((proto.out / "results.json").read_text())
+    cells = results["envs"][args.env]["cells"]
+    paths = proto.stage1_paths(args.env)
+    demos, _ = load_trajectories(Path(paths["demos_path"]))
+    held, _ = load_heldout(paths)
+    doc: Dict[str, Any] = {"command": portable(" ".join([sys.executable, *sys.argv])), "env_id": args.env,
+                           "pools": pools, "machine": machine_info(), "fits": [], "started": time.strftime("%F %T")}
+    for seed in args.seeds:
+        base = learner_for(profile, seed)
+        regression = RegressionConfig(**{**config_to_dict(base.regression), **json.loads(args.regression)})
+        for name, members in pools.items():
+            runs = [cells.get(c, {}).get(str(seed)) for c in members]
+            if any(r is None or r.get("status") != "ok" for r in runs):
+                print(f"{args.env} s{seed} {name}: a member cell is not finished; skipped", flush=True)
+                continue
+            items = [d for r in runs for d in read_run(Path(r["run_dir"])).dataset()]
+            dataset = DegradationDataset(items)
+            t0 = time.perf_counter()
+            levels, means = dataset.level_means("reference")
+            curve = fit_curve(levels, means, base.curve)
+            first = read_run(Path(runs[0]["run_dir"])).reward()
+            reward = LearnedReward(first.observation_space, first.action_space,
+                                   hidden_sizes=regression.hidden_sizes, ensemble_size=regression.ensemble_size,
+                                   use_actions=regression.use_actions, env_id=args.env)
+            regress(reward, dataset, curve, regression, seed=seed,
+                    demos=demos if regression.use_demos else None)
+            corr = reward_correlation(reward, held)
+            row = {"seed": seed, "pool": name, "cells": list(members), "n_trajectories": len(dataset),
+                   "n_levels": len(dataset.levels), "curve_method": curve.method,
+                   "held_out_pearson": corr.pearson, "held_out_spearman": corr.spearman,
+                   "members_held_out_pearson": {c: r["correlation"]["held_out"]["pearson"] for c, r in zip(members, runs)},
+                   "g_held_out_pearson": runs[0]["correlation"]["g_held_out"]["pearson"],
+                   "regression": config_to_dict(regression), "wall_s": time.perf_counter() - t0}
+            doc["fits"].append(row)
+            print(f"{args.env} s{seed} {name}: held-out r={corr.pearson:.3f} (members "
+                  f"{', '.join(f'{c} {v:.3f}' for c, v in row['members_held_out_pearson'].items())}; "
+                  f"{curve.method} curve; {row['wall_s']:.0f} s)", flush=True)
+            write_atomic(args.out, json.dumps(jsonable(doc), indent=2))
+    doc["finished"] = time.strftime("%F %T")
+    write_atomic(args.out, json.dumps(jsonable(doc), indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
