@@ -116,13 +116,10 @@ def _batch1_kernel(x1, first, stacked, w_last, hidden, views):
             matmul(v_in, w_mid, out=v_out)
             maximum(h_out, zero_out, out=h_out)
             return float(dot(h_last, w_last))
-    else:
+    else:  # 3 or more hidden layers: the loop (and a plain ravel of the input) is cheap beside them
 
         def one(x):
-            try:
-                x_in[...] = x
-            except ValueError:
-                x_in[...] = np.ravel(x)
+            x_in[...] = np.ravel(x)
             dot(x1, first, out=h0)
             maximum(h0, zero0, out=h0)
             for v_in, w_mid, v_out, h_out, zero_out in middle:
