@@ -26,6 +26,8 @@ import time
 from pathlib import Path
 from typing import Any, Dict, Optional, Sequence
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
@@ -41,6 +43,22 @@ from s3rr_gym.phase1.dataset import DegradationDataset  # noqa: E402
 from s3rr_gym.phase2.curve import fit_curve  # noqa: E402
 from s3rr_gym.phase3.regression import regress  # noqa: E402
 from s3rr_gym.run_folder import read_run  # noqa: E402
+
+
+def summary(fits: Sequence[Dict[str, Any]]) -> Dict[str, Any]:
+    """Per pool, over its seeds: the pooled held-out Pearson, each member's alone and g's."""
+    out: Dict[str, Any] = {}
+    for pool in dict.fromkeys(f["pool"] for f in fits):
+        rows = [f for f in fits if f["pool"] == pool]
+        pooled = [f["held_out_pearson"] for f in rows]
+        out[pool] = {
+            "seeds": [f["seed"] for f in rows], "n": len(rows),
+            "held_out_pearson": {"mean": float(np.mean(pooled)), "std": float(np.std(pooled)), "values": pooled},
+            "members_mean": {c: float(np.mean([f["members_held_out_pearson"][c] for f in rows]))
+                             for c in rows[0]["members_held_out_pearson"]},
+            "g_mean": float(np.mean([f["g_held_out_pearson"] for f in rows])),
+        }
+    return out
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -92,6 +110,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                    "g_held_out_pearson": runs[0]["correlation"]["g_held_out"]["pearson"],
                    "regression": config_to_dict(regression), "wall_s": time.perf_counter() - t0}
             doc["fits"].append(row)
+            doc["summary"] = summary(doc["fits"])
             print(f"{args.env} s{seed} {name}: held-out r={corr.pearson:.3f} (members "
                   f"{', '.join(f'{c} {v:.3f}' for c, v in row['members_held_out_pearson'].items())}; "
                   f"{curve.method} curve; {row['wall_s']:.0f} s)", flush=True)

@@ -6,6 +6,7 @@ is pasted, never retyped::
 
     python benchmarks/results_table.py standard_finetune Ant-v4
     python benchmarks/results_table.py standard_finetune_walker2d Walker2d-v4
+    python benchmarks/results_table.py --pools pool_cells_ant.json    # benchmarks/pool_cells.py's output
 
 A cell or seed that is missing (a run still going) prints as ``n/a``; the line under the
 table gives PPO on the true reward and the demos' best when the folder has them.
@@ -88,13 +89,36 @@ def table(folder: str, env: str, n: Sequence[int] = (0, 1, 2)) -> str:
     return "\n".join(lines) + ("\n\n" + "; ".join(foot) + "." if foot else "")
 
 
+def pools_table(file: str) -> str:
+    """The pooled cells of ``benchmarks/pool_cells.py`` (its ``summary``): per pool, the
+    pooled data's held-out Pearson over seeds and each member's alone (means)."""
+    data = json.loads((RESULTS / file).read_text())
+    lines = ["| pool | held-out Pearson, pooled: mean ± std (seeds) | each member alone (mean) | AIRL's g (mean) |",
+             "|---|---|---|---|"]
+    for pool, row in data["summary"].items():
+        k = f"summary.{pool}"
+        seeds = " / ".join(quote(data, file, f"{k}.held_out_pearson.values.{i}", "{:.3f}")
+                           for i in range(len(row["held_out_pearson"]["values"])))
+        members = " / ".join(f"{c} {quote(data, file, f'{k}.members_mean.{c}', '{:.3f}')}" for c in row["members_mean"])
+        lines.append(f"| {pool} | {quote(data, file, f'{k}.held_out_pearson.mean', '{:.3f}')} ± "
+                     f"{quote(data, file, f'{k}.held_out_pearson.std', '{:.3f}')} ({seeds}) | {members} | "
+                     f"{quote(data, file, f'{k}.g_mean', '{:.3f}')} |")
+    return "\n".join(lines)
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("folder", help="a results folder under benchmarks/results (e.g. standard_finetune)")
-    ap.add_argument("env")
+    ap.add_argument("folder", nargs="?", help="a results folder under benchmarks/results (e.g. standard_finetune)")
+    ap.add_argument("env", nargs="?")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--pools", help="a pool_cells JSON under benchmarks/results instead")
     a = ap.parse_args(argv)
-    print(table(a.folder, a.env, a.seeds))
+    if a.pools:
+        print(pools_table(a.pools))
+    elif a.folder and a.env:
+        print(table(a.folder, a.env, a.seeds))
+    else:
+        ap.error("give FOLDER ENV, or --pools FILE")
     return 0
 
 
