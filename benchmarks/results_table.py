@@ -65,9 +65,10 @@ def table(folder: str, env: str, n: Sequence[int] = (0, 1, 2)) -> str:
         if cell == "auto":
             chosen = sorted({str(get(data, f"{base}.{s}.auto.chosen") or "?") for s in n
                              if get(data, f"{base}.{s}") is not None})
-            label = f"`auto` (chose {', '.join(chosen)})"
+            label = f"`auto` (chose {', '.join(chosen)} in every seed)" if len(chosen) == 1 else \
+                f"`auto` (chose {', '.join(chosen)})"
         policy = get(data, f"envs.{env}.policy.{cell}")
-        ppo = "not run"
+        ppo = "its choice's" if cell == "auto" else "not run"
         if isinstance(policy, dict) and "eval_true_return_mean" in policy:
             ppo = quote(data, file, f"envs.{env}.policy.{cell}.eval_true_return_mean", "{:,.0f}")
             if policy.get("seed") is not None:
