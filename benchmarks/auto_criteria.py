@@ -29,7 +29,7 @@ from typing import Any, Dict, List, Mapping, Sequence
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.common import jsonable, write_atomic  # noqa: E402
+from benchmarks.common import write_doc  # noqa: E402
 from benchmarks.paper_protocol.data import load_trajectories  # noqa: E402
 from s3rr_gym.degraders.auto import CRITERIA, DEFAULT_WEIGHTS, score_candidate  # noqa: E402
 from s3rr_gym.degraders.base import LevelResult, LevelSpec  # noqa: E402
@@ -110,7 +110,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                        "minus_best": cells[pick]["held_out_pearson"] - cells[best]["held_out_pearson"]}
         out["envs"][env_id] = {"cells": rows, "choices": choices}
     out["finished"] = time.strftime("%F %T")
-    write_atomic(Path(args.out), json.dumps(jsonable(out), indent=2))
+    write_doc(Path(args.out), out)
     for env_id, e in out["envs"].items():
         for seed, c in e["choices"].items():
             print(f"{env_id} seed {seed}: best {c['best_by_held_out']} ({c['best_held_out']:.3f}); "

@@ -25,7 +25,7 @@ from typing import Any, Dict, Optional
 import numpy as np
 
 from s3rr_gym._compat import default_env_id
-from s3rr_gym._util import jsonable  # noqa: F401  (re-exported for the benchmark scripts)
+from s3rr_gym._util import atomic_write, jsonable  # noqa: F401  (jsonable: re-exported for the scripts)
 from s3rr_gym.agents import plain_hyperparams, train_ppo
 from s3rr_gym.demos.formats import load_npz, save_npz
 
@@ -118,9 +118,11 @@ def machine_info() -> Dict[str, Any]:
 
 
 def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file (a kill never leaves half a file)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    """Write ``text`` to ``path`` whole or not at all (the package's
+    :func:`s3rr_gym._util.atomic_write`: a kill never leaves half a file)."""
+    atomic_write(Path(path), text.encode())
+
+
+def write_doc(path: Path, doc: Any) -> None:
+    """A results document as indented JSON (:func:`jsonable` first), written atomically."""
+    write_atomic(path, json.dumps(jsonable(doc), indent=2))

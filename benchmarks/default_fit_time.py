@@ -25,7 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.common import jsonable, machine_info, portable, write_atomic  # noqa: E402
+from benchmarks.common import machine_info, portable, write_doc  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -62,8 +62,8 @@ def main(argv=None) -> int:
             "levels": [{"eta": lv["eta"], "true_return_mean": lv["true_return_mean"]} for lv in diag["levels"]],
         }
         print(f"{name}: {wall:.0f} s ({diag['timings']})", flush=True)
-        write_atomic(args.out, json.dumps(jsonable(results), indent=2))
-    write_atomic(args.out, json.dumps(jsonable(results), indent=2))
+        write_doc(args.out, results)
+    write_doc(args.out, results)
     return 0
 
 

@@ -53,7 +53,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.common import jsonable, machine_info, ppo_demos, write_atomic  # noqa: E402
+from benchmarks.common import jsonable, machine_info, ppo_demos, write_atomic, write_doc  # noqa: E402
 from s3rr_gym._compat import default_env_id  # noqa: E402
 
 DEFAULT_DEGRADERS = "noise,demo_reduction,model_capacity,weight_sparsity"
@@ -233,7 +233,7 @@ def markdown(results: Dict[str, Any]) -> str:
 
 
 def save(results: Dict[str, Any], out: Path) -> None:
-    write_atomic(out, json.dumps(jsonable(results), indent=2))
+    write_doc(out, results)
     write_atomic(out.with_suffix(".md"), markdown(jsonable(results)))
 
 

@@ -41,7 +41,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from benchmarks.common import RESULTS, jsonable, machine_info, ppo_demos, write_atomic  # noqa: E402
+from benchmarks.common import RESULTS, machine_info, ppo_demos, write_doc  # noqa: E402
 
 LEVELS = (5, 10, 20, 40)
 DEMOS = (1, 10, 50)
@@ -195,13 +195,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         doc["cells"][cell_key(c)] = rec
         doc["summary"] = summarize({k: v for k, v in doc["cells"].items() if v.get("status") == "done"})
         doc["status"] = "partial"
-        write_atomic(args.out, json.dumps(jsonable(doc), indent=2))
+        write_doc(args.out, doc)
         print(f"  {rec['wall_s']:.1f} s: " + ", ".join(f"{k} {v:.1f}" for k, v in rec["timings"].items()), flush=True)
     all_cells = cells(args.design, args.factors, args.envs, args.levels, args.demos)
     doc["status"] = "complete" if all(doc["cells"].get(cell_key(c), {}).get("status") == "done" for c in all_cells) \
         else "partial"
     doc["summary"] = summarize({k: v for k, v in doc["cells"].items() if v.get("status") == "done"})
-    write_atomic(args.out, json.dumps(jsonable(doc), indent=2))
+    write_doc(args.out, doc)
     return 0
 
 

@@ -38,7 +38,7 @@ import statistics
 import sys
 import time
 from pathlib import Path
-from typing import Dict
+from typing import Any, Callable, Dict
 
 import gymnasium as gym
 import numpy as np
@@ -165,6 +165,25 @@ def _per_member_kernel(pred):
     return one
 
 
+def _kernel_parts(pred, x: np.ndarray) -> Dict[str, Callable[[], Any]]:
+    """The batch-1 kernel's native calls one by one, on its own buffers (the default
+    two hidden layers): where its time goes beside the floor's single call."""
+    x1, first, (w_mid,), w_last = pred._x1, pred._first1, pred._stacked1, pred._w_last1
+    h0, h1 = pred._h1
+    v0, v1 = h0.reshape(pred.n_members, 1, -1), h1.reshape(pred.n_members, 1, -1)
+    z0, z1 = np.zeros_like(h0), np.zeros_like(h1)
+    x_in = x1[:-1]
+    return {
+        "python_call": lambda: None,
+        "input_copy": lambda: x_in.__setitem__(Ellipsis, x),
+        "first_layer_dot": lambda: np.dot(x1, first, out=h0),
+        "relu_1": lambda: np.maximum(h0, z0, out=h0),
+        "middle_layer_matmul": lambda: np.matmul(v0, w_mid, out=v1),
+        "relu_2": lambda: np.maximum(h1, z1, out=h1),
+        "last_layer_dot": lambda: float(np.dot(h1, w_last)),
+    }
+
+
 def bench_batch1(steps: int, rounds: int, hot_calls: int) -> dict:
     """The batch-1 reward's overhead against its floor (see the module docstring)."""
     reward = _reward(3)
@@ -232,6 +251,15 @@ def bench_batch1(steps: int, rounds: int, hot_calls: int) -> dict:
             hot_times[k].append(w)
             hot_cpu[k].append(c)
 
+    parts = _kernel_parts(pred, x) if len(pred.widths) == 2 else {}
+    part_cpu: Dict[str, list] = {k: [] for k in parts}
+    for _ in range(rounds):
+        for k, fn in parts.items():
+            c = time.thread_time()
+            for _ in range(hot_calls):
+                fn()
+            part_cpu[k].append(1e6 * (time.thread_time() - c) / hot_calls)
+
     def compare(t: Dict[str, list], h: Dict[str, list]) -> dict:
         raw, fl, wr, bf = (np.array(t[k]) for k in ("raw", "floor", "wrapper", "before_per_member"))
         return {
@@ -259,6 +287,13 @@ def bench_batch1(steps: int, rounds: int, hot_calls: int) -> dict:
                       "float32 matrix into a preallocated output: the reward's weights streamed once plus one "
                       "native call",
         "cpu": by_cpu, "wall": by_wall,
+        "kernel_parts_hot_cpu_us": {
+            "what": "each native call of the batch-1 kernel alone in a hot loop (thread CPU time, median over "
+                    "rounds): the kernel is these six calls in one Python function; the floor is one call",
+            **{k: float(np.median(v)) for k, v in part_cpu.items()},
+            "sum_of_calls": float(sum(np.median(v) for k, v in part_cpu.items() if k != "python_call")),
+            "floor": float(np.median(hot_cpu["floor"])), "kernel": float(np.median(hot_cpu["kernel"])),
+        },
         "target": "wrapper overhead <= 1.5x the floor's (per-round median ratio, CPU time)",
         "target_met": bool(by_cpu["ratio_wrapper_overhead_to_floor"]["median"] <= 1.5),
     }

@@ -27,7 +27,6 @@ timing barely depends on their quality).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -41,7 +40,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.common import jsonable, machine_info, ppo_demos, write_atomic  # noqa: E402
+from benchmarks.common import jsonable, machine_info, ppo_demos, write_doc  # noqa: E402
 from s3rr_gym._compat import default_env_id  # noqa: E402
 
 
@@ -172,7 +171,7 @@ def main(argv: Optional[Sequence[str]] = None) -> Dict[str, Any]:
         "runs": jsonable(runs),
         "machine": machine_info(),
     }
-    write_atomic(args.out, json.dumps(jsonable(report), indent=2))
+    write_doc(args.out, report)
     print(f"speed-up {speedup:.2f}x (phase 1 {speedup_p1:.2f}x, bound {bound:.2f}x), efficiency "
           f"{speedup / args.jobs:.2f}, identical reward: {identical} -> {args.out}")
     return report

@@ -31,17 +31,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.common import jsonable, machine_info, portable, write_atomic  # noqa: E402
-from benchmarks.paper_protocol.cells import learner_for  # noqa: E402
+from benchmarks.common import machine_info, portable, write_doc  # noqa: E402
+from benchmarks.paper_protocol.cells import learner_for, stage_policy  # noqa: E402
 from benchmarks.paper_protocol.data import load_heldout, load_trajectories  # noqa: E402
-from benchmarks.paper_protocol.profiles import PROFILES  # noqa: E402
+from benchmarks.paper_protocol.profiles import PROFILES, env_kwargs_for  # noqa: E402
 from benchmarks.paper_protocol.runner import Protocol  # noqa: E402
-from s3rr_gym import LearnedReward, RegressionConfig  # noqa: E402
+from s3rr_gym import RegressionConfig, S3RRRewardLearner  # noqa: E402
 from s3rr_gym.config import config_to_dict  # noqa: E402
 from s3rr_gym.evaluation import reward_correlation  # noqa: E402
 from s3rr_gym.phase1.dataset import DegradationDataset  # noqa: E402
-from s3rr_gym.phase2.curve import fit_curve  # noqa: E402
-from s3rr_gym.phase3.regression import regress  # noqa: E402
 from s3rr_gym.run_folder import read_run  # noqa: E402
 
 
@@ -72,7 +70,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--pools", required=True, help='JSON: {"name": ["cell", "cell", ...]}')
     ap.add_argument("--regression", default="{}", help="JSON: RegressionConfig changes over the profile's")
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--save-rewards", type=Path, help="write each pooled reward to DIR/<env>_<pool>_s<seed>")
+    ap.add_argument("--policy", action="store_true",
+                    help="Table 2 for each pool: PPO on the reward of its best held-out seed, as the protocol's "
+                         "stage 3 (needs --save-rewards)")
+    ap.add_argument("--resume", action="store_true", help="keep the fits and policies already in --out")
     args = ap.parse_args(argv)
+    if args.policy and not args.save_rewards:
+        ap.error("--policy needs --save-rewards")
     profile = PROFILES[args.profile]
     pools: Dict[str, Sequence[str]] = json.loads(args.pools)
     proto = Protocol(profile, argparse.Namespace(out=args.results, runs=args.runs, cache=args.cache))
@@ -81,12 +86,17 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     paths = proto.stage1_paths(args.env)
     demos, _ = load_trajectories(Path(paths["demos_path"]))
     held, _ = load_heldout(paths)
-    doc: Dict[str, Any] = {"command": portable(" ".join([sys.executable, *sys.argv])), "env_id": args.env,
+    doc: Dict[str, Any] = {"command": portable(" ".join(["python", *sys.argv])), "env_id": args.env,
                            "pools": pools, "machine": machine_info(), "fits": [], "started": time.strftime("%F %T")}
+    if args.resume and args.out.is_file():
+        doc = {**json.loads(args.out.read_text()), "pools": pools, "machine": machine_info()}
+    done = {(f["seed"], f["pool"]) for f in doc["fits"]}
     for seed in args.seeds:
         base = learner_for(profile, seed)
         regression = RegressionConfig(**{**config_to_dict(base.regression), **json.loads(args.regression)})
         for name, members in pools.items():
+            if (seed, name) in done:
+                continue
             runs = [cells.get(c, {}).get(str(seed)) for c in members]
             if any(r is None or r.get("status") != "ok" for r in runs):
                 print(f"{args.env} s{seed} {name}: a member cell is not finished; skipped", flush=True)
@@ -94,14 +104,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             items = [d for r in runs for d in read_run(Path(r["run_dir"])).dataset()]
             dataset = DegradationDataset(items)
             t0 = time.perf_counter()
-            levels, means = dataset.level_means("reference")
-            curve = fit_curve(levels, means, base.curve)
-            first = read_run(Path(runs[0]["run_dir"])).reward()
-            reward = LearnedReward(first.observation_space, first.action_space,
-                                   hidden_sizes=regression.hidden_sizes, ensemble_size=regression.ensemble_size,
-                                   use_actions=regression.use_actions, env_id=args.env)
-            regress(reward, dataset, curve, regression, seed=seed,
-                    demos=demos if regression.use_demos else None)
+            learner = S3RRRewardLearner(seed=seed, progress=False, curve=base.curve, regression=regression)
+            fit = learner.fit_reward(dataset, args.env, demos=demos, env_kwargs=env_kwargs_for(args.env, profile))
+            reward, curve = fit.reward_net, fit.curve
+            if args.save_rewards:
+                fit.reward_net.save(args.save_rewards / f"{args.env}_{name}_s{seed}")
             corr = reward_correlation(reward, held)
             row = {"seed": seed, "pool": name, "cells": list(members), "n_trajectories": len(dataset),
                    "n_levels": len(dataset.levels), "curve_method": curve.method,
@@ -114,9 +121,27 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             print(f"{args.env} s{seed} {name}: held-out r={corr.pearson:.3f} (members "
                   f"{', '.join(f'{c} {v:.3f}' for c, v in row['members_held_out_pearson'].items())}; "
                   f"{curve.method} curve; {row['wall_s']:.0f} s)", flush=True)
-            write_atomic(args.out, json.dumps(jsonable(doc), indent=2))
+            write_doc(args.out, doc)
+    if args.policy:
+        demo_stats = results["envs"][args.env]["demos"]
+        doc.setdefault("policy", {})
+        for name in pools:
+            rows = [f for f in doc["fits"] if f["pool"] == name]
+            if not rows or name in doc["policy"]:
+                continue
+            best = max(rows, key=lambda f: f["held_out_pearson"])
+            task = {"profile": profile.to_dict(), "env_id": args.env, "seed": best["seed"], "cell": name,
+                    "run_dir": str(args.save_rewards / f"{args.env}_{name}_s{best['seed']}"),
+                    "demos": {"best": demo_stats["best"], "mean": demo_stats["mean"]}}
+            rec = stage_policy(task)
+            rec.pop("run_dir", None)
+            doc["policy"][name] = rec
+            print(f"{args.env} {name} (seed {best['seed']}): PPO {rec['steps']} steps on the pooled reward -> true "
+                  f"return {rec['eval_true_return_mean']:.0f} ({rec['pct_of_demo_best']:.0f}% of the demos' best; "
+                  f"{rec['wall_s']:.0f} s)", flush=True)
+            write_doc(args.out, doc)
     doc["finished"] = time.strftime("%F %T")
-    write_atomic(args.out, json.dumps(jsonable(doc), indent=2))
+    write_doc(args.out, doc)
     return 0
 
 

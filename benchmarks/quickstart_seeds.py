@@ -40,7 +40,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(ROOT))
 
-from benchmarks.common import RESULTS, jsonable, machine_info, portable, write_atomic  # noqa: E402
+from benchmarks.common import RESULTS, machine_info, portable, write_doc  # noqa: E402
 from s3rr_gym._compat import default_env_id  # noqa: E402
 
 SUMMARY_KEYS = ("held_out_pearson", "held_out_spearman", "held_out_with_agents_pearson",
@@ -170,10 +170,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                   f"demos {rec['demo_return_mean']:.0f} / {rec['demo_return_best']:.0f}", flush=True)
         doc["summary"] = summarize(doc["per_seed"])
         doc["load_average_now"] = list(os.getloadavg())
-        write_atomic(args.out, json.dumps(jsonable(doc), indent=2))
+        write_doc(args.out, doc)
     doc["status"] = "complete" if not doc["failed"] else "complete with failures"
     doc["finished"] = time.strftime("%Y-%m-%d %H:%M:%S %Z")
-    write_atomic(args.out, json.dumps(jsonable(doc), indent=2))
+    write_doc(args.out, doc)
     print(json.dumps(doc["summary"], indent=2))
     return 0 if not doc["failed"] else 1
 

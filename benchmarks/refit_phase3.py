@@ -39,7 +39,7 @@ from typing import Any, Dict, Optional, Sequence
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.common import jsonable, machine_info, write_atomic  # noqa: E402
+from benchmarks.common import machine_info, write_doc  # noqa: E402
 from benchmarks.paper_protocol.cells import build_degrader, learner_for  # noqa: E402
 from benchmarks.paper_protocol.data import load_heldout, load_trajectories  # noqa: E402
 from benchmarks.paper_protocol.profiles import PROFILES, env_kwargs_for  # noqa: E402
@@ -55,34 +55,19 @@ def with_random_level(result: Any, learner: S3RRRewardLearner, env_id: str, env_
     rollouts at η = 1, as ``random_level=True`` lays them out; (reward, curve)."""
     import gymnasium as gym
 
-    from s3rr_gym import DegradationDataset, DegradedTrajectory, LearnedReward
+    from s3rr_gym import DegradationDataset, DegradedTrajectory
     from s3rr_gym.degraders.multi_run import RANDOM_LEVEL_SQUEEZE
     from s3rr_gym.phase1.rollouts import random_episodes
-    from s3rr_gym.phase2.curve import fit_curve
-    from s3rr_gym.phase3.regression import regress
 
-    def env_fn():
-        return gym.make(env_id, **env_kwargs)
-
-    probe = env_fn()
-    obs_space, space = probe.observation_space, probe.action_space
-    probe.close()
-    rand = random_episodes(env_fn, learner.rollout.rollouts_per_level, seed=seed + 7_000_000,
-                           max_episode_steps=learner.rollout.max_episode_steps)
+    rand = random_episodes(lambda: gym.make(env_id, **env_kwargs), learner.rollout.rollouts_per_level,
+                           seed=seed + 7_000_000, max_episode_steps=learner.rollout.max_episode_steps)
     g = result.reference_reward
     items = [DegradedTrajectory(eta=d.eta * RANDOM_LEVEL_SQUEEZE, trajectory=d.trajectory,
                                 reference_return=d.reference_return, source=d.source) for d in result.dataset]
     items += [DegradedTrajectory(eta=1.0, trajectory=t, reference_return=float(g.trajectory_return(t)), source="random")
               for t in rand]
-    dataset = DegradationDataset(items)
-    levels, means = dataset.level_means("reference")
-    curve = fit_curve(levels, means, learner.curve)
-    reward = LearnedReward(obs_space, space, hidden_sizes=learner.regression.hidden_sizes,
-                           ensemble_size=learner.regression.ensemble_size,
-                           use_actions=learner.regression.use_actions, env_id=env_id)
-    regress(reward, dataset, curve, learner.regression, seed=seed,
-            demos=demos if learner.regression.use_demos else None)
-    return reward, curve
+    fit = learner.fit_reward(DegradationDataset(items), env_id, demos=demos, env_kwargs=env_kwargs)
+    return fit.reward_net, fit.curve
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -138,7 +123,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             doc["fits"].append(row)
             print(f"{env_id} {cell} s{seed} {name}: held-out r={corr.pearson:.3f} rho={corr.spearman:.3f} "
                   f"(g {g.pearson:.3f}; {row['wall_s']:.0f} s)", flush=True)
-            write_atomic(args.out, json.dumps(jsonable(doc), indent=2))
+            write_doc(args.out, doc)
             if args.random_level:
                 t0 = time.perf_counter()
                 reward, curve = with_random_level(result, learner, env_id, env_kwargs_for(env_id, profile), demos, seed)
@@ -148,9 +133,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 doc["fits"].append(row)
                 print(f"{env_id} {cell} s{seed} {name}+random_level: held-out r={rc.pearson:.3f} "
                       f"rho={rc.spearman:.3f} ({curve.method} curve)", flush=True)
-                write_atomic(args.out, json.dumps(jsonable(doc), indent=2))
+                write_doc(args.out, doc)
     doc["finished"] = time.strftime("%F %T")
-    write_atomic(args.out, json.dumps(jsonable(doc), indent=2))
+    write_doc(args.out, doc)
     return 0
 
 

@@ -48,7 +48,7 @@ from scipy import stats
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.common import jsonable, machine_info, write_atomic  # noqa: E402
+from benchmarks.common import machine_info, write_doc  # noqa: E402
 from benchmarks.phase3_data import DATA, load_heldout  # noqa: E402
 from s3rr_gym import LearnedReward, RegressionConfig  # noqa: E402
 from s3rr_gym.phase1.dataset import DegradationDataset, DegradedTrajectory  # noqa: E402
@@ -137,7 +137,7 @@ class Bench:
         self.save()
 
     def save(self) -> None:
-        write_atomic(self.out, json.dumps(jsonable(self.results), indent=2))
+        write_doc(self.out, self.results)
 
     def run(self, name: str, seed: int, *, demos: bool = False, **overrides: Any) -> Dict[str, Any]:
         key = f"{name}/seed{seed}"

@@ -94,6 +94,23 @@ class S3RRResult:
 log = get_logger("learner")
 
 
+@dataclass(frozen=True)
+class RewardFit:
+    """What :meth:`S3RRRewardLearner.fit_reward` returns: phases 2 and 3 of a dataset.
+
+    Attributes:
+        reward_net: the learned reward.
+        curve: the fitted degradation curve.
+        regression: phase 3's record (losses, members, data sizes).
+        timings: ``curve_s`` and ``regression_s``.
+    """
+
+    reward_net: LearnedReward
+    curve: SigmoidCurve
+    regression: Any
+    timings: Mapping[str, float] = field(default_factory=dict)
+
+
 class S3RRRewardLearner:
     """Learns a reward from suboptimal demos by degradation and reward regression.
 
@@ -262,27 +279,8 @@ class S3RRRewardLearner:
                 if metrics is not None:
                     metrics.log_dataset(dataset)
 
-                t = time.perf_counter()
-                levels, means = dataset.level_means("reference")
-                curve = fit_sigmoid(levels, means, self.curve)
-                timings["curve_s"] = time.perf_counter() - t
-                log.info("phase 2 done: %s curve, r2=%.3g%s", curve.method, curve.r2,
-                         f" (degenerate: {curve.reason})" if curve.degenerate
-                         else f" ({curve.reason})" if curve.reason else "")
-
-                t = time.perf_counter()
-                reward = LearnedReward(
-                    obs_space, act_space, hidden_sizes=self.regression.hidden_sizes,
-                    ensemble_size=self.regression.ensemble_size,
-                    use_actions=self.regression.use_actions, env_id=env_id,
-                )
-                reg = regress(reward, dataset, curve, self.regression, seed=self.seed, progress=progress,
-                              demos=trajs if self.regression.use_demos else None,
-                              torch_threads=self.torch_threads if isinstance(self.torch_threads, int) else None)
-                reg.reward.check_finite("after phase 3 (the regression diverged)")
-                timings["regression_s"] = time.perf_counter() - t
-                log.info("phase 3 done: %d reward net(s) regressed (%.1f s)",
-                         reward.ensemble_size, timings["regression_s"])
+                curve, reg, phase_timings = self._phases_2_3(dataset, env_id, obs_space, act_space, trajs, progress)
+                timings.update(phase_timings)
             finally:
                 progress.close()
                 if metrics is not None:
@@ -295,6 +293,79 @@ class S3RRRewardLearner:
         )
         return S3RRResult(reward_net=reg.reward, dataset=dataset, curve=curve, diagnostics=diagnostics,
                           reference_reward=out.reference_reward)
+
+    def fit_reward(
+        self,
+        dataset: DegradationDataset,
+        env_id: str,
+        *,
+        demos: Any = None,
+        env_kwargs: Optional[Mapping[str, Any]] = None,
+    ) -> RewardFit:
+        """Phases 2 and 3 alone: the curve and the regressed reward of a degradation
+        dataset that phase 1 made earlier (a run folder's ``dataset``, or several pooled).
+
+        The same steps as :meth:`fit` after phase 1, with this learner's ``curve`` and
+        ``regression`` settings and seed: try other phase-3 settings without running
+        AIRL again, or pool the data of two fits.
+
+        Args:
+            dataset: a :class:`~s3rr_gym.phase1.dataset.DegradationDataset`.
+            env_id: the env the dataset was made on (its spaces shape the reward).
+            demos: the demos the dataset was made from; phase 3 uses them when
+                ``regression.use_demos`` (the default), and may be left out otherwise.
+            env_kwargs: passed to ``gymnasium.make``.
+
+        Raises:
+            ConfigError: ``dataset`` is not a DegradationDataset, or ``use_demos`` without demos.
+            NonFiniteWeightsError: the regression diverged.
+
+        Example:
+            >>> from s3rr_gym.degraders.noise import NoiseDegrader
+            >>> from s3rr_gym.phase1.rollouts import random_episodes
+            >>> demos = random_episodes(lambda: gym.make("Pendulum-v1"), 2, seed=0)
+            >>> learner = S3RRRewardLearner.tiny()
+            >>> first = learner.fit(demos, "Pendulum-v1", degrader=NoiseDegrader(levels=[0.0, 1.0]))
+            >>> again = learner.fit_reward(first.dataset, "Pendulum-v1", demos=demos)
+            >>> again.reward_net.ensemble_size, sorted(again.timings)
+            (1, ['curve_s', 'regression_s'])
+        """
+        if not isinstance(dataset, DegradationDataset):
+            raise ConfigError(f"dataset must be a DegradationDataset, got {type(dataset).__name__}")
+        env_kwargs = check_env_kwargs(env_kwargs)
+        trajs = as_trajectories(demos) if demos is not None else None
+        if self.regression.use_demos and not trajs:
+            raise ConfigError("regression.use_demos=True needs the demos: pass demos=...")
+        obs_space, act_space = _probe_spaces(env_id, env_kwargs)
+        with preserved_global_rng():
+            curve, reg, timings = self._phases_2_3(dataset, env_id, obs_space, act_space, trajs, None)
+        return RewardFit(reward_net=reg.reward, curve=curve, regression=reg, timings=timings)
+
+    def _phases_2_3(self, dataset: DegradationDataset, env_id: str, obs_space: gym.Space, act_space: gym.Space,
+                    demos: Optional[Sequence[Any]], progress: Any) -> Tuple[SigmoidCurve, Any, Dict[str, float]]:
+        """The curve of the dataset's level means, then the regressed reward."""
+        timings: Dict[str, float] = {}
+        t = time.perf_counter()
+        levels, means = dataset.level_means("reference")
+        curve = fit_sigmoid(levels, means, self.curve)
+        timings["curve_s"] = time.perf_counter() - t
+        log.info("phase 2 done: %s curve, r2=%.3g%s", curve.method, curve.r2,
+                 f" (degenerate: {curve.reason})" if curve.degenerate
+                 else f" ({curve.reason})" if curve.reason else "")
+
+        t = time.perf_counter()
+        reward = LearnedReward(
+            obs_space, act_space, hidden_sizes=self.regression.hidden_sizes,
+            ensemble_size=self.regression.ensemble_size,
+            use_actions=self.regression.use_actions, env_id=env_id,
+        )
+        reg = regress(reward, dataset, curve, self.regression, seed=self.seed, progress=progress,
+                      demos=demos if self.regression.use_demos else None,
+                      torch_threads=self.torch_threads if isinstance(self.torch_threads, int) else None)
+        reg.reward.check_finite("after phase 3 (the regression diverged)")
+        timings["regression_s"] = time.perf_counter() - t
+        log.info("phase 3 done: %d reward net(s) regressed (%.1f s)", reward.ensemble_size, timings["regression_s"])
+        return curve, reg, timings
 
 
 def _check_level_trajectories(out: Any, obs_space: gym.Space, act_space: gym.Space, name: str) -> None:

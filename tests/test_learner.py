@@ -300,3 +300,29 @@ def test_use_demos_passes_the_demos_to_phase_3(tiny_fit):
     off = tiny_learner(0, regression=dataclasses.replace(base.regression, use_demos=False))
     result = off.fit(tiny_fit.demos, tiny_fit.env_id, degrader=NoiseDegrader(levels=tiny_fit.levels))
     assert all(m["n_demos"] == 0 for m in result.diagnostics["regression"]["members"])
+
+
+# ------------------------------------------------------------------------------ phases 2-3 alone
+
+
+def test_fit_reward_on_a_fits_dataset_gives_the_fits_reward(tiny_fit):
+    """fit_reward is fit's own phases 2-3: the same dataset, settings and seed give the
+    same weights and curve, and a changed phase-3 setting gives another reward."""
+    learner = tiny_learner(tiny_fit.seed)
+    again = learner.fit_reward(tiny_fit.result.dataset, tiny_fit.env_id, demos=tiny_fit.demos)
+    sa, sb = tiny_fit.result.reward_net.state_dict(), again.reward_net.state_dict()
+    assert sa.keys() == sb.keys() and all(th.equal(sa[k], sb[k]) for k in sa)
+    assert again.curve == tiny_fit.result.curve
+    assert set(again.timings) == {"curve_s", "regression_s"}
+    longer = tiny_learner(tiny_fit.seed, regression_iterations=learner.regression.iterations + 5)
+    other = longer.fit_reward(tiny_fit.result.dataset, tiny_fit.env_id, demos=tiny_fit.demos).reward_net.state_dict()
+    assert any(not th.equal(sa[k], other[k]) for k in sa if k.startswith("members"))
+
+
+def test_fit_reward_refuses_what_it_cannot_use(tiny_fit):
+    learner = tiny_learner(0)
+    with pytest.raises(ConfigError, match="dataset must be a DegradationDataset, got list"):
+        learner.fit_reward(list(tiny_fit.result.dataset), tiny_fit.env_id, demos=tiny_fit.demos)
+    assert learner.regression.use_demos
+    with pytest.raises(ConfigError, match="needs the demos"):
+        learner.fit_reward(tiny_fit.result.dataset, tiny_fit.env_id)

@@ -24,7 +24,7 @@ from typing import Any, Dict, List, Mapping, Sequence, Tuple
 import gymnasium as gym
 import numpy as np
 
-from benchmarks.common import jsonable, write_atomic
+from benchmarks.common import write_doc
 from benchmarks.paper_protocol.profiles import ENV_SPECS, Profile, env_kwargs_for
 from s3rr_gym.agents import rollouts, train_ppo
 from s3rr_gym.demos.formats import load_npz, save_npz
@@ -45,7 +45,7 @@ def save_trajectories(path: Path, trajs: Sequence[Any], labels: Sequence[str], m
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
-    write_atomic(path.with_suffix(".json"), json.dumps(jsonable(meta), indent=2))
+    write_doc(path.with_suffix(".json"), meta)
 
 
 def load_trajectories(path: Path) -> Tuple[List[Any], List[str]]:

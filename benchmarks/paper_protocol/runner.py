@@ -18,7 +18,7 @@ import traceback
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Sequence, Tuple
 
-from benchmarks.common import jsonable, portable, write_atomic
+from benchmarks.common import jsonable, portable, write_atomic, write_doc
 from benchmarks.common import machine_info as _common_machine_info
 from benchmarks.paper_protocol.cells import (
     best_cells,
@@ -145,7 +145,7 @@ class Protocol:
                                 if r.get("status") != "ok"),
             "policies_ok": sum(1 for e in envs for r in e.get("policy", {}).values() if r.get("status") == "ok"),
         }
-        write_atomic(self.out / "results.json", json.dumps(jsonable(self.results), indent=2))
+        write_doc(self.out / "results.json", self.results)
         write_atomic(self.out / "results.md", render_markdown(jsonable(self.results)))
 
     # -- the schedule -----------------------------------------------------------------
