@@ -151,6 +151,14 @@ def summarize(done: Dict[str, Dict[str, Any]]) -> Dict[str, Any]:
         out[factor] = series
     envs = {r["env"]: r["timings"] for r in rows if r["levels"] == BASE_LEVELS and r["demos"] == BASE_DEMOS}
     out["env"] = envs
+    # one flat row per cell (env, levels, demos order): what docs tables quote by index
+    out["rows"] = [
+        {"env": r["env"], "levels": r["levels"], "demos": r["demos"], **{k: r["timings"][k] for k in
+         ("degradation_s", "curve_s", "regression_s", "total_s")},
+         "rollout_transitions": r["work"]["rollout_transitions"], "demo_transitions": r["work"]["demo_transitions"],
+         "load_average_before": r["load_average_before"][0]}
+        for r in sorted(rows, key=lambda r: (ENVS.index(r["env"]) if r["env"] in ENVS else 99, r["levels"], r["demos"]))
+    ]
     return out
 
 

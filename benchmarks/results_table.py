@@ -7,6 +7,7 @@ is pasted, never retyped::
     python benchmarks/results_table.py standard_finetune Ant-v4
     python benchmarks/results_table.py standard_finetune_walker2d Walker2d-v4
     python benchmarks/results_table.py --pools pool_cells_ant.json    # benchmarks/pool_cells.py's output
+    python benchmarks/results_table.py --fit-scaling fit_scaling.json  # benchmarks/fit_scaling.py's
 
 A cell or seed that is missing (a run still going) prints as ``n/a``; the line under the
 table gives PPO on the true reward and the demos' best when the folder has them.
@@ -26,7 +27,7 @@ RESULTS = ROOT / "benchmarks" / "results"
 CELLS = (("weight_sparsity", "S3RR weight_sparsity"), ("model_capacity", "S3RR model_capacity"),
          ("demo_reduction", "S3RR demo_reduction"), ("noise", "SSRR noise (AIRL)"), ("auto", "`auto`"))
 HEADER = ("| cell | held-out Pearson, seeds 0 / 1 / 2 | AIRL's g | ρ(η, true return) of the levels | "
-          "Table 2: PPO 200k on the learned reward |\n|---|---|---|---|---|")
+          "Table 2: PPO 200k on the learned reward | fit wall time, s |\n|---|---|---|---|---|---|")
 
 
 def get(tree: Any, path: str) -> Any:
@@ -78,7 +79,8 @@ def table(folder: str, env: str, n: Sequence[int] = (0, 1, 2)) -> str:
             seeds(data, file, base, "correlation.held_out.pearson", "{:.3f}", n),
             seeds(data, file, base, "correlation.g_held_out.pearson", "{:.3f}", n),
             seeds(data, file, base, "monotonic.spearman_eta_true_return", "{:.2f}", n),
-            ppo + " |",
+            ppo,
+            seeds(data, file, base, "timings.total_s", "{:,.0f}", n) + " |",
         ]))
     foot = []
     true_ppo = quote(data, file, f"envs.{env}.held_out.true_reward_ppo_eval.mean", "{:,.0f}")
@@ -107,14 +109,31 @@ def pools_table(file: str) -> str:
     return "\n".join(lines)
 
 
+def fit_scaling_table(file: str) -> str:
+    """``benchmarks/fit_scaling.py``'s cells (its ``summary.rows``): a fit's wall time
+    split by phase against its levels, demos and env."""
+    data = json.loads((RESULTS / file).read_text())
+    lines = ["| env | levels | demos | phase 1 (AIRL + rollouts), s | phase 2, s | phase 3, s | total, s |",
+             "|---|---|---|---|---|---|---|"]
+    for i, row in enumerate(data["summary"]["rows"]):
+        k = f"summary.rows.{i}"
+        lines.append(f"| {row['env']} | {row['levels']} | {row['demos']} | "
+                     + " | ".join(quote(data, file, f"{k}.{ph}", "{:.0f}" if ph != "curve_s" else "{:.2f}")
+                                  for ph in ("degradation_s", "curve_s", "regression_s", "total_s")) + " |")
+    return "\n".join(lines)
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folder", nargs="?", help="a results folder under benchmarks/results (e.g. standard_finetune)")
     ap.add_argument("env", nargs="?")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--pools", help="a pool_cells JSON under benchmarks/results instead")
+    ap.add_argument("--fit-scaling", help="a fit_scaling JSON under benchmarks/results instead")
     a = ap.parse_args(argv)
-    if a.pools:
+    if a.fit_scaling:
+        print(fit_scaling_table(a.fit_scaling))
+    elif a.pools:
         print(pools_table(a.pools))
     elif a.folder and a.env:
         print(table(a.folder, a.env, a.seeds))
