@@ -10,7 +10,8 @@ Sections (``--sections``, all by default, in this order; the JSON is rewritten a
   default reward has: one ``np.dot`` of a preallocated 256-vector with a preallocated
   ``(256, n / 256)`` matrix, the faster orientation here); ``LearnedRewardWrapper`` with the default reward (an ensemble of
   3 × 2×256); and the raw env plus the previous per-member kernel (one product per member
-  and layer), kept here as the before. Per round: overhead = wrapper − raw, floor =
+  and layer), kept here as the before; and the wrapper with its reward replaced by a
+  constant (``wrapper_python_only``: the wrapper's own Python). Per round: overhead = wrapper − raw, floor =
   floor step − raw, ratio = overhead / floor; the median and quartiles over the rounds.
   The same three kernels are also timed alone in a hot loop (no env between calls).
 * ``ppo``: what a user feels. SB3 PPO with its default settings (``PPO("MlpPolicy",
@@ -224,9 +225,12 @@ def bench_batch1(steps: int, rounds: int, hot_calls: int) -> dict:
             return (time.perf_counter() - t) / steps, (time.thread_time() - c) / steps
         return run
 
+    python_only = LearnedRewardWrapper(gym.make(ENV), reward)
+    python_only._reward_of_obs = lambda obs: 0.0  # the wrapper's own Python, no reward maths
     variants = {"raw": block(gym.make(ENV), None), "floor": block(gym.make(ENV), floor),
                 "wrapper": block(LearnedRewardWrapper(gym.make(ENV), reward), None),
-                "before_per_member": block(gym.make(ENV), before)}
+                "before_per_member": block(gym.make(ENV), before),
+                "wrapper_python_only": block(python_only, None)}
     times = {k: [] for k in variants}
     cpu = {k: [] for k in variants}
     order = list(variants)
@@ -261,11 +265,12 @@ def bench_batch1(steps: int, rounds: int, hot_calls: int) -> dict:
             part_cpu[k].append(1e6 * (time.thread_time() - c) / hot_calls)
 
     def compare(t: Dict[str, list], h: Dict[str, list]) -> dict:
-        raw, fl, wr, bf = (np.array(t[k]) for k in ("raw", "floor", "wrapper", "before_per_member"))
+        raw, fl, wr, bf, py = (np.array(t[k]) for k in ("raw", "floor", "wrapper", "before_per_member",
+                                                         "wrapper_python_only"))
         return {
             "step_us": {k: _spread(v) for k, v in t.items()},
             "overhead_us": {"wrapper": _spread(wr - raw), "floor": _spread(fl - raw),
-                            "before_per_member": _spread(bf - raw)},
+                            "before_per_member": _spread(bf - raw), "wrapper_python_only": _spread(py - raw)},
             "ratio_wrapper_overhead_to_floor": _spread((wr - raw) / (fl - raw)),
             "ratio_of_median_overheads": float(np.median(wr - raw) / np.median(fl - raw)),
             "ratio_before_overhead_to_floor": _spread((bf - raw) / (fl - raw)),
@@ -422,6 +427,9 @@ def main(argv=None) -> int:
     p.add_argument("--torch-threads", type=int, default=1,
                    help="torch threads (1: a steadier timing on a shared machine; recorded)")
     p.add_argument("--regression-iterations", type=int, default=300)
+    p.add_argument("--conditions", default="",
+                   help="how the machine was run for these sections (recorded in section_runs), "
+                        "e.g. 'background jobs paused'")
     p.add_argument("--out", default="benchmarks/results/overhead.json")
     p.add_argument("--merge", action="store_true",
                    help="keep the other sections already in --out (each section records its own command and time)")
@@ -456,7 +464,8 @@ def main(argv=None) -> int:
         result.setdefault("section_wall_s", {})[section] = time.perf_counter() - t
         result["section_runs"][section] = {"command": result["command"],
                                            "finished": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
-                                           "load_average": list(os.getloadavg())}
+                                           "load_average": list(os.getloadavg()),
+                                           **({"conditions": a.conditions} if a.conditions else {})}
         result["machine"]["load_average_now"] = list(os.getloadavg())
         print(json.dumps({section: result[section]}, indent=2)[:4000], flush=True)
         out.write_text(json.dumps(result, indent=2))

@@ -31,7 +31,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.common import machine_info, portable, write_doc  # noqa: E402
+from benchmarks.common import jsonable, machine_info, portable, write_doc  # noqa: E402
 from benchmarks.paper_protocol.cells import learner_for, stage_policy  # noqa: E402
 from benchmarks.paper_protocol.data import load_heldout, load_trajectories  # noqa: E402
 from benchmarks.paper_protocol.profiles import PROFILES, env_kwargs_for  # noqa: E402
@@ -90,6 +90,17 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                            "pools": pools, "machine": machine_info(), "fits": [], "started": time.strftime("%F %T")}
     if args.resume and args.out.is_file():
         doc = {**json.loads(args.out.read_text()), "pools": pools, "machine": machine_info()}
+        if doc.get("env_id") != args.env:
+            ap.error(f"--resume: {args.out} holds {doc.get('env_id')}, not {args.env}; pass another --out")
+
+    def reusable(f: Dict[str, Any]) -> bool:
+        """A fit of an earlier run is kept when its settings are today's and its reward
+        is where --save-rewards needs it."""
+        want = {**config_to_dict(learner_for(profile, f["seed"]).regression), **json.loads(args.regression)}
+        saved = not args.save_rewards or (args.save_rewards / f"{args.env}_{f['pool']}_s{f['seed']}").is_dir()
+        return jsonable(f.get("regression")) == jsonable(want) and saved
+
+    doc["fits"] = [f for f in doc["fits"] if reusable(f)]
     done = {(f["seed"], f["pool"]) for f in doc["fits"]}
     for seed in args.seeds:
         base = learner_for(profile, seed)

@@ -143,6 +143,21 @@ def fsync_dir(path: Path) -> None:
     fsync_path(path)
 
 
+def _umask() -> int:
+    """The process's umask (read by setting it and putting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def default_mode(tmp: Union[str, Path], *, folder: bool = False) -> None:
+    """Give a temporary file or folder the permissions ``open`` / ``mkdir`` would have
+    given it (``tempfile`` makes them private to the owner: 0600 / 0700), so a run
+    folder renamed into place is as readable as any other file its user writes (a shared
+    run folder on a group-readable disk stays readable)."""
+    os.chmod(tmp, (0o777 if folder else 0o666) & ~_umask())
+
+
 def write_temp(path: Path, data: bytes) -> str:
     """``data`` written and synced to a new hidden temporary file beside ``path``; its name
     (the caller renames or links it into place, and removes it on failure)."""
@@ -152,6 +167,7 @@ def write_temp(path: Path, data: bytes) -> str:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        default_mode(tmp)
     except BaseException:
         os.unlink(tmp)
         raise
@@ -172,6 +188,7 @@ def atomic_write(path: Path, data: Union[bytes, Callable[[Path], None]]) -> None
         try:
             data(Path(tmp))
             fsync_path(Path(tmp))
+            default_mode(tmp)
         except BaseException:
             if os.path.exists(tmp):
                 os.unlink(tmp)

@@ -317,7 +317,10 @@ class S3RRRewardLearner:
             env_kwargs: passed to ``gymnasium.make``.
 
         Raises:
-            ConfigError: ``dataset`` is not a DegradationDataset, or ``use_demos`` without demos.
+            ConfigError: ``dataset`` is not a DegradationDataset, ``use_demos`` without
+                demos, or a trajectory with non-finite values.
+            SpaceMismatchError: a trajectory or a demo does not fit the env's spaces.
+            InvalidDemonstrationsError: demos that ``fit`` would refuse too.
             NonFiniteWeightsError: the regression diverged.
 
         Example:
@@ -337,8 +340,16 @@ class S3RRRewardLearner:
         if self.regression.use_demos and not trajs:
             raise ConfigError("regression.use_demos=True needs the demos: pass demos=...")
         obs_space, act_space = _probe_spaces(env_id, env_kwargs)
-        with preserved_global_rng():
-            curve, reg, timings = self._phases_2_3(dataset, env_id, obs_space, act_space, trajs, None)
+        if trajs:
+            validate_demos(trajs, obs_space, act_space, bounds="warn", env_id=env_id)
+        _check_trajectories(((f"dataset trajectory {i} (eta={d.eta:g})", d.trajectory) for i, d in enumerate(dataset)),
+                            obs_space, act_space)
+        progress = _Progress(self.progress)
+        try:
+            with preserved_global_rng():
+                curve, reg, timings = self._phases_2_3(dataset, env_id, obs_space, act_space, trajs, progress)
+        finally:
+            progress.close()
         return RewardFit(reward_net=reg.reward, curve=curve, regression=reg, timings=timings)
 
     def _phases_2_3(self, dataset: DegradationDataset, env_id: str, obs_space: gym.Space, act_space: gym.Space,
@@ -371,19 +382,23 @@ class S3RRRewardLearner:
 def _check_level_trajectories(out: Any, obs_space: gym.Space, act_space: gym.Space, name: str) -> None:
     """Every level's trajectories must fit the env's spaces and be finite before
     phases 2 and 3 use them (a custom degrader's, or a stored level's)."""
+    _check_trajectories(((f"degrader {name!r}, level eta={level.spec.eta:g}, trajectory {j}", traj)
+                         for level in out.levels for j, traj in enumerate(level.trajectories)), obs_space, act_space)
+
+
+def _check_trajectories(items: Any, obs_space: gym.Space, act_space: gym.Space) -> None:
+    """``(where, trajectory)`` pairs: each must fit the env's spaces and be finite."""
     obs_shape, act_shape = tuple(obs_space.shape), tuple(act_space.shape)
-    for level in out.levels:
-        for j, traj in enumerate(level.trajectories):
-            obs, acts = np.asarray(traj.obs), np.asarray(traj.acts)
-            where = f"degrader {name!r}, level eta={level.spec.eta:g}, trajectory {j}"
-            if obs.ndim < 1 or obs.shape[1:] != obs_shape or acts.shape[1:] != act_shape \
-                    or len(obs) != len(acts) + 1 or len(acts) == 0:
-                raise SpaceMismatchError(
-                    f"{where}: observations {obs.shape} and actions {acts.shape} do not fit the env's spaces "
-                    f"(expected (T + 1, {', '.join(map(str, obs_shape))}) and (T, {', '.join(map(str, act_shape))}))")
-            if obs.dtype.kind not in "fiu" or acts.dtype.kind not in "fiu" or not (
-                    np.all(np.isfinite(obs)) and np.all(np.isfinite(acts))):
-                raise ConfigError(f"{where}: observations and actions must be finite numbers")
+    for where, traj in items:
+        obs, acts = np.asarray(traj.obs), np.asarray(traj.acts)
+        if obs.ndim < 1 or obs.shape[1:] != obs_shape or acts.shape[1:] != act_shape \
+                or len(obs) != len(acts) + 1 or len(acts) == 0:
+            raise SpaceMismatchError(
+                f"{where}: observations {obs.shape} and actions {acts.shape} do not fit the env's spaces "
+                f"(expected (T + 1, {', '.join(map(str, obs_shape))}) and (T, {', '.join(map(str, act_shape))}))")
+        if obs.dtype.kind not in "fiu" or acts.dtype.kind not in "fiu" or not (
+                np.all(np.isfinite(obs)) and np.all(np.isfinite(acts))):
+            raise ConfigError(f"{where}: observations and actions must be finite numbers")
 
 
 def _env_kwarg_names(env_id: str) -> Sequence[str]:

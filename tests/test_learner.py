@@ -326,3 +326,14 @@ def test_fit_reward_refuses_what_it_cannot_use(tiny_fit):
     assert learner.regression.use_demos
     with pytest.raises(ConfigError, match="needs the demos"):
         learner.fit_reward(tiny_fit.result.dataset, tiny_fit.env_id)
+
+
+def test_fit_reward_checks_the_dataset_against_the_env(tiny_fit):
+    from s3rr_gym import SpaceMismatchError
+    from s3rr_gym.phase1.dataset import DegradedTrajectory
+
+    d = tiny_fit.result.dataset[0]
+    wide = dataclasses.replace(d.trajectory, obs=np.hstack([d.trajectory.obs, d.trajectory.obs]))
+    bad = DegradationDataset([DegradedTrajectory(eta=d.eta, trajectory=wide, reference_return=d.reference_return)])
+    with pytest.raises(SpaceMismatchError, match=r"dataset trajectory 0 \(eta=.*do not fit the env's spaces"):
+        tiny_learner(0).fit_reward(bad, tiny_fit.env_id, demos=tiny_fit.demos)

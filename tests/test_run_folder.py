@@ -270,3 +270,29 @@ def test_an_incomplete_folder_is_refused_with_what_is_missing(tiny_fit, tmp_path
     (good / "curve.json").unlink()
     with pytest.raises(ArtifactError, match="curve.json"):
         rf.read_run(good)
+
+
+def test_saved_files_are_as_readable_as_any_file_the_user_writes(tiny_fit, tmp_path):
+    """Files renamed into place from a temporary file get the permissions ``open`` gives
+    (umask applied), not tempfile's owner-only 0600: a run folder shared on a
+    group-readable disk stays readable."""
+    import os
+    import stat
+
+    from s3rr_gym._util import atomic_write
+    from s3rr_gym.phase1.checkpoint import Checkpoint
+    from s3rr_gym.phase1.serialize import pack
+
+    old = os.umask(0o022)
+    try:
+        run = tiny_fit.result.save(tmp_path / "run", report=False)
+        atomic_write(tmp_path / "by_function.bin", lambda p: p.write_bytes(b"x"))
+        ck = Checkpoint(tmp_path / "ck", {"seed": 0})
+        ck.save("unit", pack({"x": np.zeros(2)}))
+    finally:
+        os.umask(old)
+    files = [p for p in [*run.rglob("*"), tmp_path / "by_function.bin", *(tmp_path / "ck").rglob("*")]]
+    assert len([p for p in files if p.is_file()]) >= 4
+    for p in files:
+        mode = stat.S_IMODE(p.stat().st_mode)
+        assert mode == (0o755 if p.is_dir() else 0o644), (p.relative_to(tmp_path), oct(mode))

@@ -37,7 +37,7 @@ from safetensors import SafetensorError
 from safetensors.numpy import load as st_load_bytes
 from safetensors.numpy import save as st_save_bytes
 
-from s3rr_gym._util import canonical_json, jsonable, package_version, write_temp
+from s3rr_gym._util import canonical_json, default_mode, jsonable, package_version, write_temp
 from s3rr_gym._util import fsync_dir as _fsync_dir
 from s3rr_gym.errors import ArtifactError, CheckpointMismatchError
 from s3rr_gym.phase1.levels import DegradationContext, LevelSpec, LevelWork
@@ -259,6 +259,7 @@ class Checkpoint:
         """Write one finished unit atomically (temporary folder, then ``os.replace``)."""
         final = self.unit_path(key)
         tmp = Path(tempfile.mkdtemp(dir=self.path / UNITS_DIR, prefix=f".tmp-{key}-"))
+        default_mode(tmp, folder=True)
         try:
             files: Dict[str, str] = {}
             if packed.arrays:
