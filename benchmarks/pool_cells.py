@@ -134,6 +134,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                   f"{curve.method} curve; {row['wall_s']:.0f} s)", flush=True)
             write_doc(args.out, doc)
     if args.policy:
+        import torch as th
+
+        th.set_num_threads(1)  # as the protocol's workers train Table 2 (one torch thread each)
         demo_stats = results["envs"][args.env]["demos"]
         doc.setdefault("policy", {})
         for name in pools:
