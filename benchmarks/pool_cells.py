@@ -89,7 +89,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     doc: Dict[str, Any] = {"command": portable(" ".join(["python", *sys.argv])), "env_id": args.env,
                            "pools": pools, "machine": machine_info(), "fits": [], "started": time.strftime("%F %T")}
     if args.resume and args.out.is_file():
-        doc = {**json.loads(args.out.read_text()), "pools": pools, "machine": machine_info()}
+        old = json.loads(args.out.read_text())
+        doc = {**old, "pools": pools, "machine": machine_info(), "command": doc["command"],
+               "commands": [*old.get("commands", [old.get("command")]), doc["command"]]}
         if doc.get("env_id") != args.env:
             ap.error(f"--resume: {args.out} holds {doc.get('env_id')}, not {args.env}; pass another --out")
 
