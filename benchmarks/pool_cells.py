@@ -95,18 +95,24 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if doc.get("env_id") != args.env:
             ap.error(f"--resume: {args.out} holds {doc.get('env_id')}, not {args.env}; pass another --out")
 
+    def regression_for(seed: int) -> RegressionConfig:
+        """The profile's phase-3 settings with --regression's changes."""
+        return RegressionConfig(**{**config_to_dict(learner_for(profile, seed).regression), **json.loads(args.regression)})
+
+    def reward_dir(seed: int, pool: str) -> Path:
+        return args.save_rewards / f"{args.env}_{pool}_s{seed}"
+
     def reusable(f: Dict[str, Any]) -> bool:
         """A fit of an earlier run is kept when its settings are today's and its reward
         is where --save-rewards needs it."""
-        want = {**config_to_dict(learner_for(profile, f["seed"]).regression), **json.loads(args.regression)}
-        saved = not args.save_rewards or (args.save_rewards / f"{args.env}_{f['pool']}_s{f['seed']}").is_dir()
-        return jsonable(f.get("regression")) == jsonable(want) and saved
+        saved = not args.save_rewards or reward_dir(f["seed"], f["pool"]).is_dir()
+        return jsonable(f.get("regression")) == jsonable(config_to_dict(regression_for(f["seed"]))) and saved
 
     doc["fits"] = [f for f in doc["fits"] if reusable(f)]
     done = {(f["seed"], f["pool"]) for f in doc["fits"]}
     for seed in args.seeds:
         base = learner_for(profile, seed)
-        regression = RegressionConfig(**{**config_to_dict(base.regression), **json.loads(args.regression)})
+        regression = regression_for(seed)
         for name, members in pools.items():
             if (seed, name) in done:
                 continue
@@ -121,7 +127,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             fit = learner.fit_reward(dataset, args.env, demos=demos, env_kwargs=env_kwargs_for(args.env, profile))
             reward, curve = fit.reward_net, fit.curve
             if args.save_rewards:
-                fit.reward_net.save(args.save_rewards / f"{args.env}_{name}_s{seed}")
+                fit.reward_net.save(reward_dir(seed, name))
             corr = reward_correlation(reward, held)
             row = {"seed": seed, "pool": name, "cells": list(members), "n_trajectories": len(dataset),
                    "n_levels": len(dataset.levels), "curve_method": curve.method,
@@ -147,7 +153,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 continue
             best = max(rows, key=lambda f: f["held_out_pearson"])
             task = {"profile": profile.to_dict(), "env_id": args.env, "seed": best["seed"], "cell": name,
-                    "run_dir": str(args.save_rewards / f"{args.env}_{name}_s{best['seed']}"),
+                    "run_dir": str(reward_dir(best["seed"], name)),
                     "demos": {"best": demo_stats["best"], "mean": demo_stats["mean"]}}
             rec = stage_policy(task)
             rec.pop("run_dir", None)

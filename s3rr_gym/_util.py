@@ -144,8 +144,17 @@ def fsync_dir(path: Path) -> None:
 
 
 def _umask() -> int:
-    """The process's umask (read by setting it and putting it back)."""
-    mask = os.umask(0o022)
+    """The process's umask: from ``/proc/self/status`` where Linux gives it, else read by
+    setting it and putting it back (set to 0o077 meanwhile, so a file another thread
+    creates in that instant is private, never more open than the caller asked)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o077)
     os.umask(mask)
     return mask
 
