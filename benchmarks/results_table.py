@@ -8,6 +8,7 @@ is pasted, never retyped::
     python benchmarks/results_table.py standard_finetune_walker2d Walker2d-v4
     python benchmarks/results_table.py --pools pool_cells_ant.json    # benchmarks/pool_cells.py's output
     python benchmarks/results_table.py --fit-scaling fit_scaling.json  # benchmarks/fit_scaling.py's
+    python benchmarks/results_table.py --designs degradation_design/HalfCheetah-v4.json  # degradation_design.py's
 
 A cell or seed that is missing (a run still going) prints as ``n/a``; the line under the
 table gives PPO on the true reward and the demos' best when the folder has them.
@@ -123,6 +124,31 @@ def fit_scaling_table(file: str) -> str:
     return "\n".join(lines)
 
 
+DESIGN_LABELS = {"x_noise": "crossed with noise (ε 0.3 / 0.55 / 0.9)", "rollouts20": "20 rollouts a level",
+                 "5x20": "5 levels × 20 rollouts", "10x10": "10 levels × 10 rollouts"}
+
+
+def design_table(files: Sequence[str]) -> str:
+    """``benchmarks/degradation_design.py``'s designs (its ``summary``), one block per env
+    file: each design's held-out Pearson over seeds beside its cell's as the protocol ran
+    it, and its levels' ρ(η, true return)."""
+    lines = ["| env | cell | design | episodes | held-out Pearson: design, mean (seeds) | the cell as it ran, mean "
+             "| ρ(η, true), mean / worst seed |", "|---|---|---|---|---|---|---|"]
+    for file in files:
+        data = json.loads((RESULTS / file).read_text())
+        for design, row in data["summary"].items():
+            k = f"summary.{design}"
+            cell, kind = design.split(":")
+            vals = " / ".join(quote(data, file, f"{k}.held_out_pearson.values.{i}", "{:.3f}")
+                              for i in range(len(row["held_out_pearson"]["values"])))
+            lines.append(f"| {data['env_id']} | {cell} | {DESIGN_LABELS.get(kind, kind)} | {row['episodes_played']} | "
+                         f"{quote(data, file, f'{k}.held_out_pearson.mean', '{:.3f}')} ({vals}) | "
+                         f"{quote(data, file, f'{k}.cell_held_out_pearson_mean', '{:.3f}')} | "
+                         f"{quote(data, file, f'{k}.spearman_eta_true_return.mean', '{:.2f}')} / "
+                         f"{quote(data, file, f'{k}.spearman_eta_true_return.max', '{:.2f}')} |")
+    return "\n".join(lines)
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folder", nargs="?", help="a results folder under benchmarks/results (e.g. standard_finetune)")
@@ -130,8 +156,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--pools", help="a pool_cells JSON under benchmarks/results instead")
     ap.add_argument("--fit-scaling", help="a fit_scaling JSON under benchmarks/results instead")
+    ap.add_argument("--designs", nargs="+", help="degradation_design JSONs under benchmarks/results instead")
     a = ap.parse_args(argv)
-    if a.fit_scaling:
+    if a.designs:
+        print(design_table(a.designs))
+    elif a.fit_scaling:
         print(fit_scaling_table(a.fit_scaling))
     elif a.pools:
         print(pools_table(a.pools))

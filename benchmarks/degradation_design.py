@@ -1,0 +1,253 @@
+"""How the number and diversity of degradation trajectories move the learned reward.
+
+Issue 16 asks how levels x rollouts move held-out correlation at equal cost, and
+whether S3RR levels crossed with noise injection (a second axis) give data that spans
+down to random behaviour. This script answers both on the phase-1 data the protocol
+already trained: it loads each finished cell's level policies from its phase-1
+checkpoint (no AIRL is retrained), rolls them out again under the design being
+measured, fits phases 2-3 with the protocol's learner (``S3RRRewardLearner.fit_reward``)
+and scores the reward on the env's held-out set. Every design of one env and seed is
+scored by the same reference reward (the base AIRL run's g, shared by the fine-tuned
+S3RR cells and noise) and regressed with the same phase-3 budget, so they differ only
+in their trajectories.
+
+Designs (rollout cost = episodes played; phase 3 costs the same in every design):
+
+* ``<s3rr>``: the cell as it ran (5 levels + a random-action level, 5 rollouts each);
+  quoted from the protocol's results, not refitted.
+* ``<s3rr>:rollouts20``: the same level policies, 20 rollouts each (120 episodes).
+* ``<s3rr>:x_noise``: the cell's data plus every level's policy played epsilon-greedy at
+  epsilon 0.3, 0.55 and 0.9, 5 rollouts each (105 episodes); the crossed level's eta is
+  ``1 - (1 - eta_level)(1 - epsilon)`` (the chance that a step is degraded, if each
+  degradation were a coin).
+* ``noise``: the noise cell as it ran (20 levels x 5 rollouts); quoted.
+* ``noise:5x20`` / ``noise:10x10``: the base policy at 5 or 10 epsilons spread evenly
+  over noise's [0, 0.95], 20 or 10 rollouts each (100 episodes, as the cell).
+
+Run from the folder the protocol ran in (its run folders and caches are not committed)::
+
+    python benchmarks/degradation_design.py --results benchmarks/results/standard_finetune \\
+        --env HalfCheetah-v4 --seeds 0 1 2 --out benchmarks/results/degradation_design_hc.json
+
+The JSON is rewritten after every fit and ``--resume`` keeps what it holds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+from scipy import stats
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.common import machine_info, portable, write_doc  # noqa: E402
+from benchmarks.paper_protocol.cells import learner_for  # noqa: E402
+from benchmarks.paper_protocol.data import load_heldout, load_trajectories  # noqa: E402
+from benchmarks.paper_protocol.profiles import PROFILES, env_kwargs_for  # noqa: E402
+from benchmarks.paper_protocol.runner import Protocol  # noqa: E402
+from s3rr_gym import AIRLConfig, RolloutConfig, S3RRRewardLearner  # noqa: E402
+from s3rr_gym.config import config_to_dict  # noqa: E402
+from s3rr_gym.degraders.noise import NoiseDegrader  # noqa: E402
+from s3rr_gym.evaluation import reward_correlation  # noqa: E402
+from s3rr_gym.phase1.airl import AIRLRun  # noqa: E402
+from s3rr_gym.phase1.checkpoint import Checkpoint  # noqa: E402
+from s3rr_gym.phase1.degradation import _inner  # noqa: E402
+from s3rr_gym.phase1.levels import DegradationContext, DegradationOutput, LevelResult, LevelSpec  # noqa: E402
+from s3rr_gym.phase1.rollouts import random_episodes  # noqa: E402
+from s3rr_gym.phase1.serialize import unpack  # noqa: E402
+
+S3RR = ("weight_sparsity", "model_capacity", "demo_reduction")
+CROSS_EPSILONS = (0.3, 0.55, 0.9)
+_ROLLER = NoiseDegrader()  # Degrader.rollouts: the package's own epsilon-greedy rollout loop
+
+
+def load_phase1(path: Path) -> Tuple[Optional[AIRLRun], List[LevelResult]]:
+    """A finished phase-1 checkpoint's shared step (the base AIRL run) and levels."""
+    manifest = json.loads((path / "manifest.json").read_text())
+    ck = Checkpoint(path, manifest["arguments"])
+    base = unpack(_inner(ck.load("prepare"))) if ck.has("prepare") else None
+    keys = sorted(k for k in ck.keys() if k.startswith("level-"))
+    return base, [unpack(_inner(ck.load(k))) for k in keys]
+
+
+def crossed_eta(eta: float, eps: float) -> float:
+    return 1.0 - (1.0 - eta) * (1.0 - eps)
+
+
+def level_table(out: DegradationOutput) -> List[Dict[str, Any]]:
+    rows = []
+    for lv, refs in sorted(zip(out.levels, out.reference_returns()), key=lambda p: p[0].spec.eta):
+        rows.append({"eta": lv.spec.eta, "epsilon": lv.stats.get("epsilon", 0.0), "from": lv.stats.get("from"),
+                     "true_return_mean": float(np.mean([np.sum(t.rews) for t in lv.trajectories])),
+                     "reference_return_mean": float(np.mean(refs)),
+                     "episode_length_mean": float(np.mean([len(t) for t in lv.trajectories])),
+                     "n": len(lv.trajectories)})
+    return rows
+
+
+def spearman_eta_true(rows: Sequence[Dict[str, Any]]) -> Optional[float]:
+    eta = [r["eta"] for r in rows]
+    true = [r["true_return_mean"] for r in rows]
+    if np.ptp(eta) == 0 or np.ptp(true) == 0:
+        return None
+    return float(stats.spearmanr(eta, true)[0])
+
+
+def summary(fits: Sequence[Dict[str, Any]]) -> Dict[str, Any]:
+    """Per design, over its seeds: held-out Pearson (with the cell's own as it ran, and
+    noise's), and the levels' rho(eta, true return)."""
+    out: Dict[str, Any] = {}
+    for design in dict.fromkeys(f["design"] for f in fits):
+        rows = sorted((f for f in fits if f["design"] == design), key=lambda f: f["seed"])
+        vals = [f["held_out_pearson"] for f in rows]
+        rhos = [f["spearman_eta_true_return"] for f in rows if f["spearman_eta_true_return"] is not None]
+        out[design] = {
+            "seeds": [f["seed"] for f in rows], "n": len(rows),
+            "held_out_pearson": {"mean": float(np.mean(vals)),
+                                 "std": float(np.std(vals, ddof=1)) if len(vals) > 1 else None, "values": vals},
+            "cell_held_out_pearson_mean": float(np.mean([f["cell_held_out_pearson"] for f in rows])),
+            "noise_held_out_pearson_mean": float(np.mean([f["noise_held_out_pearson"] for f in rows])),
+            "spearman_eta_true_return": {"mean": float(np.mean(rhos)) if rhos else None,
+                                         "max": float(np.max(rhos)) if rhos else None, "values": rhos},
+            "episodes_played": rows[0]["episodes_played"], "n_levels": rows[0]["n_levels"],
+        }
+    return out
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--profile", default="standard")
+    ap.add_argument("--results", required=True, help="the protocol's results folder")
+    ap.add_argument("--runs", help="its run folders (default: the results' own entries)")
+    ap.add_argument("--cache", help="its demo cache (default runs/protocol-cache)")
+    ap.add_argument("--env", required=True)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--designs", nargs="+",
+                    default=[f"{c}:{d}" for c in S3RR for d in ("x_noise", "rollouts20")] + ["noise:5x20", "noise:10x10"])
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--resume", action="store_true", help="keep the fits already in --out")
+    ap.add_argument("--torch-threads", type=int, default=1, help="torch threads (one per job, as the protocol's workers)")
+    args = ap.parse_args(argv)
+    import torch as th
+
+    th.set_num_threads(args.torch_threads)
+    profile = PROFILES[args.profile]
+    proto = Protocol(profile, argparse.Namespace(out=args.results, runs=args.runs, cache=args.cache))
+    results = json.loads((proto.out / "results.json").read_text())
+    env_res = results["envs"][args.env]
+    cells = env_res["cells"]
+    paths = proto.stage1_paths(args.env)
+    demos, _ = load_trajectories(Path(paths["demos_path"]))
+    held, _ = load_heldout(paths)
+    env_kwargs = env_kwargs_for(args.env, profile)
+    command = portable(" ".join(["python", *sys.argv]))
+    doc: Dict[str, Any] = {"command": command, "env_id": args.env, "profile": args.profile,
+                           "budget": {"reuses": f"{portable(str(proto.out))}/results.json phase-1 checkpoints",
+                                      "cross_epsilons": list(CROSS_EPSILONS),
+                                      "regression": "the profile's (learner_for)"},
+                           "machine": machine_info(), "fits": [], "started": time.strftime("%F %T")}
+    if args.resume and args.out.is_file():
+        old = json.loads(args.out.read_text())
+        doc = {**old, "machine": machine_info(), "commands": [*old.get("commands", [old.get("command")]), command]}
+    done = {(f["seed"], f["design"]) for f in doc["fits"]}
+
+    for seed in args.seeds:
+        base_learner = learner_for(profile, seed)
+        ctx = DegradationContext(env_id=args.env, env_kwargs=env_kwargs, airl=AIRLConfig(),
+                                 rollout=base_learner.rollout, seed=seed)
+        loaded: Dict[str, Tuple[Optional[AIRLRun], List[LevelResult]]] = {}
+
+        def phase1(cell: str) -> Tuple[Optional[AIRLRun], List[LevelResult]]:
+            if cell not in loaded:
+                loaded[cell] = load_phase1(Path(cells[cell][str(seed)]["phase1_checkpoint"]))
+            return loaded[cell]
+
+        for design in args.designs:
+            if (seed, design) in done:
+                continue
+            cell, kind = design.split(":")
+            if cells.get(cell, {}).get(str(seed), {}).get("status") != "ok":
+                print(f"{args.env} s{seed} {design}: the cell is not finished; skipped", flush=True)
+                continue
+            t0 = time.perf_counter()
+            base, levels = phase1(cell)
+            if base is None:
+                raise SystemExit(f"{cell} s{seed}: no base AIRL run in its checkpoint (not the fine-tune procedure)")
+            new: List[LevelResult] = []
+            if kind == "x_noise":
+                new = list(levels)
+                for lv in levels:
+                    if lv.airl is None:  # the random-action level: already the bad end
+                        continue
+                    for j, eps in enumerate(CROSS_EPSILONS):
+                        s = ctx.level_seed(int(lv.spec.params["index"]), salt=100 + j)
+                        trajs = _ROLLER.rollouts(lv.airl, ctx, s, epsilon=eps)
+                        new.append(LevelResult(LevelSpec(eta=crossed_eta(lv.spec.eta, eps)), trajs, None,
+                                               {"epsilon": eps, "from": lv.spec.eta}))
+            elif kind == "rollouts20":
+                rctx = DegradationContext(env_id=args.env, env_kwargs=env_kwargs, airl=AIRLConfig(), seed=seed,
+                                          rollout=RolloutConfig(rollouts_per_level=20,
+                                                                max_episode_steps=profile.episode_steps))
+                for lv in levels:
+                    s = ctx.level_seed(int(lv.spec.params["index"]), salt=200)
+                    if lv.airl is None:
+                        trajs = tuple(random_episodes(ctx.env_fn(), 20, seed=s, max_episode_steps=profile.episode_steps))
+                    else:
+                        trajs = _ROLLER.rollouts(lv.airl, rctx, s)
+                    new.append(LevelResult(lv.spec, trajs, None, {"from": lv.spec.eta}))
+            elif kind in ("5x20", "10x10"):
+                n_lv, n_ro = (5, 20) if kind == "5x20" else (10, 10)
+                rctx = DegradationContext(env_id=args.env, env_kwargs=env_kwargs, airl=AIRLConfig(), seed=seed,
+                                          rollout=RolloutConfig(rollouts_per_level=n_ro,
+                                                                max_episode_steps=profile.episode_steps))
+                for i, eps in enumerate(np.linspace(0.0, 0.95, n_lv)):
+                    trajs = _ROLLER.rollouts(base, rctx, ctx.level_seed(i, salt=300 + n_lv), epsilon=float(eps))
+                    new.append(LevelResult(LevelSpec(eta=float(eps)), trajs, None, {"epsilon": float(eps)}))
+            else:
+                raise SystemExit(f"unknown design {design!r}")
+            etas = [lv.spec.eta for lv in new]
+            if len(set(etas)) != len(etas):
+                raise SystemExit(f"{design}: two levels share an eta: {sorted(etas)}")
+            out = DegradationOutput(tuple(new), base.reference_reward, "the base AIRL run")
+            dataset = out.dataset(design)
+            t_roll = time.perf_counter() - t0
+            learner = S3RRRewardLearner(seed=seed, progress=False, curve=base_learner.curve,
+                                        regression=base_learner.regression)
+            fit = learner.fit_reward(dataset, args.env, demos=demos, env_kwargs=env_kwargs)
+            corr = reward_correlation(fit.reward_net, held)
+            rows = level_table(out)
+            cell_res = cells[cell][str(seed)]
+            row = {"seed": seed, "design": design, "cell": cell, "n_trajectories": len(dataset),
+                   "n_levels": len(rows), "episodes_played": sum(len(lv.trajectories) for lv in new),
+                   "curve_method": fit.curve.method,
+                   "held_out_pearson": corr.pearson, "held_out_spearman": corr.spearman,
+                   "cell_held_out_pearson": cell_res["correlation"]["held_out"]["pearson"],
+                   "noise_held_out_pearson": cells["noise"][str(seed)]["correlation"]["held_out"]["pearson"],
+                   "g_held_out_pearson": cell_res["correlation"]["g_held_out"]["pearson"],
+                   "spearman_eta_true_return": spearman_eta_true(rows),
+                   "cell_spearman_eta_true_return": cell_res["monotonic"]["spearman_eta_true_return"],
+                   "regression": config_to_dict(base_learner.regression),
+                   "rollout_s": t_roll, "wall_s": time.perf_counter() - t0, "levels": rows}
+            doc["fits"].append(row)
+            doc["summary"] = summary(doc["fits"])
+            write_doc(args.out, doc)
+            rho = row["spearman_eta_true_return"]
+            print(f"{args.env} s{seed} {design}: held-out r={corr.pearson:.3f} (cell {row['cell_held_out_pearson']:.3f},"
+                  f" noise {row['noise_held_out_pearson']:.3f}); rho(eta,true)="
+                  f"{'n/a' if rho is None else f'{rho:.2f}'}; {len(dataset)} trajectories; "
+                  f"{row['wall_s']:.0f} s", flush=True)
+    doc["summary"] = summary(doc["fits"])
+    doc["finished"] = time.strftime("%F %T")
+    write_doc(args.out, doc)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
