@@ -18,8 +18,9 @@ Designs (rollout cost = episodes played; phase 3 costs the same in every design)
 * ``<s3rr>:rollouts20``: the same level policies, 20 rollouts each (120 episodes).
 * ``<s3rr>:x_noise``: the cell's data plus every level's policy played epsilon-greedy at
   epsilon 0.3, 0.55 and 0.9, 5 rollouts each (105 episodes); the crossed level's eta is
-  ``1 - (1 - eta_level)(1 - epsilon)`` (the chance that a step is degraded, if each
-  degradation were a coin).
+  ``1 - (1 - eta_level)(1 - epsilon)``. These are exactly the sublevels the degrader's
+  ``cross_noise=True`` adds (same epsilons, eta, rollout seeds), from the cell's own level
+  policies, so the design costs the cell's AIRL runs plus 75 episodes.
 * ``noise``: the noise cell as it ran (20 levels x 5 rollouts); quoted.
 * ``noise:5x20`` / ``noise:10x10``: the base policy at 5 or 10 epsilons spread evenly
   over noise's [0, 0.95], 20 or 10 rollouts each (100 episodes, as the cell).
@@ -48,12 +49,13 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.common import machine_info, portable, write_doc  # noqa: E402
-from benchmarks.paper_protocol.cells import learner_for  # noqa: E402
+from benchmarks.paper_protocol.cells import learner_for, stage_policy  # noqa: E402
 from benchmarks.paper_protocol.data import load_heldout, load_trajectories  # noqa: E402
 from benchmarks.paper_protocol.profiles import PROFILES, env_kwargs_for  # noqa: E402
 from benchmarks.paper_protocol.runner import Protocol  # noqa: E402
 from s3rr_gym import AIRLConfig, RolloutConfig, S3RRRewardLearner  # noqa: E402
 from s3rr_gym.config import config_to_dict  # noqa: E402
+from s3rr_gym.degraders.multi_run import _CROSS_SALT, DEFAULT_CROSS_NOISE, crossed_eta  # noqa: E402
 from s3rr_gym.degraders.noise import NoiseDegrader  # noqa: E402
 from s3rr_gym.evaluation import reward_correlation  # noqa: E402
 from s3rr_gym.phase1.airl import AIRLRun  # noqa: E402
@@ -64,7 +66,7 @@ from s3rr_gym.phase1.rollouts import random_episodes  # noqa: E402
 from s3rr_gym.phase1.serialize import unpack  # noqa: E402
 
 S3RR = ("weight_sparsity", "model_capacity", "demo_reduction")
-CROSS_EPSILONS = (0.3, 0.55, 0.9)
+CROSS_EPSILONS = DEFAULT_CROSS_NOISE
 _ROLLER = NoiseDegrader()  # Degrader.rollouts: the package's own epsilon-greedy rollout loop
 
 
@@ -75,10 +77,6 @@ def load_phase1(path: Path) -> Tuple[Optional[AIRLRun], List[LevelResult]]:
     base = unpack(_inner(ck.load("prepare"))) if ck.has("prepare") else None
     keys = sorted(k for k in ck.keys() if k.startswith("level-"))
     return base, [unpack(_inner(ck.load(k))) for k in keys]
-
-
-def crossed_eta(eta: float, eps: float) -> float:
-    return 1.0 - (1.0 - eta) * (1.0 - eps)
 
 
 def level_table(out: DegradationOutput) -> List[Dict[str, Any]]:
@@ -133,8 +131,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     default=[f"{c}:{d}" for c in S3RR for d in ("x_noise", "rollouts20")] + ["noise:5x20", "noise:10x10"])
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--resume", action="store_true", help="keep the fits already in --out")
+    ap.add_argument("--save-rewards", type=Path, help="write each fit's reward to DIR/<env>_<cell>_<design>_s<seed>")
+    ap.add_argument("--policy", nargs="+", default=[], metavar="DESIGN",
+                    help="Table 2 for these designs: PPO on the reward of each one's best held-out seed, as the "
+                         "protocol's stage 3 (needs --save-rewards; a fit made without it is fitted again)")
     ap.add_argument("--torch-threads", type=int, default=1, help="torch threads (one per job, as the protocol's workers)")
     args = ap.parse_args(argv)
+    if args.policy and not args.save_rewards:
+        ap.error("--policy needs --save-rewards")
     import torch as th
 
     th.set_num_threads(args.torch_threads)
@@ -158,91 +162,129 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         doc = {**old, "machine": machine_info(), "commands": [*old.get("commands", [old.get("command")]), command]}
     done = {(f["seed"], f["design"]) for f in doc["fits"]}
 
-    for seed in args.seeds:
+    loaded: Dict[Tuple[int, str], Tuple[Optional[AIRLRun], List[LevelResult]]] = {}
+
+    def phase1(seed: int, cell: str) -> Tuple[Optional[AIRLRun], List[LevelResult]]:
+        if (seed, cell) not in loaded:
+            loaded[(seed, cell)] = load_phase1(Path(cells[cell][str(seed)]["phase1_checkpoint"]))
+        return loaded[(seed, cell)]
+
+    def reward_dir(seed: int, design: str) -> Path:
+        return args.save_rewards / f"{args.env}_{design.replace(':', '_')}_s{seed}"
+
+    def fit_design(seed: int, design: str) -> Optional[Dict[str, Any]]:
+        """Build one design's data from the cell's phase-1 policies, fit phases 2-3, score it."""
         base_learner = learner_for(profile, seed)
         ctx = DegradationContext(env_id=args.env, env_kwargs=env_kwargs, airl=AIRLConfig(),
                                  rollout=base_learner.rollout, seed=seed)
-        loaded: Dict[str, Tuple[Optional[AIRLRun], List[LevelResult]]] = {}
+        cell, kind = design.split(":")
+        if cells.get(cell, {}).get(str(seed), {}).get("status") != "ok":
+            print(f"{args.env} s{seed} {design}: the cell is not finished; skipped", flush=True)
+            return None
+        t0 = time.perf_counter()
+        base, levels = phase1(seed, cell)
+        if base is None:
+            raise SystemExit(f"{cell} s{seed}: no base AIRL run in its checkpoint (not the fine-tune procedure)")
+        new: List[LevelResult] = []
+        if kind == "x_noise":
+            new = list(levels)
+            for lv in levels:
+                if lv.airl is None:  # the random-action level: already the bad end
+                    continue
+                for j, eps in enumerate(CROSS_EPSILONS):
+                    s = ctx.level_seed(int(lv.spec.params["index"]), salt=_CROSS_SALT + j)
+                    trajs = _ROLLER.rollouts(lv.airl, ctx, s, epsilon=eps)
+                    new.append(LevelResult(LevelSpec(eta=crossed_eta(lv.spec.eta, eps)), trajs, None,
+                                           {"epsilon": eps, "from": lv.spec.eta}))
+        elif kind == "rollouts20":
+            rctx = DegradationContext(env_id=args.env, env_kwargs=env_kwargs, airl=AIRLConfig(), seed=seed,
+                                      rollout=RolloutConfig(rollouts_per_level=20,
+                                                            max_episode_steps=profile.episode_steps))
+            for lv in levels:
+                s = ctx.level_seed(int(lv.spec.params["index"]), salt=200)
+                if lv.airl is None:
+                    trajs = tuple(random_episodes(ctx.env_fn(), 20, seed=s, max_episode_steps=profile.episode_steps))
+                else:
+                    trajs = _ROLLER.rollouts(lv.airl, rctx, s)
+                new.append(LevelResult(lv.spec, trajs, None, {"from": lv.spec.eta}))
+        elif kind in ("5x20", "10x10"):
+            n_lv, n_ro = (5, 20) if kind == "5x20" else (10, 10)
+            rctx = DegradationContext(env_id=args.env, env_kwargs=env_kwargs, airl=AIRLConfig(), seed=seed,
+                                      rollout=RolloutConfig(rollouts_per_level=n_ro,
+                                                            max_episode_steps=profile.episode_steps))
+            for i, eps in enumerate(np.linspace(0.0, 0.95, n_lv)):
+                trajs = _ROLLER.rollouts(base, rctx, ctx.level_seed(i, salt=300 + n_lv), epsilon=float(eps))
+                new.append(LevelResult(LevelSpec(eta=float(eps)), trajs, None, {"epsilon": float(eps)}))
+        else:
+            raise SystemExit(f"unknown design {design!r}")
+        etas = [lv.spec.eta for lv in new]
+        if len(set(etas)) != len(etas):
+            raise SystemExit(f"{design}: two levels share an eta: {sorted(etas)}")
+        out = DegradationOutput(tuple(new), base.reference_reward, "the base AIRL run")
+        dataset = out.dataset(design)
+        t_roll = time.perf_counter() - t0
+        learner = S3RRRewardLearner(seed=seed, progress=False, curve=base_learner.curve,
+                                    regression=base_learner.regression)
+        fit = learner.fit_reward(dataset, args.env, demos=demos, env_kwargs=env_kwargs)
+        if args.save_rewards:
+            fit.reward_net.save(reward_dir(seed, design))
+        corr = reward_correlation(fit.reward_net, held)
+        rows = level_table(out)
+        cell_res = cells[cell][str(seed)]
+        return {"seed": seed, "design": design, "cell": cell, "n_trajectories": len(dataset),
+                "n_levels": len(rows), "episodes_played": sum(len(lv.trajectories) for lv in new),
+                "curve_method": fit.curve.method,
+                "held_out_pearson": corr.pearson, "held_out_spearman": corr.spearman,
+                "cell_held_out_pearson": cell_res["correlation"]["held_out"]["pearson"],
+                "noise_held_out_pearson": cells["noise"][str(seed)]["correlation"]["held_out"]["pearson"],
+                "g_held_out_pearson": cell_res["correlation"]["g_held_out"]["pearson"],
+                "spearman_eta_true_return": spearman_eta_true(rows),
+                "cell_spearman_eta_true_return": cell_res["monotonic"]["spearman_eta_true_return"],
+                "regression": config_to_dict(base_learner.regression),
+                "rollout_s": t_roll, "wall_s": time.perf_counter() - t0, "levels": rows}
 
-        def phase1(cell: str) -> Tuple[Optional[AIRLRun], List[LevelResult]]:
-            if cell not in loaded:
-                loaded[cell] = load_phase1(Path(cells[cell][str(seed)]["phase1_checkpoint"]))
-            return loaded[cell]
-
+    for seed in args.seeds:
         for design in args.designs:
             if (seed, design) in done:
                 continue
-            cell, kind = design.split(":")
-            if cells.get(cell, {}).get(str(seed), {}).get("status") != "ok":
-                print(f"{args.env} s{seed} {design}: the cell is not finished; skipped", flush=True)
+            row = fit_design(seed, design)
+            if row is None:
                 continue
-            t0 = time.perf_counter()
-            base, levels = phase1(cell)
-            if base is None:
-                raise SystemExit(f"{cell} s{seed}: no base AIRL run in its checkpoint (not the fine-tune procedure)")
-            new: List[LevelResult] = []
-            if kind == "x_noise":
-                new = list(levels)
-                for lv in levels:
-                    if lv.airl is None:  # the random-action level: already the bad end
-                        continue
-                    for j, eps in enumerate(CROSS_EPSILONS):
-                        s = ctx.level_seed(int(lv.spec.params["index"]), salt=100 + j)
-                        trajs = _ROLLER.rollouts(lv.airl, ctx, s, epsilon=eps)
-                        new.append(LevelResult(LevelSpec(eta=crossed_eta(lv.spec.eta, eps)), trajs, None,
-                                               {"epsilon": eps, "from": lv.spec.eta}))
-            elif kind == "rollouts20":
-                rctx = DegradationContext(env_id=args.env, env_kwargs=env_kwargs, airl=AIRLConfig(), seed=seed,
-                                          rollout=RolloutConfig(rollouts_per_level=20,
-                                                                max_episode_steps=profile.episode_steps))
-                for lv in levels:
-                    s = ctx.level_seed(int(lv.spec.params["index"]), salt=200)
-                    if lv.airl is None:
-                        trajs = tuple(random_episodes(ctx.env_fn(), 20, seed=s, max_episode_steps=profile.episode_steps))
-                    else:
-                        trajs = _ROLLER.rollouts(lv.airl, rctx, s)
-                    new.append(LevelResult(lv.spec, trajs, None, {"from": lv.spec.eta}))
-            elif kind in ("5x20", "10x10"):
-                n_lv, n_ro = (5, 20) if kind == "5x20" else (10, 10)
-                rctx = DegradationContext(env_id=args.env, env_kwargs=env_kwargs, airl=AIRLConfig(), seed=seed,
-                                          rollout=RolloutConfig(rollouts_per_level=n_ro,
-                                                                max_episode_steps=profile.episode_steps))
-                for i, eps in enumerate(np.linspace(0.0, 0.95, n_lv)):
-                    trajs = _ROLLER.rollouts(base, rctx, ctx.level_seed(i, salt=300 + n_lv), epsilon=float(eps))
-                    new.append(LevelResult(LevelSpec(eta=float(eps)), trajs, None, {"epsilon": float(eps)}))
-            else:
-                raise SystemExit(f"unknown design {design!r}")
-            etas = [lv.spec.eta for lv in new]
-            if len(set(etas)) != len(etas):
-                raise SystemExit(f"{design}: two levels share an eta: {sorted(etas)}")
-            out = DegradationOutput(tuple(new), base.reference_reward, "the base AIRL run")
-            dataset = out.dataset(design)
-            t_roll = time.perf_counter() - t0
-            learner = S3RRRewardLearner(seed=seed, progress=False, curve=base_learner.curve,
-                                        regression=base_learner.regression)
-            fit = learner.fit_reward(dataset, args.env, demos=demos, env_kwargs=env_kwargs)
-            corr = reward_correlation(fit.reward_net, held)
-            rows = level_table(out)
-            cell_res = cells[cell][str(seed)]
-            row = {"seed": seed, "design": design, "cell": cell, "n_trajectories": len(dataset),
-                   "n_levels": len(rows), "episodes_played": sum(len(lv.trajectories) for lv in new),
-                   "curve_method": fit.curve.method,
-                   "held_out_pearson": corr.pearson, "held_out_spearman": corr.spearman,
-                   "cell_held_out_pearson": cell_res["correlation"]["held_out"]["pearson"],
-                   "noise_held_out_pearson": cells["noise"][str(seed)]["correlation"]["held_out"]["pearson"],
-                   "g_held_out_pearson": cell_res["correlation"]["g_held_out"]["pearson"],
-                   "spearman_eta_true_return": spearman_eta_true(rows),
-                   "cell_spearman_eta_true_return": cell_res["monotonic"]["spearman_eta_true_return"],
-                   "regression": config_to_dict(base_learner.regression),
-                   "rollout_s": t_roll, "wall_s": time.perf_counter() - t0, "levels": rows}
             doc["fits"].append(row)
             doc["summary"] = summary(doc["fits"])
             write_doc(args.out, doc)
             rho = row["spearman_eta_true_return"]
-            print(f"{args.env} s{seed} {design}: held-out r={corr.pearson:.3f} (cell {row['cell_held_out_pearson']:.3f},"
-                  f" noise {row['noise_held_out_pearson']:.3f}); rho(eta,true)="
-                  f"{'n/a' if rho is None else f'{rho:.2f}'}; {len(dataset)} trajectories; "
+            print(f"{args.env} s{seed} {design}: held-out r={row['held_out_pearson']:.3f} (cell "
+                  f"{row['cell_held_out_pearson']:.3f}, noise {row['noise_held_out_pearson']:.3f}); rho(eta,true)="
+                  f"{'n/a' if rho is None else f'{rho:.2f}'}; {row['n_trajectories']} trajectories; "
                   f"{row['wall_s']:.0f} s", flush=True)
+
+    if args.policy:
+        th.set_num_threads(1)  # as the protocol's workers train Table 2 (one torch thread each)
+        doc.setdefault("policy", {})
+        for design in args.policy:
+            rows = [f for f in doc["fits"] if f["design"] == design]
+            if not rows or design in doc["policy"]:
+                continue
+            best = max(rows, key=lambda f: f["held_out_pearson"])
+            if not reward_dir(best["seed"], design).is_dir():  # fitted before --save-rewards: fit it again
+                again = fit_design(best["seed"], design)
+                if again is None or again["held_out_pearson"] != best["held_out_pearson"]:
+                    raise SystemExit(f"{design} s{best['seed']}: the refit does not reproduce the stored fit "
+                                     f"({None if again is None else again['held_out_pearson']} != "
+                                     f"{best['held_out_pearson']}); run its fit again without --resume")
+            task = {"profile": profile.to_dict(), "env_id": args.env, "seed": best["seed"], "cell": design,
+                    "run_dir": str(reward_dir(best["seed"], design)),
+                    "demos": {"best": env_res["demos"]["best"], "mean": env_res["demos"]["mean"]}}
+            rec = stage_policy(task)
+            rec.pop("run_dir", None)
+            rec["true_reward_ppo"] = env_res["held_out"]["true_reward_ppo_eval"]["mean"]
+            rec["cell_policy"] = env_res.get("policy", {}).get(design.split(":")[0], {}).get("eval_true_return_mean")
+            doc["policy"][design] = rec
+            print(f"{args.env} {design} (seed {best['seed']}): PPO {rec['steps']} steps -> true return "
+                  f"{rec['eval_true_return_mean']:.0f} ({rec['pct_of_demo_best']:.0f}% of the demos' best; the cell's "
+                  f"own reward {rec['cell_policy']}; {rec['wall_s']:.0f} s)", flush=True)
+            write_doc(args.out, doc)
     doc["summary"] = summary(doc["fits"])
     doc["finished"] = time.strftime("%F %T")
     write_doc(args.out, doc)

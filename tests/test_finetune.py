@@ -196,3 +196,49 @@ def test_a_composite_of_an_s3rr_degrader_and_noise_trains_the_base_run_once(monk
     alone = noise.degrade(demos, ctx)
     obs = np.random.default_rng(0).normal(size=(8, 3)).astype(np.float32)
     assert np.array_equal(out.reference_reward(obs), alone.reference_reward(obs))
+
+
+# -- S3RR levels crossed with noise injection (cross_noise) --------------------------------
+def test_cross_noise_plays_each_level_epsilon_greedy_as_sublevels_of_their_own():
+    import tempfile
+
+    from s3rr_gym.degraders.multi_run import crossed_eta
+
+    demos = make_demos([20, 20])
+    deg = WeightSparsityDegrader(lambdas=(0.0, 50.0), finetune_timesteps=128, cross_noise=(0.3, 0.9))
+    plain = WeightSparsityDegrader(lambdas=(0.0, 50.0), finetune_timesteps=128)
+    assert deg.config()["cross_noise"] == [0.3, 0.9] and "cross_noise" not in plain.config()  # old checkpoints match
+    with tempfile.TemporaryDirectory() as ck:
+        out = deg.degrade(demos, context(), checkpoint_dir=ck)
+        again = deg.degrade(demos, context(), checkpoint_dir=ck)  # every unit, sublevels included, from disk
+    alone = plain.degrade(demos, context())
+    etas = [lv.spec.eta for lv in out.levels]
+    # each trained level, then its two crossed copies; the random level is not crossed
+    assert etas == pytest.approx([0.8, crossed_eta(0.8, 0.3), crossed_eta(0.8, 0.9), 0.0, 0.3, 0.9, 1.0])
+    assert [lv.spec.eta for lv in again.levels] == etas and set(again.run_info["reused"]) >= {"level-000", "level-001"}
+    for a, b in zip(out.levels, again.levels):
+        assert all(np.array_equal(ta.obs, tb.obs) for ta, tb in zip(a.trajectories, b.trajectories))
+    crossed = [lv for lv in out.levels if "epsilon" in lv.stats]
+    assert [lv.stats["epsilon"] for lv in crossed] == [0.3, 0.9, 0.3, 0.9]
+    assert all(lv.airl is None and lv.stats["crossed_from_eta"] in (0.0, 0.8) for lv in crossed)
+    # the plain levels are the ones without crossing, bit for bit (the copies use seeds of their own)
+    own = [lv for lv in out.levels if "epsilon" not in lv.stats]
+    for a, b in zip(own, alone.levels):
+        assert a.spec == b.spec and all(np.array_equal(ta.obs, tb.obs) for ta, tb in zip(a.trajectories, b.trajectories))
+    ds = out.dataset("weight_sparsity")
+    assert len(ds.levels) == 7 and len(ds) == sum(len(lv.trajectories) for lv in out.levels)
+
+
+def test_cross_noise_fit_end_to_end_and_bad_values_are_refused():
+    demos = make_demos([20, 20, 20])
+    result = tiny_learner().fit(demos, ENV, degrader=DemoReductionDegrader(
+        counts=(1, 3), finetune_timesteps=128, random_level=False, cross_noise=True))
+    # two levels; the one at eta = 0 gets three crossed copies, the one at eta = 1 none (eta cannot grow)
+    assert len(result.dataset.levels) == 2 + 3
+    rows = result.diagnostics["levels"]
+    assert sorted(r["stats"].get("epsilon", 0.0) for r in rows) == [0.0, 0.0, 0.3, 0.55, 0.9]
+    for bad in ((0.0, 0.5), (1.0,), (0.5, 0.5), "0.5", (True,)):
+        with pytest.raises(ConfigError, match="cross_noise"):
+            ModelCapacityDegrader(cross_noise=bad)
+    with pytest.raises(ConfigError, match="crossed with epsilon=0.25 has eta 0.4"):
+        WeightSparsityDegrader(cross_noise=(0.25,)).levels([])  # 1 - 0.8 * 0.75 = 0.4: another level's eta

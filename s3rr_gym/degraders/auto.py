@@ -62,6 +62,7 @@ the limit are skipped and listed in the decision with their cost.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass
@@ -81,6 +82,7 @@ from s3rr_gym.degraders.base import (
 from s3rr_gym.degraders.composite import CompositeDegrader
 from s3rr_gym.degraders.registry import available, resolve
 from s3rr_gym.errors import ConfigError
+from s3rr_gym.phase1.levels import flatten_levels
 from s3rr_gym.phase2.curve import fit_curve, level_spearman
 
 #: The criteria of a candidate's score, in the order they are reported.
@@ -419,7 +421,7 @@ class AutoDegrader(CompositeDegrader):
         own: Dict[int, List[LevelResult]] = {i: [] for i in range(len(self._children))}
         for r in results:
             i, spec = self._child_spec(r.spec)
-            own[i].append(LevelResult(spec, r.trajectories, r.airl, r.stats))
+            own[i].append(dataclasses.replace(r, spec=spec))
         out = {}
         for i, cand in enumerate(self._children):
             ref, src = cand.reference_reward(own[i], shared[i])
@@ -472,7 +474,7 @@ class AutoDegrader(CompositeDegrader):
         candidate (the demo distances against ``demos``) and decide; returns the plain
         record stored in ``shared_stats["auto"]``."""
         scores = [
-            score_candidate(src, lv, ref, rsrc, weights=self._weights, curve=self._curve, demos=demos)
+            score_candidate(src, flatten_levels(lv), ref, rsrc, weights=self._weights, curve=self._curve, demos=demos)
             for src, lv, ref, rsrc in candidates
         ]
         best = max(range(len(scores)), key=lambda i: (scores[i].score, -i))  # ties: the earlier

@@ -11,6 +11,7 @@ plus noise's rollouts.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 from imitation.data.types import Trajectory
@@ -129,8 +130,10 @@ class CompositeDegrader(Degrader):
     ) -> LevelResult:
         i, child_spec = self._child_spec(spec)
         result = self._children[i].run_level(child_spec, demos, ctx, shared[i])
-        stats = {**dict(result.stats or {}), "source": self._sources[i]}
-        return LevelResult(spec, result.trajectories, result.airl, stats)
+        source = self._sources[i]
+        subs = tuple(dataclasses.replace(r, stats={**dict(r.stats or {}), "source": source}) for r in result.sublevels)
+        return dataclasses.replace(result, spec=spec, stats={**dict(result.stats or {}), "source": source},
+                                   sublevels=subs)
 
     def reference_reward(
         self, results: Sequence[LevelResult], shared: Any
@@ -141,7 +144,7 @@ class CompositeDegrader(Degrader):
             for r in results:
                 j, child_spec = self._child_spec(r.spec)
                 if j == i:
-                    own.append(LevelResult(child_spec, r.trajectories, r.airl, r.stats))
+                    own.append(dataclasses.replace(r, spec=child_spec))
             ref, source = self._children[i].reference_reward(own, shared[i])
             return ref, f"{self._sources[i]}: {source}"
 

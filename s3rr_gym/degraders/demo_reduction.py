@@ -65,7 +65,8 @@ class DemoReductionDegrader(MultiRunDegrader):
             least two), or None: every transition, then :data:`DEFAULT_TRANSITIONS`
             (unless ``counts`` is given).
         subset_seed: seeds the permutation that picks the subsets.
-        reference, random_level, procedure, finetune_timesteps: the settings every S3RR degrader shares,
+        reference, random_level, procedure, finetune_timesteps, cross_noise: the settings every S3RR
+            degrader shares,
             documented once in :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`
             (defaults: g(s) of the η = 0 run scores every level, a uniform-random level at
             η = 1, and levels that continue one base AIRL run under their degradation).
@@ -98,9 +99,10 @@ class DemoReductionDegrader(MultiRunDegrader):
         random_level: bool = True,
         procedure: str = "finetune",
         finetune_timesteps: Optional[int] = None,
+        cross_noise: Any = (),
     ):
         super().__init__(reference=reference, random_level=random_level, procedure=procedure,
-                         finetune_timesteps=finetune_timesteps)
+                         finetune_timesteps=finetune_timesteps, cross_noise=cross_noise)
         if counts is not None and transitions is not None:
             raise ConfigError("give demo_reduction either counts (whole demos) or transitions, not both")
         self._default_transitions = counts is None and transitions is None

@@ -34,6 +34,43 @@ DEFAULT_FINETUNE_SHARE = 0.25
 #: With ``random_level=True``: the degrader's own levels map to η × this, and a level of
 #: uniform-random actions takes η = 1.
 RANDOM_LEVEL_SQUEEZE = 0.8
+#: Salt of the rollout seeds of a level's crossed copies (``cross_noise``), + the ε's index.
+_CROSS_SALT = 100
+#: ``cross_noise=True``: the ε of the crossed copies (benchmarks/degradation_design.py's).
+DEFAULT_CROSS_NOISE = (0.3, 0.55, 0.9)
+
+
+def crossed_eta(eta: float, epsilon: float) -> float:
+    """η of a level's policy played ε-greedy: ``1 − (1 − η)(1 − ε)``, the chance that a
+    step is degraded if the level's degradation and the noise were independent coins.
+
+    Example:
+        >>> round(crossed_eta(0.2, 0.5), 3)
+        0.6
+    """
+    return 1.0 - (1.0 - float(eta)) * (1.0 - float(epsilon))
+
+
+def check_cross_noise(value: Any) -> Tuple[float, ...]:
+    """A ``cross_noise=`` option: ``()``/``False`` (off), ``True`` (:data:`DEFAULT_CROSS_NOISE`)
+    or distinct ε in (0, 1), returned sorted."""
+    if value is False or value is None:
+        return ()
+    if value is True:
+        return DEFAULT_CROSS_NOISE
+    accepted = "True, False, or a list of distinct numbers in (0, 1), e.g. [0.3, 0.55, 0.9]"
+    if isinstance(value, (str, bytes, Mapping)):
+        raise ConfigError(f"cross_noise must be {accepted}; got {value!r}")
+    try:
+        eps = tuple(value)
+    except TypeError as exc:
+        raise ConfigError(f"cross_noise must be {accepted}; got {value!r}") from exc
+    if any(isinstance(e, (bool, np.bool_)) or not isinstance(e, (int, float, np.integer, np.floating)) for e in eps):
+        raise ConfigError(f"cross_noise must be {accepted}; got {value!r}")
+    eps = tuple(float(e) for e in eps)
+    if any(not 0.0 < e < 1.0 for e in eps) or len(set(eps)) != len(eps):
+        raise ConfigError(f"cross_noise must be {accepted} (0 is the level itself, 1 the random level); got {value!r}")
+    return tuple(sorted(eps))
 
 
 def check_reference(reference: Any) -> ReferenceOption:
@@ -136,6 +173,15 @@ class MultiRunDegrader(Degrader):
             not by AIRL's run-to-run noise, and the base run's g(s) scores every level.
         finetune_timesteps: generator steps of each level's continuation (default:
             :data:`DEFAULT_FINETUNE_SHARE` of ``AIRLConfig.total_timesteps``).
+        cross_noise: S3RR levels crossed with noise injection, a second axis: each
+            level's policy is also played ε-greedy (uniform random actions with
+            probability ε) at each of these ε, ``rollouts_per_level`` episodes each, as
+            sublevels at η = :func:`crossed_eta` (no AIRL run; rollouts only; a level
+            at η = 1 and the random level are not crossed). ``True``
+            takes :data:`DEFAULT_CROSS_NOISE`; ``()`` (default) is off. Measured in
+            ``benchmarks/results/degradation_design/`` (docs/results.md): it lifts the
+            levels that stop at a policy standing still (Ant-v4), and costs a little where
+            the levels already span (HalfCheetah-v4).
 
     Example:
         >>> from s3rr_gym.degraders import get
@@ -151,8 +197,9 @@ class MultiRunDegrader(Degrader):
 
     def __init__(self, *, reference: ReferenceOption = "lowest_eta", shared_discriminator: bool = False,
                  disc_updates: str = "split", random_level: bool = False, procedure: str = "scratch",
-                 finetune_timesteps: Optional[int] = None):
+                 finetune_timesteps: Optional[int] = None, cross_noise: Any = ()):
         self._reference = check_reference(reference)
+        self._cross = check_cross_noise(cross_noise)
         if procedure not in PROCEDURES:
             raise ConfigError(f"procedure must be one of {PROCEDURES}, got {procedure!r}")
         if procedure == "finetune" and shared_discriminator:
@@ -176,11 +223,33 @@ class MultiRunDegrader(Degrader):
 
     def with_random_level(self, specs: Sequence[LevelSpec]) -> List[LevelSpec]:
         """``specs`` as they are, or (``random_level=True``) squeezed to η × 0.8 with a
-        uniform-random level at η = 1 after them (subclasses' :meth:`levels` end with it)."""
-        if not self._random_level:
-            return list(specs)
-        out = [LevelSpec(eta=s.eta * RANDOM_LEVEL_SQUEEZE, params=dict(s.params)) for s in specs]
-        return out + [LevelSpec(eta=1.0, params={"index": len(out), "random_actions": True})]
+        uniform-random level at η = 1 after them (subclasses' :meth:`levels` end with it).
+
+        Raises:
+            ConfigError: with ``cross_noise``, a crossed copy's η equals another level's
+                (their trajectories would merge silently); the message names both.
+        """
+        out = list(specs)
+        if self._random_level:
+            out = [LevelSpec(eta=s.eta * RANDOM_LEVEL_SQUEEZE, params=dict(s.params)) for s in specs]
+            out.append(LevelSpec(eta=1.0, params={"index": len(out), "random_actions": True}))
+        if self._cross:
+            seen: Dict[float, str] = {round(s.eta, 9): f"level eta={s.eta:g}" for s in out}
+            for s in out:
+                if s.params.get("random_actions") or s.eta >= 1.0:  # eta cannot grow: not crossed
+                    continue
+                for e in self._cross:
+                    eta, what = round(crossed_eta(s.eta, e), 9), f"level eta={s.eta:g} crossed with epsilon={e:g}"
+                    if eta in seen:
+                        raise ConfigError(f"degrader {self.name!r}: {what} has eta {eta:g}, as {seen[eta]} has; "
+                                          "pick other cross_noise values")
+                    seen[eta] = what
+        return out
+
+    @property
+    def cross_noise(self) -> Tuple[float, ...]:
+        """The ε of each level's crossed copies (empty: off)."""
+        return self._cross
 
     @property
     def procedure(self) -> str:
@@ -298,7 +367,16 @@ class MultiRunDegrader(Degrader):
             "rollout_seed": rollout_seed,
         }
         stats.update(self.level_stats(spec, run))
-        return LevelResult(spec, trajs, run, stats)
+        crossed = []
+        for j, eps in enumerate(self._cross if spec.eta < 1.0 else ()):
+            seed = ctx.level_seed(index, salt=_CROSS_SALT + j)
+            ctrajs = self.rollouts(run, ctx, seed, epsilon=eps)
+            crossed.append(LevelResult(
+                LevelSpec(eta=crossed_eta(spec.eta, eps), params={"index": index, "epsilon": eps}), ctrajs, None,
+                {"true_return_mean": float(np.mean([float(np.sum(t.rews)) for t in ctrajs])),
+                 "rollout_seed": seed, "epsilon": eps, "crossed_from_eta": spec.eta},
+            ))
+        return LevelResult(spec, trajs, run, stats, sublevels=tuple(crossed))
 
     def _random_actions_level(self, spec: LevelSpec, ctx: DegradationContext) -> LevelResult:
         seed = ctx.level_seed(int(spec.params["index"]))
@@ -331,4 +409,6 @@ class MultiRunDegrader(Degrader):
             out["random_level"] = True
         if self._procedure != "scratch":  # absent for the paper's, so earlier checkpoints still match
             out.update({"procedure": self._procedure, "finetune_timesteps": self._finetune_timesteps})
+        if self._cross:  # absent when off, as above
+            out["cross_noise"] = list(self._cross)
         return out

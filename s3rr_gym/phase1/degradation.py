@@ -26,7 +26,14 @@ from s3rr_gym.errors import ArtifactError, ConfigError
 from s3rr_gym.phase1.airl import AIRLRun
 from s3rr_gym.phase1.checkpoint import Checkpoint, fit_arguments
 from s3rr_gym.phase1.executors import Executor, Job, SerialExecutor, UnitTask
-from s3rr_gym.phase1.levels import DegradationContext, DegradationOutput, LevelResult, LevelSpec, LevelWork
+from s3rr_gym.phase1.levels import (
+    DegradationContext,
+    DegradationOutput,
+    LevelResult,
+    LevelSpec,
+    LevelWork,
+    flatten_levels,
+)
 from s3rr_gym.phase1.serialize import Packed, unpack
 
 
@@ -50,7 +57,9 @@ def run_degradation(
 
     Returns:
         A :class:`~s3rr_gym.phase1.levels.DegradationOutput` whose levels are in
-        ``levels()`` order; its ``run_info`` says which units ran and which were reused.
+        ``levels()`` order, each level's sublevels right after it
+        (:func:`~s3rr_gym.phase1.levels.flatten_levels`); its ``run_info`` says which
+        units ran and which were reused.
 
     Raises:
         CheckpointMismatchError: ``checkpoint_dir`` belongs to other arguments.
@@ -160,7 +169,7 @@ def run_degradation(
         "checkpoint_dir": None if checkpoint is None else str(checkpoint.path),
         "shared_from_cache": from_cache,
     }
-    return DegradationOutput(tuple(results), ref, source, shared_stats, run_info=run_info)
+    return DegradationOutput(flatten_levels(results), ref, source, shared_stats, run_info=run_info)
 
 
 def check_level_specs(specs: Any, name: str) -> List[LevelSpec]:
@@ -199,6 +208,9 @@ def check_level_result(result: Any, spec: LevelSpec, index: int, where: str, err
     """
     if not isinstance(result, LevelResult):
         raise error(f"{where} returned a {type(result).__name__} for level {index}, not a LevelResult")
+    bad = [type(r).__name__ for r in result.sublevels if not isinstance(r, LevelResult)]
+    if not isinstance(result.sublevels, tuple) or bad:
+        raise error(f"{where}: level {index}'s sublevels must be a tuple of LevelResult, got {bad or result.sublevels!r}")
     if not isinstance(result.spec, LevelSpec) or result.spec.eta != spec.eta or dict(result.spec.params) != dict(spec.params):
         got = getattr(result.spec, "eta", result.spec)
         raise error(f"{where}: level {index}'s result carries eta {got!r}, but its LevelSpec says "

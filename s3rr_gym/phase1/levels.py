@@ -12,6 +12,7 @@ The interface a degrader implements is :class:`LevelWork` (a typing protocol);
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Mapping, Optional, Protocol, Sequence, Tuple
@@ -51,12 +52,34 @@ class LevelSpec:
 
 @dataclass(frozen=True)
 class LevelResult:
-    """What one level produced: rollouts (true rewards), its AIRL run if any, stats."""
+    """What one level produced: rollouts (true rewards), its AIRL run if any, stats.
+
+    ``sublevels``: more levels the same unit of work made from this level's policy, each
+    with its own η (e.g. the policy crossed with noise injection, ``cross_noise=``); the
+    phase-1 driver lists them after their level (:func:`flatten_levels`), so phases 2-3
+    see them as levels of their own.
+    """
 
     spec: LevelSpec
     trajectories: Tuple[TrajectoryWithRew, ...]
     airl: Optional[AIRLRun] = None
     stats: Mapping[str, Any] = field(default_factory=dict)
+    sublevels: Tuple["LevelResult", ...] = ()
+
+
+def flatten_levels(results: Sequence[LevelResult]) -> Tuple[LevelResult, ...]:
+    """Every level with its :attr:`LevelResult.sublevels` right after it, none nested.
+
+    Example:
+        >>> a = LevelResult(LevelSpec(0.5), (), sublevels=(LevelResult(LevelSpec(0.7), ()),))
+        >>> [r.spec.eta for r in flatten_levels([LevelResult(LevelSpec(0.0), ()), a])]
+        [0.0, 0.5, 0.7]
+    """
+    out: List[LevelResult] = []
+    for r in results:
+        out.append(dataclasses.replace(r, sublevels=()) if r.sublevels else r)
+        out.extend(flatten_levels(r.sublevels))
+    return tuple(out)
 
 
 @dataclass(frozen=True)

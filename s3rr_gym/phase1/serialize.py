@@ -125,13 +125,16 @@ class _Packer:
         if isinstance(obj, LevelSpec):
             return {"$type": "level_spec", "eta": obj.eta, "params": self.pack(dict(obj.params), f"{where}.params")}
         if isinstance(obj, LevelResult):
-            return {
+            node = {
                 "$type": "level_result",
                 "spec": self.pack(obj.spec, f"{where}.spec"),
                 "trajectories": [self.pack(t, f"{where}.trajectories[{i}]") for i, t in enumerate(obj.trajectories)],
                 "airl": self.pack(obj.airl, f"{where}.airl"),
                 "stats": self.pack(dict(obj.stats), f"{where}.stats"),
             }
+            if obj.sublevels:  # absent when none, so a level packs as it did before sublevels
+                node["sublevels"] = [self.pack(r, f"{where}.sublevels[{i}]") for i, r in enumerate(obj.sublevels)]
+            return node
         if isinstance(obj, Trajectory):
             rews = getattr(obj, "rews", None)
             return {
@@ -265,10 +268,17 @@ class _Unpacker:
                 trajectories=tuple(self.unpack(t) for t in node["trajectories"]),
                 airl=self.unpack(node["airl"]),
                 stats=self.unpack(node["stats"]),
+                sublevels=tuple(self._sublevel(r) for r in node.get("sublevels", ())),
             )
         if kind == "airl_run":
             return self.airl_run(node)
         raise ArtifactError(f"packed data holds an unknown node type {kind!r}")
+
+    def _sublevel(self, node: Any) -> LevelResult:
+        out = self.unpack(node)
+        if not isinstance(out, LevelResult):
+            raise ArtifactError(f"a packed level's sublevels must be levels, got {type(out).__name__}")
+        return out
 
     def airl_run(self, node: Mapping[str, Any]) -> AIRLRun:
         algo = algorithm(node["algorithm"], "a stored AIRL run")
