@@ -53,8 +53,9 @@ from benchmarks.paper_protocol.cells import learner_for, stage_policy  # noqa: E
 from benchmarks.paper_protocol.data import load_heldout, load_trajectories  # noqa: E402
 from benchmarks.paper_protocol.profiles import PROFILES, env_kwargs_for  # noqa: E402
 from benchmarks.paper_protocol.runner import Protocol  # noqa: E402
-from s3rr_gym import AIRLConfig, RolloutConfig, S3RRRewardLearner  # noqa: E402
-from s3rr_gym.config import config_to_dict  # noqa: E402
+from s3rr_gym import AIRLConfig, RolloutConfig, S3RRRewardLearner, get_degrader  # noqa: E402
+from s3rr_gym.config import CurveConfig, config_to_dict  # noqa: E402
+from s3rr_gym.degraders.auto import score_candidate  # noqa: E402
 from s3rr_gym.degraders.multi_run import _CROSS_SALT, DEFAULT_CROSS_NOISE, crossed_eta  # noqa: E402
 from s3rr_gym.degraders.noise import NoiseDegrader  # noqa: E402
 from s3rr_gym.evaluation import reward_correlation  # noqa: E402
@@ -64,6 +65,7 @@ from s3rr_gym.phase1.degradation import _inner  # noqa: E402
 from s3rr_gym.phase1.levels import DegradationContext, DegradationOutput, LevelResult, LevelSpec  # noqa: E402
 from s3rr_gym.phase1.rollouts import random_episodes  # noqa: E402
 from s3rr_gym.phase1.serialize import unpack  # noqa: E402
+from s3rr_gym.run_folder import read_run  # noqa: E402
 
 S3RR = ("weight_sparsity", "model_capacity", "demo_reduction")
 CROSS_EPSILONS = DEFAULT_CROSS_NOISE
@@ -119,6 +121,30 @@ def summary(fits: Sequence[Dict[str, Any]]) -> Dict[str, Any]:
     return out
 
 
+def auto_choices(fits: Sequence[Dict[str, Any]], cells: Dict[str, Any]) -> Dict[str, Any]:
+    """Per seed: what auto chose among the protocol's candidates (its stored scores), and
+    what it would choose with the scored designs as candidates too, with their held-out
+    Pearson (the cells' as they ran, the designs' from this file)."""
+    out: Dict[str, Any] = {}
+    for seed in sorted({f["seed"] for f in fits}):
+        auto = cells.get("auto", {}).get(str(seed), {}).get("auto")
+        if not auto:
+            continue
+        pearson = {c["source"]: cells[c["source"]][str(seed)]["correlation"]["held_out"]["pearson"]
+                   for c in auto["candidates"] if str(seed) in cells.get(c["source"], {})}
+        scores = {c["source"]: c["score"] for c in auto["candidates"]}
+        for f in fits:
+            if f["seed"] == seed and "auto_score" in f:
+                scores[f["design"]] = f["auto_score"]["score"]
+                pearson[f["design"]] = f["held_out_pearson"]
+        with_designs = max(scores, key=lambda k: scores[k])
+        out[str(seed)] = {"protocol_choice": auto["chosen"], "protocol_choice_pearson": pearson.get(auto["chosen"]),
+                          "with_designs_choice": with_designs, "with_designs_pearson": pearson.get(with_designs),
+                          "best": max(pearson, key=lambda k: pearson[k]), "best_pearson": max(pearson.values()),
+                          "scores": scores, "pearson": pearson}
+    return out
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="standard")
@@ -135,6 +161,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--policy", nargs="+", default=[], metavar="DESIGN",
                     help="Table 2 for these designs: PPO on the reward of each one's best held-out seed, as the "
                          "protocol's stage 3 (needs --save-rewards; a fit made without it is fitted again)")
+    ap.add_argument("--auto-score", action="store_true",
+                    help="score the stored fits' levels as degrader='auto' would (rebuilding them), and say what auto "
+                         "would choose with each design as a candidate beside the protocol's")
+    ap.add_argument("--package-fit", nargs="+", default=[], metavar="DESIGN",
+                    help="check a <cell>:x_noise design end to end: fit it with the package's own "
+                         "get_degrader(cell, cross_noise=True) from scratch (phase 1 retrained, first --seeds seed) "
+                         "and compare with the design's fit")
     ap.add_argument("--torch-threads", type=int, default=1, help="torch threads (one per job, as the protocol's workers)")
     args = ap.parse_args(argv)
     if args.policy and not args.save_rewards:
@@ -172,21 +205,19 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     def reward_dir(seed: int, design: str) -> Path:
         return args.save_rewards / f"{args.env}_{design.replace(':', '_')}_s{seed}"
 
-    def fit_design(seed: int, design: str) -> Optional[Dict[str, Any]]:
-        """Build one design's data from the cell's phase-1 policies, fit phases 2-3, score it."""
+    def build_design(seed: int, design: str) -> Tuple[AIRLRun, List[LevelResult]]:
+        """One design's levels, rolled out from the cell's phase-1 policies."""
         base_learner = learner_for(profile, seed)
         ctx = DegradationContext(env_id=args.env, env_kwargs=env_kwargs, airl=AIRLConfig(),
                                  rollout=base_learner.rollout, seed=seed)
         cell, kind = design.split(":")
-        if cells.get(cell, {}).get(str(seed), {}).get("status") != "ok":
-            print(f"{args.env} s{seed} {design}: the cell is not finished; skipped", flush=True)
-            return None
-        t0 = time.perf_counter()
         base, levels = phase1(seed, cell)
         if base is None:
             raise SystemExit(f"{cell} s{seed}: no base AIRL run in its checkpoint (not the fine-tune procedure)")
         new: List[LevelResult] = []
-        if kind == "x_noise":
+        if kind == "as_ran":  # the cell's own levels (to check auto_score against the protocol's auto cell)
+            new = list(levels)
+        elif kind == "x_noise":
             new = list(levels)
             for lv in levels:
                 if lv.airl is None:  # the random-action level: already the bad end
@@ -220,6 +251,22 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         etas = [lv.spec.eta for lv in new]
         if len(set(etas)) != len(etas):
             raise SystemExit(f"{design}: two levels share an eta: {sorted(etas)}")
+        return base, new
+
+    def auto_score(design: str, base: AIRLRun, new: Sequence[LevelResult]) -> Dict[str, Any]:
+        """What degrader="auto" would score this design's levels (its default criteria)."""
+        sc = score_candidate(design, new, base.reference_reward, demos=demos, curve=CurveConfig())
+        return {"score": sc.score, "criteria": dict(sc.criteria)}
+
+    def fit_design(seed: int, design: str) -> Optional[Dict[str, Any]]:
+        """Build one design's data from the cell's phase-1 policies, fit phases 2-3, score it."""
+        cell = design.split(":")[0]
+        if cells.get(cell, {}).get(str(seed), {}).get("status") != "ok":
+            print(f"{args.env} s{seed} {design}: the cell is not finished; skipped", flush=True)
+            return None
+        base_learner = learner_for(profile, seed)
+        t0 = time.perf_counter()
+        base, new = build_design(seed, design)
         out = DegradationOutput(tuple(new), base.reference_reward, "the base AIRL run")
         dataset = out.dataset(design)
         t_roll = time.perf_counter() - t0
@@ -240,7 +287,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 "g_held_out_pearson": cell_res["correlation"]["g_held_out"]["pearson"],
                 "spearman_eta_true_return": spearman_eta_true(rows),
                 "cell_spearman_eta_true_return": cell_res["monotonic"]["spearman_eta_true_return"],
-                "regression": config_to_dict(base_learner.regression),
+                "regression": config_to_dict(base_learner.regression), "auto_score": auto_score(design, base, new),
                 "rollout_s": t_roll, "wall_s": time.perf_counter() - t0, "levels": rows}
 
     for seed in args.seeds:
@@ -258,6 +305,50 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                   f"{row['cell_held_out_pearson']:.3f}, noise {row['noise_held_out_pearson']:.3f}); rho(eta,true)="
                   f"{'n/a' if rho is None else f'{rho:.2f}'}; {row['n_trajectories']} trajectories; "
                   f"{row['wall_s']:.0f} s", flush=True)
+
+    if args.auto_score:  # fits made before the score was recorded: rebuild their levels (same seeds) and score
+        for row in doc["fits"]:
+            if "auto_score" not in row and row["seed"] in args.seeds and row["design"] in args.designs:
+                base, new = build_design(row["seed"], row["design"])
+                if [r["true_return_mean"] for r in level_table(DegradationOutput(tuple(new), base.reference_reward, ""))] \
+                        != [r["true_return_mean"] for r in row["levels"]]:
+                    raise SystemExit(f"{row['design']} s{row['seed']}: the rebuilt levels differ from the stored fit's")
+                row["auto_score"] = auto_score(row["design"], base, new)
+                print(f"{args.env} s{row['seed']} {row['design']}: auto's score {row['auto_score']['score']:.3f}", flush=True)
+                write_doc(args.out, doc)
+    doc["auto"] = auto_choices(doc["fits"], cells)
+
+    for design in args.package_fit:  # the same design through the package's own fit, phase 1 trained afresh
+        cell, kind = design.split(":")
+        if kind != "x_noise":
+            raise SystemExit(f"--package-fit takes <cell>:x_noise designs, got {design!r}")
+        seed = args.seeds[0]
+        key = f"{design}:s{seed}"
+        if key in doc.get("package_fit", {}):
+            continue
+        stored = next((f for f in doc["fits"] if f["seed"] == seed and f["design"] == design), None)
+        if stored is None:
+            raise SystemExit(f"--package-fit {design}: fit the design for seed {seed} first")
+        t0 = time.perf_counter()
+        kwargs = {**dict(profile.degrader_kwargs.get(cell, {})), "cross_noise": True}
+        result = learner_for(profile, seed).fit(demos, args.env, degrader=get_degrader(cell, **kwargs),
+                                                env_kwargs=env_kwargs)
+        corr = reward_correlation(result.reward_net, held)
+        cell_run = read_run(Path(cells[cell][str(seed)]["run_dir"])).dataset()
+        plain = {round(lv.eta, 9) for lv in cell_run}
+        mine = [d for d in result.dataset if round(d.eta, 9) in plain]
+        same_plain = len(mine) == len(cell_run) and all(
+            np.array_equal(a.trajectory.obs, b.trajectory.obs) for a, b in zip(mine, cell_run))
+        doc.setdefault("package_fit", {})[key] = {
+            "held_out_pearson": corr.pearson, "design_held_out_pearson": stored["held_out_pearson"],
+            "same_as_design": corr.pearson == stored["held_out_pearson"],
+            "plain_levels_equal_the_cells": bool(same_plain), "n_levels": len(result.dataset.levels),
+            "wall_s": time.perf_counter() - t0, "timings": result.diagnostics.get("timings"),
+        }
+        print(f"{args.env} s{seed} {design} through S3RRRewardLearner.fit: held-out r={corr.pearson:.6f} "
+              f"(the design's {stored['held_out_pearson']:.6f}); plain levels as the cell's: {same_plain}; "
+              f"{time.perf_counter() - t0:.0f} s", flush=True)
+        write_doc(args.out, doc)
 
     if args.policy:
         th.set_num_threads(1)  # as the protocol's workers train Table 2 (one torch thread each)

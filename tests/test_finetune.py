@@ -242,3 +242,49 @@ def test_cross_noise_fit_end_to_end_and_bad_values_are_refused():
             ModelCapacityDegrader(cross_noise=bad)
     with pytest.raises(ConfigError, match="crossed with epsilon=0.25 has eta 0.4"):
         WeightSparsityDegrader(cross_noise=(0.25,)).levels([])  # 1 - 0.8 * 0.75 = 0.4: another level's eta
+
+
+class _SubDegrader:
+    """A degrader without AIRL whose levels return what the test asks for as sublevels."""
+
+    @staticmethod
+    def make(sub):
+        from s3rr_gym.degraders import Degrader, LevelResult, LevelSpec
+        from s3rr_gym.phase1.rollouts import random_episodes
+
+        class Sub(Degrader):
+            name = "sub"
+
+            def levels(self, demos):
+                return [LevelSpec(eta=0.0, params={"index": 0}), LevelSpec(eta=0.5, params={"index": 1})]
+
+            def run_level(self, spec, demos, ctx, shared):
+                trajs = tuple(random_episodes(ctx.env_fn(), 1, seed=int(spec.params["index"]), max_episode_steps=5))
+                return LevelResult(spec, trajs, None, {}, sublevels=sub(spec, trajs))
+
+            def reference_reward(self, results, shared):
+                from s3rr_gym.phase1.airl import ReferenceReward
+
+                return ReferenceReward(th.nn.Linear(3, 1)), "a fixed net"
+
+        return Sub()
+
+
+def test_sublevels_that_are_not_levels_or_repeat_an_eta_are_refused_before_they_are_stored(tmp_path):
+    from s3rr_gym.degraders import LevelResult, LevelSpec
+    from s3rr_gym.phase1.levels import DegradationOutput, flatten_levels
+
+    ok = _SubDegrader.make(lambda spec, trajs: (LevelResult(LevelSpec(eta=spec.eta + 0.25), trajs),))
+    out = ok.degrade([], context())
+    assert [lv.spec.eta for lv in out.levels] == [0.0, 0.25, 0.5, 0.75] and not any(lv.sublevels for lv in out.levels)
+    # a DegradationOutput built by hand from nested levels lists them too
+    nested = (LevelResult(LevelSpec(0.0), out.levels[0].trajectories, sublevels=(out.levels[1],)),)
+    assert [lv.spec.eta for lv in DegradationOutput(nested, out.reference_reward, "x").levels] == [0.0, 0.25]
+    assert flatten_levels(out.levels) == out.levels
+    bad = _SubDegrader.make(lambda spec, trajs: ({"eta": 0.3},))
+    with pytest.raises(ConfigError, match="sublevels that are not a tuple of LevelResult"):
+        bad.degrade([], context(), checkpoint_dir=tmp_path / "ck")
+    assert not [p for p in (tmp_path / "ck" / "units").iterdir() if p.name.startswith("level-")]  # nothing stored
+    same = _SubDegrader.make(lambda spec, trajs: (LevelResult(LevelSpec(eta=0.5 - spec.eta), trajs),))
+    with pytest.raises(ConfigError, match="have the same eta"):
+        same.degrade([], context())  # level 0's sublevel sits at 0.5, level 1's own eta

@@ -534,9 +534,9 @@ class AutoDegrader(CompositeDegrader):
                 f"{k['source']} ({k['cost']:g} runs)" for k in skipped)
         chosen = outputs[decision["chosen"]]
         levels = tuple(
-            LevelResult(lv.spec, lv.trajectories, lv.airl, {**dict(lv.stats or {}), "source": s})
+            dataclasses.replace(lv, stats={**dict(lv.stats or {}), "source": s})
             for s in decision["kept"]
-            for lv in outputs[s].levels
+            for lv in flatten_levels(outputs[s].levels)
         )
         source = f"auto -> {decision['chosen']}: {chosen.reference_source}"
         return DegradationOutput(

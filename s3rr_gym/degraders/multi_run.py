@@ -48,7 +48,7 @@ def crossed_eta(eta: float, epsilon: float) -> float:
         >>> round(crossed_eta(0.2, 0.5), 3)
         0.6
     """
-    return 1.0 - (1.0 - float(eta)) * (1.0 - float(epsilon))
+    return round(1.0 - (1.0 - float(eta)) * (1.0 - float(epsilon)), 12)  # 0.3, not 0.30000000000000004
 
 
 def check_cross_noise(value: Any) -> Tuple[float, ...]:

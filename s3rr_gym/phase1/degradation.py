@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from typing import Any, Dict, List, MutableMapping, Optional, Sequence, Union
+from typing import Any, Dict, List, Mapping, MutableMapping, Optional, Sequence, Union
 
 from imitation.data.types import Trajectory
 
@@ -158,6 +158,8 @@ def run_degradation(
         where = (f"the stored unit {checkpoint.unit_path(key)}" if key in reused and checkpoint is not None
                  else f"degrader {name!r}'s run_level")
         check_level_result(result, spec, i, where, ArtifactError if key in reused else ConfigError)
+    levels = flatten_levels(results)
+    check_distinct_etas(levels, name)
     ref, source = degrader.reference_reward(results, shared)
     shared_stats = dict(shared.stats) if isinstance(shared, AIRLRun) else {}
     run_info = {
@@ -169,7 +171,7 @@ def run_degradation(
         "checkpoint_dir": None if checkpoint is None else str(checkpoint.path),
         "shared_from_cache": from_cache,
     }
-    return DegradationOutput(flatten_levels(results), ref, source, shared_stats, run_info=run_info)
+    return DegradationOutput(levels, ref, source, shared_stats, run_info=run_info)
 
 
 def check_level_specs(specs: Any, name: str) -> List[LevelSpec]:
@@ -199,6 +201,25 @@ def check_level_specs(specs: Any, name: str) -> List[LevelSpec]:
     return specs
 
 
+def check_distinct_etas(levels: Sequence[LevelResult], name: str) -> None:
+    """After the sublevels are listed beside their levels: no two levels of one source (a
+    degrader, or one child of a composite) may share an η (to 9 decimals), or the curve and
+    the regression would merge them silently.
+
+    Raises:
+        ConfigError: two such levels; the message names both.
+    """
+    seen: Dict[Any, str] = {}
+    for lv in levels:
+        src = (lv.stats or {}).get("source") if isinstance(lv.stats, Mapping) else None
+        key = (round(lv.spec.eta, 9), src)
+        what = f"eta={lv.spec.eta:g} (params {dict(lv.spec.params)})"
+        if key in seen:
+            raise ConfigError(f"degrader {name!r}: levels {seen[key]} and {what} have the same eta; "
+                              "each level, sublevels included, needs its own eta")
+        seen[key] = what
+
+
 def check_level_result(result: Any, spec: LevelSpec, index: int, where: str, error: type = ConfigError) -> None:
     """A level's result must be a :class:`LevelResult` of its own spec (η and params).
 
@@ -208,9 +229,6 @@ def check_level_result(result: Any, spec: LevelSpec, index: int, where: str, err
     """
     if not isinstance(result, LevelResult):
         raise error(f"{where} returned a {type(result).__name__} for level {index}, not a LevelResult")
-    bad = [type(r).__name__ for r in result.sublevels if not isinstance(r, LevelResult)]
-    if not isinstance(result.sublevels, tuple) or bad:
-        raise error(f"{where}: level {index}'s sublevels must be a tuple of LevelResult, got {bad or result.sublevels!r}")
     if not isinstance(result.spec, LevelSpec) or result.spec.eta != spec.eta or dict(result.spec.params) != dict(spec.params):
         got = getattr(result.spec, "eta", result.spec)
         raise error(f"{where}: level {index}'s result carries eta {got!r}, but its LevelSpec says "

@@ -121,6 +121,14 @@ def run_unit(job: Job, task: UnitTask, progress: Optional[ProgressFn] = None) ->
                     f"{type(job.degrader).__name__}.run_level must return a LevelResult, got "
                     f"{type(out).__name__} for {task.label}"
                 )
+            subs = out.sublevels
+            bad = (not isinstance(subs, tuple) or
+                   any(not isinstance(r, LevelResult) or not isinstance(r.spec, LevelSpec) or r.sublevels for r in subs))
+            if bad:
+                raise ConfigError(
+                    f"{type(job.degrader).__name__}.run_level returned sublevels that are not a tuple of "
+                    f"LevelResult with a LevelSpec and no sublevels of their own for {task.label}: {subs!r:.80}"
+                )
         packed = pack(out, what=f"{task.label} output")
     return dataclasses.replace(packed, tree={"output": packed.tree, "wall_s": time.perf_counter() - started})
 

@@ -111,7 +111,9 @@ class DegradationContext:
 
 @dataclass(frozen=True)
 class DegradationOutput:
-    """The levels (in ``levels()`` order) and the reference reward that scores all of them.
+    """The levels (in ``levels()`` order, each level's sublevels right after it:
+    :func:`flatten_levels`, applied on construction) and the reference reward that scores
+    all of them.
 
     ``run_info`` says how phase 1 ran: the executor, which units of work ran and which
     were reused from a checkpoint, and each unit's wall time.
@@ -122,6 +124,10 @@ class DegradationOutput:
     reference_source: str
     shared_stats: Mapping[str, Any] = field(default_factory=dict)
     run_info: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if any(lv.sublevels for lv in self.levels):  # nested levels would be skipped by every method below
+            object.__setattr__(self, "levels", flatten_levels(self.levels))
 
     def reference_returns(self) -> List[np.ndarray]:
         """Per level (in ``levels`` order), each rollout's reference return Σ_t g(s_t).
