@@ -1,0 +1,106 @@
+"""Does a cell's learned reward rank behaviour *past the demos* above the demos?
+
+Table 2 trains PPO on a learned reward; it can only beat the demonstrator if the reward
+prefers faster-than-demo behaviour to the demos' own. Held-out Pearson alone does not
+say so: a reward that scores random and backward episodes low and everything else alike
+correlates well. This script scores, with each finished cell's reward, (a) the demos,
+(b) the held-out trajectories whose true return is above the demos' best (PPO
+checkpoints that run faster), and (c) the model_capacity cell's strongest level (a
+nearly constant action: on Ant-v4 a policy that stands still), and records where each
+lands::
+
+    python benchmarks/reward_probe.py --results benchmarks/results/standard_finetune \\
+        --envs HalfCheetah-v4 Ant-v4 Walker2d-v4 --out benchmarks/results/reward_probe.json
+
+Run from the folder the protocol ran in (its run folders and caches are not committed).
+It only evaluates saved rewards (seconds).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any, Dict, Optional, Sequence
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.common import machine_info, portable, write_doc  # noqa: E402
+from benchmarks.paper_protocol.data import load_heldout, load_trajectories  # noqa: E402
+from benchmarks.paper_protocol.profiles import PROFILES  # noqa: E402
+from benchmarks.paper_protocol.runner import Protocol  # noqa: E402
+from s3rr_gym.run_folder import read_run  # noqa: E402
+
+CELLS = ("weight_sparsity", "model_capacity", "demo_reduction", "noise")
+
+
+def true_return(t: Any) -> float:
+    return float(np.sum(t.rews))
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--profile", default="standard")
+    ap.add_argument("--results", required=True, help="the protocol's results folder")
+    ap.add_argument("--runs", help="its run folders (default: the results' own entries)")
+    ap.add_argument("--cache", help="its demo cache (default runs/protocol-cache)")
+    ap.add_argument("--envs", nargs="+", required=True)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args(argv)
+    proto = Protocol(PROFILES[args.profile], argparse.Namespace(out=args.results, runs=args.runs, cache=args.cache))
+    results = json.loads((proto.out / "results.json").read_text())
+    doc: Dict[str, Any] = {"command": portable(" ".join(["python", *sys.argv])), "machine": machine_info(),
+                           "started": time.strftime("%F %T"), "envs": {}, "summary": {}}
+    for env in args.envs:
+        cells = results["envs"][env]["cells"]
+        paths = proto.stage1_paths(env)
+        demos, _ = load_trajectories(Path(paths["demos_path"]))
+        held, labels = load_heldout(paths)
+        best = max(true_return(t) for t in demos)
+        faster = [t for t in held if true_return(t) > best]
+        env_doc: Dict[str, Any] = {"demos_true_mean": float(np.mean([true_return(t) for t in demos])),
+                                   "demos_true_best": best, "n_faster_than_demos": len(faster),
+                                   "faster_true_mean": float(np.mean([true_return(t) for t in faster])) if faster else None,
+                                   "cells": {}}
+        for cell in CELLS:
+            for seed in args.seeds:
+                res = cells.get(cell, {}).get(str(seed))
+                mc = cells.get("model_capacity", {}).get(str(seed))
+                if not res or res.get("status") != "ok" or not mc:
+                    continue
+                reward = read_run(Path(res["run_dir"])).reward()
+                still = read_run(Path(mc["run_dir"])).dataset()
+                top = max(e for e in still.levels if e < 1.0)  # the strongest trained level
+                still_trajs = [d.trajectory for d in still.at(top)]
+                demo_l = float(np.mean([reward.trajectory_return(t) for t in demos]))
+                fast_l = [reward.trajectory_return(t) for t in faster]
+                env_doc["cells"].setdefault(cell, {})[str(seed)] = {
+                    "demos_learned_mean": demo_l,
+                    "faster_learned_mean": float(np.mean(fast_l)) if fast_l else None,
+                    "faster_share_above_demos": float(np.mean([x > demo_l for x in fast_l])) if fast_l else None,
+                    "strongest_mc_level": {"eta": top, "true_mean": float(np.mean([true_return(t) for t in still_trajs])),
+                                           "learned_mean": float(np.mean([reward.trajectory_return(t) for t in still_trajs]))},
+                    "held_out_pearson": res["correlation"]["held_out"]["pearson"],
+                }
+        shares = [v["faster_share_above_demos"] for c in env_doc["cells"].values() for v in c.values()
+                  if v["faster_share_above_demos"] is not None]
+        doc["summary"][env] = {"faster_share_above_demos_mean": float(np.mean(shares)) if shares else None,
+                               "n_rewards": len(shares), "n_faster_than_demos": len(faster)}
+        doc["envs"][env] = env_doc
+        print(f"{env}: {len(faster)} held-out trajectories beat the demos' best ({best:.0f}); share of them each reward "
+              f"ranks above the demos, mean over {len(shares)} rewards: "
+              f"{doc['summary'][env]['faster_share_above_demos_mean']}", flush=True)
+        write_doc(args.out, doc)
+    doc["finished"] = time.strftime("%F %T")
+    write_doc(args.out, doc)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
