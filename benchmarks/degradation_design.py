@@ -21,6 +21,11 @@ Designs (rollout cost = episodes played; phase 3 costs the same in every design)
   ``1 - (1 - eta_level)(1 - epsilon)``. These are exactly the sublevels the degrader's
   ``cross_noise=True`` adds (same epsilons, eta, rollout seeds), from the cell's own level
   policies, so the design costs the cell's AIRL runs plus 75 episodes.
+* ``<s3rr>:wide_starts``: the cell's data plus 15 episodes a level started from 10 x the
+  env's reset noise (120 episodes, as ``rollouts20``: the same levels, more varied starts).
+* ``<cell>:wide_only`` (noise too): each level's episodes, as many as the cell's, all from
+  those starts, with the cell's own rollout seeds: what the cell gives with
+  ``RolloutConfig(env_kwargs={"reset_noise_scale": 10 x the env's})`` (the cell's cost exactly).
 * ``noise``: the noise cell as it ran (20 levels x 5 rollouts); quoted.
 * ``noise:5x20`` / ``noise:10x10``: the base policy at 5 or 10 epsilons spread evenly
   over noise's [0, 0.95], 20 or 10 rollouts each (100 episodes, as the cell).
@@ -42,6 +47,7 @@ import time
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
+import gymnasium as gym
 import numpy as np
 from scipy import stats
 
@@ -165,9 +171,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     help="score the stored fits' levels as degrader='auto' would (rebuilding them), and say what auto "
                          "would choose with each design as a candidate beside the protocol's")
     ap.add_argument("--package-fit", nargs="+", default=[], metavar="DESIGN",
-                    help="check a <cell>:x_noise design end to end: fit it with the package's own "
-                         "get_degrader(cell, cross_noise=True) from scratch (phase 1 retrained, first --seeds seed) "
-                         "and compare with the design's fit")
+                    help="check a <cell>:x_noise or <cell>:wide_only design end to end: fit it with the "
+                         "package's own get_degrader(cell, cross_noise=True) or RolloutConfig(env_kwargs=...) from "
+                         "scratch (phase 1 retrained, first --seeds seed) and compare with the design's fit")
     ap.add_argument("--torch-threads", type=int, default=1, help="torch threads (one per job, as the protocol's workers)")
     args = ap.parse_args(argv)
     if args.policy and not args.save_rewards:
@@ -227,6 +233,31 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     trajs = _ROLLER.rollouts(lv.airl, ctx, s, epsilon=eps)
                     new.append(LevelResult(LevelSpec(eta=crossed_eta(lv.spec.eta, eps)), trajs, None,
                                            {"epsilon": eps, "from": lv.spec.eta}))
+        elif kind in ("wide_starts", "wide_only"):
+            # wide_starts: the cell's data plus 15 episodes a level from 10x the env's reset noise;
+            # wide_only: each level's episodes (as many as the cell's) all from those starts
+            probe = gym.make(args.env, **env_kwargs)
+            scale = 10.0 * float(probe.unwrapped._reset_noise_scale)
+            probe.close()
+            n_new = 15 if kind == "wide_starts" else None
+            for lv in levels:
+                n = n_new or len(lv.trajectories)
+                # RolloutConfig.env_kwargs: the package's own way to vary the rollouts' starts
+                wctx = DegradationContext(env_id=args.env, env_kwargs=env_kwargs, airl=AIRLConfig(), seed=seed,
+                                          rollout=RolloutConfig(rollouts_per_level=n,
+                                                                max_episode_steps=profile.episode_steps,
+                                                                env_kwargs={"reset_noise_scale": scale}))
+                # wide_only: the cell's own rollout seeds, so it is the package's fit with that setting
+                s = ctx.level_seed(int(lv.spec.params["index"]), salt=400 if kind == "wide_starts" else 0)
+                eps = float(lv.spec.params.get("epsilon", 0.0)) if cell == "noise" else 0.0
+                if lv.airl is None and cell != "noise":
+                    trajs = tuple(random_episodes(wctx.rollout_env_fn(), n, seed=s,
+                                                  max_episode_steps=profile.episode_steps))
+                else:
+                    trajs = _ROLLER.rollouts(base if cell == "noise" else lv.airl, wctx, s, epsilon=eps)
+                kept = tuple(lv.trajectories) if kind == "wide_starts" else ()
+                new.append(LevelResult(lv.spec, kept + trajs, None,
+                                       {"from": lv.spec.eta, "reset_noise_scale": scale}))
         elif kind == "rollouts20":
             rctx = DegradationContext(env_id=args.env, env_kwargs=env_kwargs, airl=AIRLConfig(), seed=seed,
                                       rollout=RolloutConfig(rollouts_per_level=20,
@@ -320,8 +351,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
     for design in args.package_fit:  # the same design through the package's own fit, phase 1 trained afresh
         cell, kind = design.split(":")
-        if kind != "x_noise":
-            raise SystemExit(f"--package-fit takes <cell>:x_noise designs, got {design!r}")
+        if kind not in ("x_noise", "wide_only"):
+            raise SystemExit(f"--package-fit takes <cell>:x_noise or <cell>:wide_only designs, got {design!r}")
         seed = args.seeds[0]
         key = f"{design}:s{seed}"
         if key in doc.get("package_fit", {}):
@@ -330,19 +361,26 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if stored is None:
             raise SystemExit(f"--package-fit {design}: fit the design for seed {seed} first")
         t0 = time.perf_counter()
-        kwargs = {**dict(profile.degrader_kwargs.get(cell, {})), "cross_noise": True}
-        result = learner_for(profile, seed).fit(demos, args.env, degrader=get_degrader(cell, **kwargs),
-                                                env_kwargs=env_kwargs)
+        kwargs = dict(profile.degrader_kwargs.get(cell, {}))
+        learner = learner_for(profile, seed)
+        if kind == "x_noise":
+            kwargs["cross_noise"] = True
+        else:  # the rollouts from 10x the env's reset noise, through RolloutConfig.env_kwargs
+            probe = gym.make(args.env, **env_kwargs)
+            scale = 10.0 * float(probe.unwrapped._reset_noise_scale)
+            probe.close()
+            learner.rollout = learner.rollout.replace(env_kwargs={"reset_noise_scale": scale})
+        result = learner.fit(demos, args.env, degrader=get_degrader(cell, **kwargs), env_kwargs=env_kwargs)
         corr = reward_correlation(result.reward_net, held)
         cell_run = read_run(Path(cells[cell][str(seed)]["run_dir"])).dataset()
         plain = {round(lv.eta, 9) for lv in cell_run}
         mine = [d for d in result.dataset if round(d.eta, 9) in plain]
-        same_plain = len(mine) == len(cell_run) and all(
+        same_plain = None if kind != "x_noise" else len(mine) == len(cell_run) and all(
             np.array_equal(a.trajectory.obs, b.trajectory.obs) for a, b in zip(mine, cell_run))
         doc.setdefault("package_fit", {})[key] = {
             "held_out_pearson": corr.pearson, "design_held_out_pearson": stored["held_out_pearson"],
             "same_as_design": corr.pearson == stored["held_out_pearson"],
-            "plain_levels_equal_the_cells": bool(same_plain), "n_levels": len(result.dataset.levels),
+            "plain_levels_equal_the_cells": same_plain, "n_levels": len(result.dataset.levels),
             "wall_s": time.perf_counter() - t0, "timings": result.diagnostics.get("timings"),
         }
         print(f"{args.env} s{seed} {design} through S3RRRewardLearner.fit: held-out r={corr.pearson:.6f} "

@@ -25,6 +25,7 @@ import numpy as np
 
 from s3rr_gym._validate import (
     boolean,
+    check_env_kwargs,
     choice,
     kind_of,
     number,
@@ -276,11 +277,22 @@ class RolloutConfig(Replaceable):
     """Full episodes collected at each degradation level ([SSRR]: 5)."""
     max_episode_steps: Optional[int] = None
     """Episode cap; ``None`` uses the env's own time limit (1000 for MuJoCo)."""
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    """``gymnasium.make`` keyword arguments for these rollouts only, over the fit's own
+    ``env_kwargs`` (AIRL trains without them), e.g. ``{"reset_noise_scale": 1.0}`` on a
+    MuJoCo task: the degraded policies start from more varied states. Measured in
+    ``benchmarks/results/degradation_design/`` (docs/results.md): 10x the env's reset noise
+    lifted held-out Pearson on HalfCheetah-v4, was mixed on Ant-v4 and lowered it on
+    Walker2d-v4, so the default is none."""
 
     def __post_init__(self) -> None:
         positive_int("rollouts_per_level", self.rollouts_per_level, maximum=MAX_ROLLOUTS_PER_LEVEL)
         if self.max_episode_steps is not None:
             positive_int("max_episode_steps", self.max_episode_steps, maximum=MAX_EPISODE_STEPS)
+        object.__setattr__(self, "env_kwargs", check_env_kwargs(self.env_kwargs, "RolloutConfig.env_kwargs"))
+
+    def __hash__(self) -> int:  # as hashable as before env_kwargs (a dict) was a field
+        return hash((self.rollouts_per_level, self.max_episode_steps, repr(sorted(self.env_kwargs.items()))))
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -378,3 +378,27 @@ def test_level_specs_are_plain_json():
             assert json.loads(json.dumps(dict(s.params))) == dict(s.params)
             assert isinstance(s, LevelSpec)
         json.dumps(deg.config())
+
+
+def test_rollout_env_kwargs_change_the_rollouts_only_and_old_fingerprints_stay():
+    """RolloutConfig.env_kwargs: gymnasium.make arguments for the degraded policies' rollouts
+    (e.g. more varied starts); AIRL trains without them, and a fit without them keeps the
+    phase-1 fingerprint it had before the setting existed."""
+    import dataclasses
+
+    from s3rr_gym.phase1.checkpoint import fit_arguments
+
+    demos = make_demos([20, 20])
+    noise = NoiseDegrader(levels=(0.0, 1.0))
+    plain = noise.degrade(demos, context())
+    varied_ctx = dataclasses.replace(context(), rollout=ROLLOUT.replace(env_kwargs={"g": 2.0}))
+    varied = noise.degrade(demos, varied_ctx)
+    obs = np.random.default_rng(0).normal(size=(8, 3)).astype(np.float32)
+    assert np.array_equal(plain.reference_reward(obs), varied.reference_reward(obs))  # the same AIRL run
+    assert not np.array_equal(plain.levels[0].trajectories[0].obs, varied.levels[0].trajectories[0].obs)
+    args = fit_arguments(noise, demos, context(), noise.levels(demos))
+    assert set(args["rollout"]) == {"rollouts_per_level", "max_episode_steps"}  # as before the setting
+    assert fit_arguments(noise, demos, varied_ctx, noise.levels(demos))["rollout"]["env_kwargs"] == {"g": 2.0}
+    assert hash(ROLLOUT.replace(env_kwargs={"g": 2.0})) == hash(ROLLOUT.replace(env_kwargs={"g": 2.0}))
+    with pytest.raises(ConfigError, match="RolloutConfig.env_kwargs"):
+        RolloutConfig(env_kwargs=[("g", 2.0)])

@@ -187,7 +187,7 @@ class Degrader(abc.ABC):
                 (ε-greedy) actions before they are played, e.g. a level that scales or
                 perturbs actions; a plugin needs no rollout loop of its own.
         """
-        env_fn = ctx.env_fn()
+        env_fn = ctx.rollout_env_fn()
         probe = env_fn()
         space = probe.action_space
         probe.close()

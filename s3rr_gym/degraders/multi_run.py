@@ -380,7 +380,7 @@ class MultiRunDegrader(Degrader):
 
     def _random_actions_level(self, spec: LevelSpec, ctx: DegradationContext) -> LevelResult:
         seed = ctx.level_seed(int(spec.params["index"]))
-        trajs = tuple(random_episodes(ctx.env_fn(), ctx.rollout.rollouts_per_level, seed=seed,
+        trajs = tuple(random_episodes(ctx.rollout_env_fn(), ctx.rollout.rollouts_per_level, seed=seed,
                                       max_episode_steps=ctx.rollout.max_episode_steps))
         return LevelResult(spec, trajs, None, {
             "true_return_mean": float(np.mean([float(np.sum(t.rews)) for t in trajs])),

@@ -21,6 +21,7 @@ when unpacked (``docs/security.md``).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -87,7 +88,8 @@ def fit_arguments(
         "degrader": {"name": degrader.name, "class": f"{cls.__module__}.{cls.__qualname__}", "config": degrader.config()},
         "levels": [{"eta": s.eta, "params": dict(s.params)} for s in specs],
         "airl": ctx.airl,
-        "rollout": ctx.rollout,
+        # without env_kwargs when there are none, so checkpoints written before that setting still match
+        "rollout": {k: v for k, v in dataclasses.asdict(ctx.rollout).items() if k != "env_kwargs" or v},
         "seed": ctx.seed,
     })
 

@@ -104,6 +104,11 @@ class DegradationContext:
     def env_fn(self) -> Callable[[], gym.Env]:
         return make_env_fn(self.env_id, self.env_kwargs)
 
+    def rollout_env_fn(self) -> Callable[[], gym.Env]:
+        """The env of the degraded policies' rollouts: the fit's ``env_kwargs`` with
+        :attr:`RolloutConfig.env_kwargs <s3rr_gym.config.RolloutConfig.env_kwargs>` over them."""
+        return make_env_fn(self.env_id, {**dict(self.env_kwargs), **dict(self.rollout.env_kwargs)})
+
     def level_seed(self, index: int, salt: int = 0) -> int:
         """A seed for level ``index`` that does not depend on run order."""
         return int(np.random.SeedSequence([self.seed, salt, index]).generate_state(1)[0])
