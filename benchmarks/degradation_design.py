@@ -25,7 +25,8 @@ Designs (rollout cost = episodes played; phase 3 costs the same in every design)
   env's reset noise (120 episodes, as ``rollouts20``: the same levels, more varied starts).
 * ``<cell>:wide_only`` (noise too): each level's episodes, as many as the cell's, all from
   those starts, with the cell's own rollout seeds: what the cell gives with
-  ``RolloutConfig(env_kwargs={"reset_noise_scale": 10 x the env's})`` (the cell's cost exactly).
+  ``RolloutConfig(env_kwargs={"reset_noise_scale": 10 x the env's})`` (the cell's cost exactly);
+  ``<cell>:wide3_only`` the same at 3 x the env's reset noise.
 * ``noise``: the noise cell as it ran (20 levels x 5 rollouts); quoted.
 * ``noise:5x20`` / ``noise:10x10``: the base policy at 5 or 10 epsilons spread evenly
   over noise's [0, 0.95], 20 or 10 rollouts each (100 episodes, as the cell).
@@ -233,12 +234,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     trajs = _ROLLER.rollouts(lv.airl, ctx, s, epsilon=eps)
                     new.append(LevelResult(LevelSpec(eta=crossed_eta(lv.spec.eta, eps)), trajs, None,
                                            {"epsilon": eps, "from": lv.spec.eta}))
-        elif kind in ("wide_starts", "wide_only"):
+        elif kind in ("wide_starts", "wide_only", "wide3_only"):
             # wide_starts: the cell's data plus 15 episodes a level from 10x the env's reset noise;
-            # wide_only: each level's episodes (as many as the cell's) all from those starts
+            # wide_only (wide3_only: 3x): each level's episodes (as many as the cell's) all from those starts
             probe = gym.make(args.env, **env_kwargs)
-            scale = 10.0 * float(probe.unwrapped._reset_noise_scale)
+            scale = (3.0 if kind == "wide3_only" else 10.0) * float(probe.unwrapped._reset_noise_scale)
             probe.close()
+            kind = "wide_only" if kind == "wide3_only" else kind
             n_new = 15 if kind == "wide_starts" else None
             for lv in levels:
                 n = n_new or len(lv.trajectories)

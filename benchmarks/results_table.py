@@ -127,6 +127,7 @@ def fit_scaling_table(file: str) -> str:
 DESIGN_LABELS = {"x_noise": "crossed with noise (ε 0.3 / 0.55 / 0.9)", "rollouts20": "20 rollouts a level",
                  "wide_starts": "+ 15 rollouts a level from 10× reset noise",
                  "wide_only": "its rollouts all from 10× reset noise",
+                 "wide3_only": "its rollouts all from 3× reset noise",
                  "5x20": "5 levels × 20 rollouts", "10x10": "10 levels × 10 rollouts"}
 
 
