@@ -56,10 +56,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.common import machine_info, portable, write_doc  # noqa: E402
-from benchmarks.paper_protocol.cells import learner_for, stage_policy  # noqa: E402
-from benchmarks.paper_protocol.data import load_heldout, load_trajectories  # noqa: E402
-from benchmarks.paper_protocol.profiles import PROFILES, env_kwargs_for  # noqa: E402
-from benchmarks.paper_protocol.runner import Protocol  # noqa: E402
+from benchmarks.paper_protocol.cells import learner_for  # noqa: E402
+from benchmarks.paper_protocol.finished import add_run_arguments, open_run, policy_on_reward, stage1_data  # noqa: E402
+from benchmarks.paper_protocol.profiles import env_kwargs_for  # noqa: E402
 from s3rr_gym import AIRLConfig, RolloutConfig, S3RRRewardLearner, get_degrader  # noqa: E402
 from s3rr_gym.config import CurveConfig, config_to_dict  # noqa: E402
 from s3rr_gym.degraders.auto import score_candidate  # noqa: E402
@@ -154,10 +153,7 @@ def auto_choices(fits: Sequence[Dict[str, Any]], cells: Dict[str, Any]) -> Dict[
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--profile", default="standard")
-    ap.add_argument("--results", required=True, help="the protocol's results folder")
-    ap.add_argument("--runs", help="its run folders (default: the results' own entries)")
-    ap.add_argument("--cache", help="its demo cache (default runs/protocol-cache)")
+    add_run_arguments(ap)
     ap.add_argument("--env", required=True)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--designs", nargs="+",
@@ -182,14 +178,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     import torch as th
 
     th.set_num_threads(args.torch_threads)
-    profile = PROFILES[args.profile]
-    proto = Protocol(profile, argparse.Namespace(out=args.results, runs=args.runs, cache=args.cache))
-    results = json.loads((proto.out / "results.json").read_text())
+    profile, proto, results = open_run(args)
     env_res = results["envs"][args.env]
     cells = env_res["cells"]
-    paths = proto.stage1_paths(args.env)
-    demos, _ = load_trajectories(Path(paths["demos_path"]))
-    held, _ = load_heldout(paths)
+    demos, held, _ = stage1_data(proto, args.env)
     env_kwargs = env_kwargs_for(args.env, profile)
     command = portable(" ".join(["python", *sys.argv]))
     doc: Dict[str, Any] = {"command": command, "env_id": args.env, "profile": args.profile,
@@ -211,6 +203,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
     def reward_dir(seed: int, design: str) -> Path:
         return args.save_rewards / f"{args.env}_{design.replace(':', '_')}_s{seed}"
+
+    def reset_noise_scale(factor: float) -> float:
+        """``factor`` x the env's own ``reset_noise_scale`` (a MuJoCo locomotion argument)."""
+        probe = gym.make(args.env, **env_kwargs)
+        try:
+            return factor * float(probe.unwrapped._reset_noise_scale)
+        finally:
+            probe.close()
 
     def build_design(seed: int, design: str) -> Tuple[AIRLRun, List[LevelResult]]:
         """One design's levels, rolled out from the cell's phase-1 policies."""
@@ -237,9 +237,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         elif kind in ("wide_starts", "wide_only", "wide3_only"):
             # wide_starts: the cell's data plus 15 episodes a level from 10x the env's reset noise;
             # wide_only (wide3_only: 3x): each level's episodes (as many as the cell's) all from those starts
-            probe = gym.make(args.env, **env_kwargs)
-            scale = (3.0 if kind == "wide3_only" else 10.0) * float(probe.unwrapped._reset_noise_scale)
-            probe.close()
+            scale = reset_noise_scale(3.0 if kind == "wide3_only" else 10.0)
             kind = "wide_only" if kind == "wide3_only" else kind
             n_new = 15 if kind == "wide_starts" else None
             for lv in levels:
@@ -368,9 +366,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if kind == "x_noise":
             kwargs["cross_noise"] = True
         else:  # the rollouts from 10x the env's reset noise, through RolloutConfig.env_kwargs
-            probe = gym.make(args.env, **env_kwargs)
-            scale = 10.0 * float(probe.unwrapped._reset_noise_scale)
-            probe.close()
+            scale = reset_noise_scale(10.0)
             learner.rollout = learner.rollout.replace(env_kwargs={"reset_noise_scale": scale})
         result = learner.fit(demos, args.env, degrader=get_degrader(cell, **kwargs), env_kwargs=env_kwargs)
         corr = reward_correlation(result.reward_net, held)
@@ -404,11 +400,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     raise SystemExit(f"{design} s{best['seed']}: the refit does not reproduce the stored fit "
                                      f"({None if again is None else again['held_out_pearson']} != "
                                      f"{best['held_out_pearson']}); run its fit again without --resume")
-            task = {"profile": profile.to_dict(), "env_id": args.env, "seed": best["seed"], "cell": design,
-                    "run_dir": str(reward_dir(best["seed"], design)),
-                    "demos": {"best": env_res["demos"]["best"], "mean": env_res["demos"]["mean"]}}
-            rec = stage_policy(task)
-            rec.pop("run_dir", None)
+            rec = policy_on_reward(profile, args.env, best["seed"], design, reward_dir(best["seed"], design),
+                                   env_res["demos"])
             rec["true_reward_ppo"] = env_res["held_out"]["true_reward_ppo_eval"]["mean"]
             rec["cell_policy"] = env_res.get("policy", {}).get(design.split(":")[0], {}).get("eval_true_return_mean")
             doc["policy"][design] = rec

@@ -32,10 +32,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.common import jsonable, machine_info, portable, write_doc  # noqa: E402
-from benchmarks.paper_protocol.cells import learner_for, stage_policy  # noqa: E402
-from benchmarks.paper_protocol.data import load_heldout, load_trajectories  # noqa: E402
-from benchmarks.paper_protocol.profiles import PROFILES, env_kwargs_for  # noqa: E402
-from benchmarks.paper_protocol.runner import Protocol  # noqa: E402
+from benchmarks.paper_protocol.cells import learner_for  # noqa: E402
+from benchmarks.paper_protocol.finished import add_run_arguments, open_run, policy_on_reward, stage1_data  # noqa: E402
+from benchmarks.paper_protocol.profiles import env_kwargs_for  # noqa: E402
 from s3rr_gym import RegressionConfig, S3RRRewardLearner  # noqa: E402
 from s3rr_gym.config import config_to_dict  # noqa: E402
 from s3rr_gym.evaluation import reward_correlation  # noqa: E402
@@ -61,10 +60,7 @@ def summary(fits: Sequence[Dict[str, Any]]) -> Dict[str, Any]:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--profile", default="standard")
-    ap.add_argument("--results", required=True, help="the protocol's results folder")
-    ap.add_argument("--runs", help="its run folders (default: the results' own run_dir entries)")
-    ap.add_argument("--cache", help="its demo cache (default runs/protocol-cache)")
+    add_run_arguments(ap)
     ap.add_argument("--env", required=True)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--pools", required=True, help='JSON: {"name": ["cell", "cell", ...]}')
@@ -78,14 +74,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = ap.parse_args(argv)
     if args.policy and not args.save_rewards:
         ap.error("--policy needs --save-rewards")
-    profile = PROFILES[args.profile]
     pools: Dict[str, Sequence[str]] = json.loads(args.pools)
-    proto = Protocol(profile, argparse.Namespace(out=args.results, runs=args.runs, cache=args.cache))
-    results = json.loads((proto.out / "results.json").read_text())
+    profile, proto, results = open_run(args)
     cells = results["envs"][args.env]["cells"]
-    paths = proto.stage1_paths(args.env)
-    demos, _ = load_trajectories(Path(paths["demos_path"]))
-    held, _ = load_heldout(paths)
+    demos, held, _ = stage1_data(proto, args.env)
     doc: Dict[str, Any] = {"command": portable(" ".join(["python", *sys.argv])), "env_id": args.env,
                            "pools": pools, "machine": machine_info(), "fits": [], "started": time.strftime("%F %T")}
     if args.resume and args.out.is_file():
@@ -152,11 +144,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             if not rows or name in doc["policy"]:
                 continue
             best = max(rows, key=lambda f: f["held_out_pearson"])
-            task = {"profile": profile.to_dict(), "env_id": args.env, "seed": best["seed"], "cell": name,
-                    "run_dir": str(reward_dir(best["seed"], name)),
-                    "demos": {"best": demo_stats["best"], "mean": demo_stats["mean"]}}
-            rec = stage_policy(task)
-            rec.pop("run_dir", None)
+            rec = policy_on_reward(profile, args.env, best["seed"], name, reward_dir(best["seed"], name), demo_stats)
             doc["policy"][name] = rec
             print(f"{args.env} {name} (seed {best['seed']}): PPO {rec['steps']} steps on the pooled reward -> true "
                   f"return {rec['eval_true_return_mean']:.0f} ({rec['pct_of_demo_best']:.0f}% of the demos' best; "

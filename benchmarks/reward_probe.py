@@ -19,7 +19,6 @@ It only evaluates saved rewards (seconds).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -31,9 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.common import machine_info, portable, write_doc  # noqa: E402
-from benchmarks.paper_protocol.data import load_heldout, load_trajectories  # noqa: E402
-from benchmarks.paper_protocol.profiles import PROFILES  # noqa: E402
-from benchmarks.paper_protocol.runner import Protocol  # noqa: E402
+from benchmarks.paper_protocol.finished import add_run_arguments, open_run, stage1_data  # noqa: E402
 from s3rr_gym.run_folder import read_run  # noqa: E402
 
 CELLS = ("weight_sparsity", "model_capacity", "demo_reduction", "noise")
@@ -45,23 +42,17 @@ def true_return(t: Any) -> float:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--profile", default="standard")
-    ap.add_argument("--results", required=True, help="the protocol's results folder")
-    ap.add_argument("--runs", help="its run folders (default: the results' own entries)")
-    ap.add_argument("--cache", help="its demo cache (default runs/protocol-cache)")
+    add_run_arguments(ap)
     ap.add_argument("--envs", nargs="+", required=True)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
-    proto = Protocol(PROFILES[args.profile], argparse.Namespace(out=args.results, runs=args.runs, cache=args.cache))
-    results = json.loads((proto.out / "results.json").read_text())
+    _, proto, results = open_run(args)
     doc: Dict[str, Any] = {"command": portable(" ".join(["python", *sys.argv])), "machine": machine_info(),
                            "started": time.strftime("%F %T"), "envs": {}, "summary": {}}
     for env in args.envs:
         cells = results["envs"][env]["cells"]
-        paths = proto.stage1_paths(env)
-        demos, _ = load_trajectories(Path(paths["demos_path"]))
-        held, labels = load_heldout(paths)
+        demos, held, _ = stage1_data(proto, env)
         best = max(true_return(t) for t in demos)
         faster = [t for t in held if true_return(t) > best]
         env_doc: Dict[str, Any] = {"demos_true_mean": float(np.mean([true_return(t) for t in demos])),

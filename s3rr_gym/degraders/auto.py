@@ -536,7 +536,7 @@ class AutoDegrader(CompositeDegrader):
         levels = tuple(
             dataclasses.replace(lv, stats={**dict(lv.stats or {}), "source": s})
             for s in decision["kept"]
-            for lv in flatten_levels(outputs[s].levels)
+            for lv in outputs[s].levels  # flat: DegradationOutput lists sublevels beside their level
         )
         source = f"auto -> {decision['chosen']}: {chosen.reference_source}"
         return DegradationOutput(

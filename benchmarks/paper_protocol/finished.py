@@ -1,0 +1,53 @@
+"""Reading a finished protocol run: what the scripts that refit or probe its cells share.
+
+``pool_cells.py``, ``degradation_design.py`` and ``reward_probe.py`` take the same four
+arguments (profile, results folder, run folders, demo cache), open the run's
+``results.json`` and its stage-1 data, and (the first two) train Table 2's PPO on a reward
+they saved, as the protocol's stage 3 does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any, Dict, List, Mapping, Tuple
+
+from benchmarks.paper_protocol.cells import stage_policy
+from benchmarks.paper_protocol.data import load_heldout, load_trajectories
+from benchmarks.paper_protocol.profiles import PROFILES, Profile
+from benchmarks.paper_protocol.runner import Protocol
+
+
+def add_run_arguments(ap: argparse.ArgumentParser) -> None:
+    """``--profile``, ``--results`` (required), ``--runs``, ``--cache``."""
+    ap.add_argument("--profile", default="standard")
+    ap.add_argument("--results", required=True, help="the protocol's results folder")
+    ap.add_argument("--runs", help="its run folders (default: the results' own run_dir entries)")
+    ap.add_argument("--cache", help="its demo cache (default runs/protocol-cache)")
+
+
+def open_run(args: argparse.Namespace) -> Tuple[Profile, Protocol, Dict[str, Any]]:
+    """The run's profile, its :class:`Protocol` (paths) and its ``results.json``."""
+    profile = PROFILES[args.profile]
+    proto = Protocol(profile, argparse.Namespace(out=args.results, runs=args.runs, cache=args.cache))
+    return profile, proto, json.loads((proto.out / "results.json").read_text())
+
+
+def stage1_data(proto: Protocol, env_id: str) -> Tuple[List[Any], List[Any], List[str]]:
+    """The env's demos, held-out trajectories and held-out labels, from the run's cache."""
+    paths = proto.stage1_paths(env_id)
+    demos, _ = load_trajectories(Path(paths["demos_path"]))
+    held, labels = load_heldout(paths)
+    return demos, held, labels
+
+
+def policy_on_reward(profile: Profile, env_id: str, seed: int, cell: str, reward_dir: Path,
+                     demo_stats: Mapping[str, Any]) -> Dict[str, Any]:
+    """Table 2 on a saved reward: the protocol's stage 3 (PPO, its true return against the
+    demos'), without the reward's local path."""
+    rec = stage_policy({"profile": profile.to_dict(), "env_id": env_id, "seed": seed, "cell": cell,
+                        "run_dir": str(reward_dir),
+                        "demos": {"best": demo_stats["best"], "mean": demo_stats["mean"]}})
+    rec.pop("run_dir", None)
+    return rec
