@@ -83,3 +83,23 @@ def test_report_states_partial_table1_and_the_table2_ratio():
     assert "chose **noise**" in md
     done = render_markdown(_results("done"))
     assert "Status: **done**" in done and "PARTIAL" not in done
+
+
+def test_profile_ppo_overrides_are_recorded_only_when_set_and_name_their_own_caches(tmp_path):
+    import argparse
+
+    from benchmarks.paper_protocol.profiles import Profile
+    from benchmarks.paper_protocol.runner import Protocol, results_key
+
+    assert "ppo" not in STANDARD.to_dict()  # the committed standard results keep their key
+    assert Profile(**STANDARD.to_dict()).to_dict() == STANDARD.to_dict()
+    fast = dataclasses.replace(STANDARD, ppo={"Walker2d-v4": {"learning_rate": 3e-4}})
+    assert fast.to_dict()["ppo"] == {"Walker2d-v4": {"learning_rate": 3e-4}}
+    assert Profile(**fast.to_dict()).ppo_for("Walker2d-v4") == {"learning_rate": 3e-4}
+    assert fast.ppo_for("Walker2d-v4") == {"learning_rate": 3e-4} and fast.ppo_for("Ant-v4") is None
+    assert results_key(profile_record(fast)) != results_key(profile_record(STANDARD))
+    args = argparse.Namespace(out=str(tmp_path), runs=None, cache=str(tmp_path / "cache"))
+    plain, other = Protocol(STANDARD, args), Protocol(fast, args)
+    assert plain.stage1_paths("Ant-v4") == other.stage1_paths("Ant-v4")
+    a, b = plain.stage1_paths("Walker2d-v4"), other.stage1_paths("Walker2d-v4")
+    assert all(a[k] != b[k] for k in a)

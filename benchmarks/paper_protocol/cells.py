@@ -235,7 +235,9 @@ def stage_policy(task: Mapping[str, Any]) -> Dict[str, Any]:
     kwargs = env_kwargs_for(env_id, profile)
     steps = int(profile.policy_steps[env_id])
     if profile.policy_algo == "ppo":
-        agent = train_on_reward(reward, env_id, steps, algo="ppo", seed=seed, env_kwargs=kwargs, n_envs=1)
+        agent = train_on_reward(reward, env_id, steps, algo="ppo", seed=seed, env_kwargs=kwargs,
+                                hyperparams=profile.ppo_for(env_id),
+                                n_envs=int((profile.ppo_for(env_id) or {}).get("n_envs", 1)))
         settings = {"algo": "ppo", **plain_hyperparams(agent.hyperparams), "vecnormalize": "obs+reward"}
     elif profile.policy_algo == "sac":
         hp = {**dict(ENV_SPECS[env_id].sac_kwargs), "policy_kwargs": {"net_arch": [256, 256]},

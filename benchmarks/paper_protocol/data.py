@@ -1,6 +1,7 @@
 """Stage 1: suboptimal demos and the held-out set, from PPO on the true reward.
 
-* **Demos**: a PPO run (rl-zoo's settings, :func:`s3rr_gym.agents.train_ppo`) evaluated
+* **Demos**: a PPO run (rl-zoo's settings, or the profile's ``ppo`` overrides for the env;
+  :func:`s3rr_gym.agents.train_ppo`) evaluated
   at every checkpoint, stopped once a checkpoint reaches ``teacher_stop_factor`` × the
   paper's demo mean; the checkpoint nearest that mean rolls out the demos.
 * **Held-out set**, which no phase sees: checkpoints of a second PPO run (from its
@@ -85,7 +86,7 @@ def backward_runners(env_id: str, profile: Profile, path: Path) -> List[Any]:
     ckpts = [int(round(b * (i + 1) / profile.backward_checkpoints)) for i in range(profile.backward_checkpoints)]
     wrapper = functools.partial(NegateInfoTerm, key=spec.backward_negate_info) if spec.backward_negate_info else None
     backward = train_ppo(
-        env_id, b, seed=profile.heldout_seed + 1, env_kwargs=kwargs, train_env_kwargs=spec.backward_env_kwargs,
+        env_id, b, seed=profile.heldout_seed + 1, env_kwargs=kwargs, hyperparams=profile.ppo_for(env_id), train_env_kwargs=spec.backward_env_kwargs,
         wrapper=wrapper, checkpoint_steps=ckpts, label=f"{env_id} backward run",
     )
     trajs, labels = [], []
@@ -109,6 +110,7 @@ def stage_demos(task: Mapping[str, Any]) -> Dict[str, Any]:
     every, kwargs = profile.teacher_checkpoint_every, env_kwargs_for(env_id, profile)
     teacher = train_ppo(
         env_id, profile.teacher_max_steps, seed=profile.teacher_seed, env_kwargs=kwargs,
+        hyperparams=profile.ppo_for(env_id),
         checkpoint_steps=range(every, profile.teacher_max_steps + 1, every),
         eval_episodes=profile.teacher_eval_episodes, eval_seed=7_000_000,
         target_return=profile.teacher_stop_factor * spec.demo_target, max_episode_steps=profile.episode_steps,
@@ -141,6 +143,7 @@ def stage_heldout(task: Mapping[str, Any]) -> Dict[str, Any]:
     k = profile.heldout_checkpoints
     ckpts = [int(round(profile.heldout_steps * i / max(k - 1, 1))) for i in range(k)]
     run = train_ppo(env_id, profile.heldout_steps, seed=profile.heldout_seed, env_kwargs=kwargs,
+                    hyperparams=profile.ppo_for(env_id),
                     checkpoint_steps=ckpts, label=f"{env_id} held-out run")
     trajs, labels, curve = [], [], []
     for snap in run.snapshots:

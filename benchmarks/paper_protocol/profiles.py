@@ -146,9 +146,21 @@ class Profile:
     ``auto`` joins it when all its candidate cells do (it then costs no AIRL run)."""
     target_wall_s: Optional[float] = None
     """The wall time the profile is sized for (``--dry-run`` warns when the estimate exceeds it)."""
+    ppo: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    """Per env: overrides of :func:`s3rr_gym.agents.ppo_hyperparams` for every true-reward
+    PPO run of that env (demo run, held-out run, backward run) and Table 2's PPO (empty: the
+    package's rl-zoo settings; left out of the record then, so older results keep their key)."""
 
     def to_dict(self) -> Dict[str, Any]:
-        return json.loads(json.dumps(dataclasses.asdict(self)))
+        d = json.loads(json.dumps(dataclasses.asdict(self)))
+        if not d.get("ppo"):
+            d.pop("ppo", None)  # the key results written before the field existed were filed under
+        return d
+
+    def ppo_for(self, env_id: str) -> Optional[Dict[str, Any]]:
+        """The PPO overrides of ``env_id``'s true-reward and Table 2 runs (``None``: none)."""
+        got = self.ppo.get(env_id)
+        return dict(got) if got else None
 
 
 TOY = Profile(
@@ -223,7 +235,26 @@ STANDARD = Profile(
     policy_cells="all", policy_eval_episodes=5,
 )
 
-PROFILES = {p.name: p for p in (TOY, QUICK, STANDARD, PAPER)}
+#: SB3's PPO defaults (64x64 tanh, 3e-4, 10 epochs of batch 64) on 4 envs x 512 steps, with
+#: VecNormalize: on Walker2d-v4 (seed 1000) 819 at 200k steps and 2,407 at 250k, where the
+#: rl-zoo HalfCheetah settings the package uses for every MuJoCo env reach 499 at 300k (a
+#: demonstrator that lunges and falls after ~170 steps), at ~8x their speed here.
+FAST_PPO: Mapping[str, Any] = {
+    "n_envs": 4, "n_steps": 512, "batch_size": 64, "gamma": 0.99, "learning_rate": 3e-4, "ent_coef": 0.0,
+    "clip_range": 0.2, "n_epochs": 10, "gae_lambda": 0.95, "max_grad_norm": 0.5, "vf_coef": 0.5,
+    "policy_kwargs": {"log_std_init": 0.0, "ortho_init": True, "activation_fn": "tanh",
+                      "net_arch": {"pi": [64, 64], "vf": [64, 64]}},
+}
+
+# Walker2d-v4 with a demonstrator that walks (issue 16): the standard profile's budgets, but
+# every true-reward PPO run of the env and Table 2's PPO use FAST_PPO, and the held-out run
+# goes on to 300k steps (past the demos; its 200k checkpoint is still Table 2's baseline).
+STANDARD_WALKER = dataclasses.replace(
+    STANDARD, name="standard_walker", envs=("Walker2d-v4",), heldout_steps=300_000, heldout_checkpoints=16,
+    policy_steps={"Walker2d-v4": 200_000}, ppo={"Walker2d-v4": FAST_PPO},
+)
+
+PROFILES = {p.name: p for p in (TOY, QUICK, STANDARD, PAPER, STANDARD_WALKER)}
 
 
 

@@ -98,6 +98,9 @@ class Protocol:
         held_key = budget_key([CACHE_VERSION, env_id, env_kwargs_for(env_id, p), p.heldout_seed, p.heldout_steps, p.heldout_checkpoints,
                          p.heldout_episodes, p.random_episodes, int(p.policy_steps.get(env_id, 0)),
                          p.policy_eval_episodes, p.episode_steps])
+        if p.ppo_for(env_id):  # other PPO settings: other runs (appended, so older caches keep their names)
+            demo_key = budget_key([demo_key, p.ppo_for(env_id)])
+            held_key = budget_key([held_key, p.ppo_for(env_id)])
         d = self.cache / env_id
         return {"demos_path": str(d / f"demos-{demo_key}.npz"), "backward_path": str(d / f"backward-{demo_key}.npz"),
                 "heldout_path": str(d / f"heldout-{held_key}.npz")}
