@@ -26,7 +26,9 @@ Designs (rollout cost = episodes played; phase 3 costs the same in every design)
 * ``<cell>:wide_only`` (noise too): each level's episodes, as many as the cell's, all from
   those starts, with the cell's own rollout seeds: what the cell gives with
   ``RolloutConfig(env_kwargs={"reset_noise_scale": 10 x the env's})`` (the cell's cost exactly);
-  ``<cell>:wide3_only`` the same at 3 x the env's reset noise.
+  ``<cell>:wide3_only`` the same at 3 x the env's reset noise; ``<cell>:warmup<k>_only`` the
+  same with every episode started after k uniform-random actions instead
+  (``RolloutConfig(warmup_steps=k)``: varied starts on any env).
 * ``noise``: the noise cell as it ran (20 levels x 5 rollouts); quoted.
 * ``noise:5x20`` / ``noise:10x10``: the base policy at 5 or 10 epsilons spread evenly
   over noise's [0, 0.95], 20 or 10 rollouts each (100 episodes, as the cell).
@@ -43,6 +45,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 from pathlib import Path
@@ -74,6 +77,7 @@ from s3rr_gym.phase1.serialize import unpack  # noqa: E402
 from s3rr_gym.run_folder import read_run  # noqa: E402
 
 S3RR = ("weight_sparsity", "model_capacity", "demo_reduction")
+WARMUP = re.compile(r"warmup(\d+)_only")
 CROSS_EPSILONS = DEFAULT_CROSS_NOISE
 _ROLLER = NoiseDegrader()  # Degrader.rollouts: the package's own epsilon-greedy rollout loop
 
@@ -168,8 +172,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     help="score the stored fits' levels as degrader='auto' would (rebuilding them), and say what auto "
                          "would choose with each design as a candidate beside the protocol's")
     ap.add_argument("--package-fit", nargs="+", default=[], metavar="DESIGN",
-                    help="check a <cell>:x_noise or <cell>:wide_only design end to end: fit it with the "
-                         "package's own get_degrader(cell, cross_noise=True) or RolloutConfig(env_kwargs=...) from "
+                    help="check a <cell>:x_noise, <cell>:wide_only or <cell>:warmup<k>_only design end to end: fit "
+                         "it with the package's own get_degrader(cell, cross_noise=True) or RolloutConfig(env_kwargs="
+                         "..., warmup_steps=...) from "
                          "scratch (phase 1 retrained, first --seeds seed) and compare with the design's fit")
     ap.add_argument("--torch-threads", type=int, default=1, help="torch threads (one per job, as the protocol's workers)")
     args = ap.parse_args(argv)
@@ -234,19 +239,24 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     trajs = _ROLLER.rollouts(lv.airl, ctx, s, epsilon=eps)
                     new.append(LevelResult(LevelSpec(eta=crossed_eta(lv.spec.eta, eps)), trajs, None,
                                            {"epsilon": eps, "from": lv.spec.eta}))
-        elif kind in ("wide_starts", "wide_only", "wide3_only"):
+        elif kind in ("wide_starts", "wide_only", "wide3_only") or WARMUP.fullmatch(kind):
             # wide_starts: the cell's data plus 15 episodes a level from 10x the env's reset noise;
-            # wide_only (wide3_only: 3x): each level's episodes (as many as the cell's) all from those starts
-            scale = reset_noise_scale(3.0 if kind == "wide3_only" else 10.0)
-            kind = "wide_only" if kind == "wide3_only" else kind
+            # wide_only (wide3_only: 3x): each level's episodes (as many as the cell's) all from those starts;
+            # warmup<k>_only: the same, each episode started after k random actions (any env)
+            warm = WARMUP.fullmatch(kind)
+            steps = int(warm.group(1)) if warm else 0
+            scale = None if warm else reset_noise_scale(3.0 if kind == "wide3_only" else 10.0)
+            varied = {"warmup_steps": steps} if warm else {"reset_noise_scale": scale}
+            kind = "wide_only" if kind == "wide3_only" or warm else kind
             n_new = 15 if kind == "wide_starts" else None
             for lv in levels:
                 n = n_new or len(lv.trajectories)
-                # RolloutConfig.env_kwargs: the package's own way to vary the rollouts' starts
+                # RolloutConfig.env_kwargs / warmup_steps: the package's own ways to vary the rollouts' starts
                 wctx = DegradationContext(env_id=args.env, env_kwargs=env_kwargs, airl=AIRLConfig(), seed=seed,
                                           rollout=RolloutConfig(rollouts_per_level=n,
                                                                 max_episode_steps=profile.episode_steps,
-                                                                env_kwargs={"reset_noise_scale": scale}))
+                                                                env_kwargs={} if warm else {"reset_noise_scale": scale},
+                                                                warmup_steps=steps))
                 # wide_only: the cell's own rollout seeds, so it is the package's fit with that setting
                 s = ctx.level_seed(int(lv.spec.params["index"]), salt=400 if kind == "wide_starts" else 0)
                 eps = float(lv.spec.params.get("epsilon", 0.0)) if cell == "noise" else 0.0
@@ -256,8 +266,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 else:
                     trajs = _ROLLER.rollouts(base if cell == "noise" else lv.airl, wctx, s, epsilon=eps)
                 kept = tuple(lv.trajectories) if kind == "wide_starts" else ()
-                new.append(LevelResult(lv.spec, kept + trajs, None,
-                                       {"from": lv.spec.eta, "reset_noise_scale": scale}))
+                new.append(LevelResult(lv.spec, kept + trajs, None, {"from": lv.spec.eta, **varied}))
         elif kind == "rollouts20":
             rctx = DegradationContext(env_id=args.env, env_kwargs=env_kwargs, airl=AIRLConfig(), seed=seed,
                                       rollout=RolloutConfig(rollouts_per_level=20,
@@ -351,8 +360,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
     for design in args.package_fit:  # the same design through the package's own fit, phase 1 trained afresh
         cell, kind = design.split(":")
-        if kind not in ("x_noise", "wide_only"):
-            raise SystemExit(f"--package-fit takes <cell>:x_noise or <cell>:wide_only designs, got {design!r}")
+        if kind not in ("x_noise", "wide_only") and not WARMUP.fullmatch(kind):
+            raise SystemExit(f"--package-fit takes <cell>:x_noise, <cell>:wide_only or <cell>:warmup<k>_only "
+                             f"designs, got {design!r}")
         seed = args.seeds[0]
         key = f"{design}:s{seed}"
         if key in doc.get("package_fit", {}):
@@ -365,6 +375,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         learner = learner_for(profile, seed)
         if kind == "x_noise":
             kwargs["cross_noise"] = True
+        elif WARMUP.fullmatch(kind):  # every rollout after k random actions, through RolloutConfig.warmup_steps
+            learner.rollout = learner.rollout.replace(warmup_steps=int(WARMUP.fullmatch(kind).group(1)))
         else:  # the rollouts from 10x the env's reset noise, through RolloutConfig.env_kwargs
             scale = reset_noise_scale(10.0)
             learner.rollout = learner.rollout.replace(env_kwargs={"reset_noise_scale": scale})

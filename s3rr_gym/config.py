@@ -284,15 +284,25 @@ class RolloutConfig(Replaceable):
     ``benchmarks/results/degradation_design/`` (docs/results.md): 10x the env's reset noise
     lifted held-out Pearson on HalfCheetah-v4, was mixed on Ant-v4 and lowered it on
     Walker2d-v4, so the default is none."""
+    warmup_steps: int = 0
+    """Uniform-random actions played from each rollout's reset state before the episode is
+    recorded (:class:`~s3rr_gym.phase1.rollouts.RandomWarmup`; the degraded policies and the
+    random level start from more varied states on any env, not only those with a reset-noise
+    argument). The warm-up steps the base env, so its time limit counts from the recorded
+    start; a warm-up that ends the episode is drawn again from a new reset. ``0``: none
+    (measured in ``benchmarks/results/degradation_design/``, docs/results.md)."""
 
     def __post_init__(self) -> None:
         positive_int("rollouts_per_level", self.rollouts_per_level, maximum=MAX_ROLLOUTS_PER_LEVEL)
         if self.max_episode_steps is not None:
             positive_int("max_episode_steps", self.max_episode_steps, maximum=MAX_EPISODE_STEPS)
         object.__setattr__(self, "env_kwargs", check_env_kwargs(self.env_kwargs, "RolloutConfig.env_kwargs"))
+        object.__setattr__(self, "warmup_steps",
+                           positive_int("warmup_steps", self.warmup_steps, allow_zero=True, maximum=MAX_EPISODE_STEPS))
 
     def __hash__(self) -> int:  # as hashable as before env_kwargs (a dict) was a field
-        return hash((self.rollouts_per_level, self.max_episode_steps, repr(sorted(self.env_kwargs.items()))))
+        return hash((self.rollouts_per_level, self.max_episode_steps, repr(sorted(self.env_kwargs.items())),
+                     self.warmup_steps))
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from typing import List
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
@@ -402,3 +403,67 @@ def test_rollout_env_kwargs_change_the_rollouts_only_and_old_fingerprints_stay()
     assert hash(ROLLOUT.replace(env_kwargs={"g": 2.0})) == hash(ROLLOUT.replace(env_kwargs={"g": 2.0}))
     with pytest.raises(ConfigError, match="RolloutConfig.env_kwargs"):
         RolloutConfig(env_kwargs=[("g", 2.0)])
+
+
+class _EndsEarly(gym.Env):
+    """A 1-d env whose episode ends after ``lengths[k]`` steps on its k-th reset."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, (1,), np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def __init__(self, lengths):
+        self.lengths, self.resets, self.t = list(lengths), 0, 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.n, self.resets, self.t = self.lengths[min(self.resets, len(self.lengths) - 1)], self.resets + 1, 0
+        return np.array([0.0], np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.array([float(self.t)], np.float32), 1.0, self.t >= self.n, False, {}
+
+
+def test_rollout_warmup_varies_the_starts_keeps_the_time_limit_and_old_fingerprints():
+    """RolloutConfig.warmup_steps: random actions before each recorded episode (varied starts
+    on any env); the rollouts change, AIRL does not, the env's time limit counts from the
+    recorded start, and a fit without it keeps its phase-1 fingerprint."""
+    import dataclasses
+
+    from s3rr_gym.phase1.checkpoint import fit_arguments
+    from s3rr_gym.phase1.rollouts import RandomWarmup
+
+    demos = make_demos([20, 20])
+    noise = NoiseDegrader(levels=(0.0, 1.0))
+    plain = noise.degrade(demos, context())
+    warm_ctx = dataclasses.replace(context(), rollout=ROLLOUT.replace(warmup_steps=10))
+    warm = noise.degrade(demos, warm_ctx)
+    again = noise.degrade(demos, warm_ctx)
+    obs = np.random.default_rng(0).normal(size=(8, 3)).astype(np.float32)
+    assert np.array_equal(plain.reference_reward(obs), warm.reference_reward(obs))  # the same AIRL run
+    for lv_plain, lv_warm, lv_again in zip(plain.levels, warm.levels, again.levels):
+        assert not np.array_equal(lv_plain.trajectories[0].obs[0], lv_warm.trajectories[0].obs[0])
+        assert np.array_equal(lv_warm.trajectories[0].obs, lv_again.trajectories[0].obs)  # seeded
+        assert len(lv_warm.trajectories[0]) == len(lv_plain.trajectories[0]) == 25
+    assert "warmup_steps" not in fit_arguments(noise, demos, context(), noise.levels(demos))["rollout"]
+    assert fit_arguments(noise, demos, warm_ctx, noise.levels(demos))["rollout"]["warmup_steps"] == 10
+    assert hash(ROLLOUT.replace(warmup_steps=10)) != hash(ROLLOUT)
+    # the time limit counts from the recorded start: Pendulum's 200 steps after a 50-step warm-up
+    env = RandomWarmup(gym.make(ENV), 50)
+    env.reset(seed=3)
+    steps, done = 0, False
+    while not done:
+        _, _, term, trunc, _ = env.step(env.action_space.sample())
+        steps, done = steps + 1, term or trunc
+    assert steps == 200
+    # an episode that ends during the warm-up is drawn again; one that always does is refused
+    ends = RandomWarmup(gym.wrappers.TimeLimit(_EndsEarly([2, 3, 50]), 100), 5)
+    first, _ = ends.reset(seed=0)
+    assert first[0] == 5.0 and ends.unwrapped.resets == 3
+    with pytest.raises(ConfigError, match="fewer warm-up steps"):
+        RandomWarmup(_EndsEarly([2]), 5, max_tries=3).reset(seed=0)
+    with pytest.raises(ConfigError, match="TransformObservation|ObservationWrapper|skip"):
+        RandomWarmup(gym.wrappers.ClipAction(gym.make(ENV)), 5)
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ConfigError, match="warmup_steps"):
+            RolloutConfig(warmup_steps=bad)

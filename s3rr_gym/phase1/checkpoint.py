@@ -88,8 +88,9 @@ def fit_arguments(
         "degrader": {"name": degrader.name, "class": f"{cls.__module__}.{cls.__qualname__}", "config": degrader.config()},
         "levels": [{"eta": s.eta, "params": dict(s.params)} for s in specs],
         "airl": ctx.airl,
-        # without env_kwargs when there are none, so checkpoints written before that setting still match
-        "rollout": {k: v for k, v in dataclasses.asdict(ctx.rollout).items() if k != "env_kwargs" or v},
+        # without env_kwargs / warmup_steps when unset, so checkpoints written before those settings still match
+        "rollout": {k: v for k, v in dataclasses.asdict(ctx.rollout).items()
+                    if k not in ("env_kwargs", "warmup_steps") or v},
         "seed": ctx.seed,
     })
 

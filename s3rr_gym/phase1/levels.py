@@ -26,6 +26,7 @@ from s3rr_gym.config import AIRLConfig, RolloutConfig
 from s3rr_gym.errors import ConfigError
 from s3rr_gym.phase1.airl import AIRLRun, ReferenceReward, make_env_fn
 from s3rr_gym.phase1.dataset import DegradationDataset, DegradedTrajectory
+from s3rr_gym.phase1.rollouts import RandomWarmup
 
 
 @dataclass(frozen=True)
@@ -106,8 +107,14 @@ class DegradationContext:
 
     def rollout_env_fn(self) -> Callable[[], gym.Env]:
         """The env of the degraded policies' rollouts: the fit's ``env_kwargs`` with
-        :attr:`RolloutConfig.env_kwargs <s3rr_gym.config.RolloutConfig.env_kwargs>` over them."""
-        return make_env_fn(self.env_id, {**dict(self.env_kwargs), **dict(self.rollout.env_kwargs)})
+        :attr:`RolloutConfig.env_kwargs <s3rr_gym.config.RolloutConfig.env_kwargs>` over them,
+        and :attr:`RolloutConfig.warmup_steps <s3rr_gym.config.RolloutConfig.warmup_steps>`
+        random actions before each episode (:class:`~s3rr_gym.phase1.rollouts.RandomWarmup`)."""
+        make = make_env_fn(self.env_id, {**dict(self.env_kwargs), **dict(self.rollout.env_kwargs)})
+        steps = int(self.rollout.warmup_steps)
+        if not steps:
+            return make
+        return lambda: RandomWarmup(make(), steps)
 
     def level_seed(self, index: int, salt: int = 0) -> int:
         """A seed for level ``index`` that does not depend on run order."""

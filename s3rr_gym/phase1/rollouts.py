@@ -9,7 +9,7 @@ import numpy as np
 from imitation.data.types import TrajectoryWithRew
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from s3rr_gym.errors import SpaceMismatchError
+from s3rr_gym.errors import ConfigError, SpaceMismatchError
 
 ActionFn = Callable[[np.ndarray], np.ndarray]
 """Maps a batch of observations ``(n, *obs_shape)`` to actions ``(n, *act_shape)``."""
@@ -23,6 +23,65 @@ def _checked_obs(o: Any, shape: tuple, where: str) -> np.ndarray:
         raise SpaceMismatchError(f"the env's {where}() returned an observation of shape {arr.shape}, but its "
                                  f"observation_space has shape {shape}; fix the env (or its space)")
     return arr
+
+
+#: Salt of the warm-up's action stream (apart from the ε coin's and the random level's).
+_WARMUP_SALT = 0x5741524D
+
+
+class RandomWarmup(gym.Wrapper):
+    """Starts every episode ``steps`` uniform-random actions after the env's reset state.
+
+    ``reset(seed=s)`` resets the env with ``s`` and draws the warm-up's actions from
+    ``np.random.default_rng([s, salt])`` (so a seeded rollout is reproducible); the
+    returned observation is the one after the warm-up. The warm-up steps the base env
+    (``env.unwrapped``), so the time limit and any order checks count from the episode's
+    recorded start; wrappers that change observations, actions or rewards would be skipped
+    by that and are refused. When the env ends the episode during the warm-up it is reset
+    again (up to ``max_tries`` times, then :class:`~s3rr_gym.errors.ConfigError`).
+
+    Example:
+        >>> import gymnasium as gym
+        >>> env = RandomWarmup(gym.make("Pendulum-v1"), 5)
+        >>> a, _ = env.reset(seed=0); b, _ = env.reset(seed=0)
+        >>> bool((a == b).all()), bool((a == gym.make("Pendulum-v1").reset(seed=0)[0]).all())
+        (True, False)
+    """
+
+    def __init__(self, env: gym.Env, steps: int, *, max_tries: int = 20):
+        super().__init__(env)
+        from s3rr_gym._validate import positive_int
+
+        self.steps = positive_int("warmup_steps", steps)
+        self.max_tries = positive_int("max_tries", max_tries)
+        if not isinstance(env.action_space, gym.spaces.Box):
+            raise ConfigError(f"warmup_steps needs a Box action space, got {type(env.action_space).__name__}")
+        inner = env
+        while isinstance(inner, gym.Wrapper):
+            if isinstance(inner, (gym.ObservationWrapper, gym.ActionWrapper, gym.RewardWrapper)):
+                raise ConfigError(f"warmup_steps steps the base env and would skip the env's {type(inner).__name__}; "
+                                  "make the env without it or leave warmup_steps at 0")
+            inner = inner.env
+        self._rng = np.random.default_rng([0, _WARMUP_SALT])
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        if seed is not None:
+            self._rng = np.random.default_rng([int(seed), _WARMUP_SALT])
+        space, base = self.env.action_space, self.env.unwrapped
+        for _ in range(self.max_tries):
+            ended = False
+            for _ in range(self.steps):
+                a = self._rng.uniform(space.low, space.high).astype(space.dtype)
+                obs, _, term, trunc, info = base.step(a)
+                if term or trunc:
+                    ended = True
+                    break
+            if not ended:
+                return obs, info
+            obs, info = self.env.reset(options=options)
+        raise ConfigError(f"warmup_steps={self.steps}: the env ended the episode during the random warm-up "
+                          f"{self.max_tries} times in a row; use fewer warm-up steps")
 
 
 def collect_episodes(
