@@ -39,9 +39,10 @@ import torch as th
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks.common import RESULTS, jsonable, machine_info, ppo_demos, write_atomic  # noqa: E402
+from benchmarks.common import RESULTS, jsonable, machine_info, portable, ppo_demos, write_atomic  # noqa: E402
 from s3rr_gym._compat import default_env_id  # noqa: E402
 from s3rr_gym.config import AIRLConfig, PPOConfig  # noqa: E402
+from s3rr_gym.demos.formats import load_npz  # noqa: E402
 from s3rr_gym.phase1.airl import make_env_fn, train_airl  # noqa: E402
 from s3rr_gym.phase1.rollouts import collect_episodes, policy_action_fn  # noqa: E402
 
@@ -359,6 +360,7 @@ def main(argv: Optional[List[str]] = None) -> None:
     p.add_argument("--env", default=default_env_id("HalfCheetah"))
     p.add_argument("--demo-env", default=None, help="env of the demo PPO run (default: --env)")
     p.add_argument("--demo-timesteps", type=int, default=30_000)
+    p.add_argument("--demos", help="train on these demos (an s3rr-gym .npz, e.g. a protocol cache's) instead")
     p.add_argument("--set", nargs="*", default=[], help="config overrides key=json, ppo.key=json")
     p.add_argument("--tag", default="", help="suffix of the run names (for --set variants)")
     p.add_argument("--rounds", type=int, default=6)
@@ -367,14 +369,22 @@ def main(argv: Optional[List[str]] = None) -> None:
     p.add_argument("--fresh", action="store_true")
     args = p.parse_args(argv)
     th.set_num_threads(1)
-    demos, meta = ppo_demos(args.env, timesteps=args.demo_timesteps, n_episodes=10, seed=0)
+    if args.demos:  # e.g. a protocol cache's demos (s3rr-gym .npz), instead of the short PPO run's
+        demos = load_npz(args.demos)
+        returns = [float(np.sum(t.rews)) for t in demos]
+        meta = {"env_id": args.env, "ppo_timesteps": None, "n_episodes": len(demos), "returns": returns,
+                "mean_return": float(np.mean(returns)), "best_return": float(np.max(returns)),
+                "file": portable(str(args.demos)), "lengths": [len(t) for t in demos]}
+    else:
+        demos, meta = ppo_demos(args.env, timesteps=args.demo_timesteps, n_episodes=10, seed=0)
     path = Path(args.out)
     out: Dict[str, Any] = {}
     if path.is_file() and not args.fresh:
         out = json.loads(path.read_text())
     out.setdefault("commands", []).append(" ".join(["python", "benchmarks/airl.py", *(argv or sys.argv[1:])]))
     out["machine"] = machine_info()
-    out["demos"] = {k: meta[k] for k in ("env_id", "ppo_timesteps", "n_episodes", "returns", "mean_return", "best_return")}
+    out["demos"] = {k: meta[k] for k in ("env_id", "ppo_timesteps", "n_episodes", "returns", "mean_return", "best_return",
+                                         "file", "lengths") if k in meta}
     if args.part == "quality":
         run_quality(args, demos, meta, out, path)
     elif args.part == "throughput":

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 from typing import Any, Optional, Sequence
@@ -144,7 +145,9 @@ def design_table(files: Sequence[str]) -> str:
             cell, kind = design.split(":")
             vals = " / ".join(quote(data, file, f"{k}.held_out_pearson.values.{i}", "{:.3f}")
                               for i in range(len(row["held_out_pearson"]["values"])))
-            lines.append(f"| {data['env_id']} | {cell} | {DESIGN_LABELS.get(kind, kind)} | {row['episodes_played']} | "
+            warm = re.fullmatch(r"warmup(\d+)_only", kind)
+            label = f"its rollouts all after {warm.group(1)} random actions" if warm else DESIGN_LABELS.get(kind, kind)
+            lines.append(f"| {data['env_id']} | {cell} | {label} | {row['episodes_played']} | "
                          f"{quote(data, file, f'{k}.held_out_pearson.mean', '{:.3f}')} ({vals}) | "
                          f"{quote(data, file, f'{k}.cell_held_out_pearson_mean', '{:.3f}')} | "
                          f"{quote(data, file, f'{k}.spearman_eta_true_return.mean', '{:.2f}')} / "

@@ -236,9 +236,10 @@ STANDARD = Profile(
 )
 
 #: SB3's PPO defaults (64x64 tanh, 3e-4, 10 epochs of batch 64) on 4 envs x 512 steps, with
-#: VecNormalize: on Walker2d-v4 (seed 1000) 819 at 200k steps and 2,407 at 250k, where the
-#: rl-zoo HalfCheetah settings the package uses for every MuJoCo env reach 499 at 300k (a
-#: demonstrator that lunges and falls after ~170 steps), at ~8x their speed here.
+#: VecNormalize. On Walker2d-v4 the rl-zoo HalfCheetah settings the package uses for every
+#: MuJoCo env gave a demonstrator that lunges and falls after ~170 steps; the demo runs'
+#: curves of both are in benchmarks/results/standard_finetune and standard_walker
+#: (results.json: envs.Walker2d-v4.demos.curve), and these run several times faster here.
 FAST_PPO: Mapping[str, Any] = {
     "n_envs": 4, "n_steps": 512, "batch_size": 64, "gamma": 0.99, "learning_rate": 3e-4, "ent_coef": 0.0,
     "clip_range": 0.2, "n_epochs": 10, "gae_lambda": 0.95, "max_grad_norm": 0.5, "vf_coef": 0.5,

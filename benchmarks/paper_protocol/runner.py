@@ -18,7 +18,7 @@ import traceback
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Sequence, Tuple
 
-from benchmarks.common import jsonable, portable, write_atomic, write_doc
+from benchmarks.common import jsonable, portable, write_atomic
 from benchmarks.common import machine_info as _common_machine_info
 from benchmarks.paper_protocol.cells import (
     best_cells,
@@ -148,8 +148,10 @@ class Protocol:
                                 if r.get("status") != "ok"),
             "policies_ok": sum(1 for e in envs for r in e.get("policy", {}).values() if r.get("status") == "ok"),
         }
-        write_doc(self.out / "results.json", self.results)
-        write_atomic(self.out / "results.md", render_markdown(jsonable(self.results)))
+        # paths under the repository (the default run and cache folders) are recorded relative to it,
+        # as the scripts that read a finished run open them from the repository root
+        write_atomic(self.out / "results.json", portable(json.dumps(jsonable(self.results), indent=2)))
+        write_atomic(self.out / "results.md", portable(render_markdown(jsonable(self.results))))
 
     # -- the schedule -----------------------------------------------------------------
     def run(self) -> int:
