@@ -9,6 +9,7 @@ import numpy as np
 from imitation.data.types import TrajectoryWithRew
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from s3rr_gym._validate import positive_int
 from s3rr_gym.errors import ConfigError, SpaceMismatchError
 
 ActionFn = Callable[[np.ndarray], np.ndarray]
@@ -50,8 +51,6 @@ class RandomWarmup(gym.Wrapper):
 
     def __init__(self, env: gym.Env, steps: int, *, max_tries: int = 20):
         super().__init__(env)
-        from s3rr_gym._validate import positive_int
-
         self.steps = positive_int("warmup_steps", steps)
         self.max_tries = positive_int("max_tries", max_tries)
         if not isinstance(env.action_space, gym.spaces.Box):
