@@ -464,6 +464,10 @@ def test_rollout_warmup_varies_the_starts_keeps_the_time_limit_and_old_fingerpri
         RandomWarmup(_EndsEarly([2]), 5, max_tries=3).reset(seed=0)
     with pytest.raises(ConfigError, match="TransformObservation|ObservationWrapper|skip"):
         RandomWarmup(gym.wrappers.ClipAction(gym.make(ENV)), 5)
+    unbounded = _EndsEarly([50])
+    unbounded.action_space = gym.spaces.Box(-np.inf, np.inf, (1,), np.float32)
+    with pytest.raises(ConfigError, match="bounded action space"):
+        RandomWarmup(unbounded, 5)
     for bad in (-1, 1.5, True):
         with pytest.raises(ConfigError, match="warmup_steps"):
             RolloutConfig(warmup_steps=bad)

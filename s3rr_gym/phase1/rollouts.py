@@ -61,6 +61,8 @@ class RandomWarmup(gym.Wrapper):
                 raise ConfigError(f"warmup_steps steps the base env and would skip the env's {type(inner).__name__}; "
                                   "make the env without it or leave warmup_steps at 0")
             inner = inner.env
+        if not (np.isfinite(env.action_space.low).all() and np.isfinite(env.action_space.high).all()):
+            raise ConfigError("warmup_steps draws uniform actions and needs a bounded action space (finite low/high)")
         self._rng = np.random.default_rng([0, _WARMUP_SALT])
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
