@@ -371,6 +371,8 @@ def main(argv: Optional[List[str]] = None) -> None:
     th.set_num_threads(1)
     if args.demos:  # e.g. a protocol cache's demos (s3rr-gym .npz), instead of the short PPO run's
         demos = load_npz(args.demos)
+        if not all(getattr(t, "rews", None) is not None for t in demos):
+            raise SystemExit(f"--demos {args.demos}: the demos carry no rewards (their returns are reported)")
         returns = [float(np.sum(t.rews)) for t in demos]
         meta = {"env_id": args.env, "ppo_timesteps": None, "n_episodes": len(demos), "returns": returns,
                 "mean_return": float(np.mean(returns)), "best_return": float(np.max(returns)),

@@ -28,7 +28,7 @@ Designs (rollout cost = episodes played; phase 3 costs the same in every design)
   ``RolloutConfig(env_kwargs={"reset_noise_scale": 10 x the env's})`` (the cell's cost exactly);
   ``<cell>:wide3_only`` the same at 3 x the env's reset noise; ``<cell>:warmup<k>_only`` the
   same with every episode started after k uniform-random actions instead
-  (``RolloutConfig(warmup_steps=k)``: varied starts on any env).
+  (``RolloutConfig(warmup_steps=k)``: varied starts on any env with bounded actions).
 * ``noise``: the noise cell as it ran (20 levels x 5 rollouts); quoted.
 * ``noise:5x20`` / ``noise:10x10``: the base policy at 5 or 10 epsilons spread evenly
   over noise's [0, 0.95], 20 or 10 rollouts each (100 episodes, as the cell).

@@ -287,8 +287,8 @@ class RolloutConfig(Replaceable):
     warmup_steps: int = 0
     """Uniform-random actions played from each rollout's reset state before the episode is
     recorded (:class:`~s3rr_gym.phase1.rollouts.RandomWarmup`; the degraded policies and the
-    random level start from more varied states on any env, not only those with a reset-noise
-    argument). The warm-up steps the base env, so its time limit counts from the recorded
+    random level start from more varied states on any env with a bounded Box action space,
+    not only those with a reset-noise argument). The warm-up steps the base env, so its time limit counts from the recorded
     start; a warm-up that ends the episode is drawn again from a new reset. ``0``: none
     (measured in ``benchmarks/results/degradation_design/``, docs/results.md)."""
 

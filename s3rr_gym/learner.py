@@ -257,6 +257,7 @@ class S3RRRewardLearner:
         validate_demos(trajs, obs_space, act_space, bounds=demo_bounds, env_id=env_id)
         deg = resolve(degrader)
         deg.levels(trajs)  # schedule errors (e.g. too few demos) surface before any work
+        _check_rollout_env(env_id, env_kwargs, self.airl, self.rollout, self.seed)  # and rollout-only settings
         progress = _Progress(self.progress)
         log.info("fit on %s: %d demos, degrader %s, seed %d", env_id, len(trajs), deg.name, self.seed)
         metrics = open_metrics(self.tensorboard_log)
@@ -377,6 +378,21 @@ class S3RRRewardLearner:
         timings["regression_s"] = time.perf_counter() - t
         log.info("phase 3 done: %d reward net(s) regressed (%.1f s)", reward.ensemble_size, timings["regression_s"])
         return curve, reg, timings
+
+
+def _check_rollout_env(env_id: str, env_kwargs: Mapping[str, Any], airl: AIRLConfig, rollout: RolloutConfig,
+                       seed: int) -> None:
+    """Make and reset the degraded rollouts' env once when ``rollout`` changes it
+    (``env_kwargs``, ``warmup_steps``), so a setting the env cannot take fails before AIRL
+    trains rather than at the first rollout."""
+    if not (rollout.warmup_steps or rollout.env_kwargs):
+        return
+    ctx = DegradationContext(env_id=env_id, env_kwargs=env_kwargs, airl=airl, rollout=rollout, seed=seed)
+    env = ctx.rollout_env_fn()()
+    try:
+        env.reset(seed=int(seed))
+    finally:
+        env.close()
 
 
 def _check_level_trajectories(out: Any, obs_space: gym.Space, act_space: gym.Space, name: str) -> None:

@@ -471,3 +471,32 @@ def test_rollout_warmup_varies_the_starts_keeps_the_time_limit_and_old_fingerpri
     for bad in (-1, 1.5, True):
         with pytest.raises(ConfigError, match="warmup_steps"):
             RolloutConfig(warmup_steps=bad)
+
+
+def test_a_rollout_setting_the_env_cannot_take_fails_before_airl_trains(monkeypatch):
+    """S3RRRewardLearner.fit makes and resets the rollouts' env once when RolloutConfig
+    changes it, so warmup_steps on an env whose episodes end during the warm-up (or an
+    env_kwargs gymnasium.make refuses) fails before phase 1, with the setting named."""
+    from s3rr_gym.learner import _check_rollout_env
+
+    gym.register("S3RRTestEndsAtTwo-v0", entry_point=lambda: _EndsEarly([2]), max_episode_steps=50)
+    try:
+        _check_rollout_env("S3RRTestEndsAtTwo-v0", {}, tiny_airl(), ROLLOUT, 0)  # no rollout setting: nothing made
+        _check_rollout_env(ENV, {}, tiny_airl(), ROLLOUT.replace(warmup_steps=5), 0)  # Pendulum takes it
+        with pytest.raises(ConfigError, match="warmup_steps=5.*fewer warm-up steps"):
+            _check_rollout_env("S3RRTestEndsAtTwo-v0", {}, tiny_airl(), ROLLOUT.replace(warmup_steps=5), 0)
+        from imitation.data.types import TrajectoryWithRew
+
+        demos = [TrajectoryWithRew(obs=np.arange(3, dtype=np.float32)[:, None], acts=np.zeros((2, 1), np.float32),
+                                   infos=None, terminal=True, rews=np.ones(2, np.float32)) for _ in range(2)]
+        learner = tiny_learner()
+        learner.rollout = ROLLOUT.replace(warmup_steps=5)
+
+        def no_airl(*args, **kwargs):
+            raise AssertionError("AIRL trained before the rollout settings were checked")
+
+        monkeypatch.setattr("s3rr_gym.degraders.base.train_airl", no_airl)
+        with pytest.raises(ConfigError, match="fewer warm-up steps"):
+            learner.fit(demos, "S3RRTestEndsAtTwo-v0", degrader=NoiseDegrader(levels=(0.0, 1.0)))
+    finally:
+        gym.registry.pop("S3RRTestEndsAtTwo-v0", None)

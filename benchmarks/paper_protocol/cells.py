@@ -226,7 +226,7 @@ def stage_cell(task: Mapping[str, Any]) -> Dict[str, Any]:
 
 # -- stage 3 -----------------------------------------------------------------------------------
 def stage_policy(task: Mapping[str, Any]) -> Dict[str, Any]:
-    """PPO (rl-zoo settings + VecNormalize) or SAC on a cell's learned reward; its true
+    """PPO (rl-zoo settings or the profile's ``ppo`` for the env, + VecNormalize) or SAC on a cell's learned reward; its true
     return over ``policy_eval_episodes`` against the demos'."""
     profile = Profile(**task["profile"])
     env_id, seed = task["env_id"], int(task["seed"])

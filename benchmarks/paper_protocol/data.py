@@ -161,11 +161,12 @@ def stage_heldout(task: Mapping[str, Any]) -> Dict[str, Any]:
                     max_episode_steps=profile.episode_steps)
     trajs += rand
     labels += ["random"] * len(rand)
-    # Table 2's baseline: PPO on the *true* reward at the policy's step count (the
-    # latest snapshot not past it), evaluated as Table 2 evaluates its policies
+    # Table 2's baseline: PPO on the *true* reward at the policy's step count (the snapshot
+    # nearest it, the later one on a tie: SB3 overshoots a budget by part of a rollout, so
+    # "the latest not past it" was a whole checkpoint short), evaluated as Table 2 evaluates
+    # its policies
     target = int(profile.policy_steps.get(env_id, 0))
-    at = [s for s in run.snapshots if s.timesteps <= target] or run.snapshots[:1]
-    snap = at[-1]
+    snap = min(reversed(run.snapshots), key=lambda s: abs(s.timesteps - target))
     cap = {"max_episode_steps": profile.episode_steps} if profile.episode_steps else {}
     ev = rollouts(run.act(snap, deterministic=True), env_id, profile.policy_eval_episodes, seed=6_000_000,
                   env_kwargs=kwargs, **cap)

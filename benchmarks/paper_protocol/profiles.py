@@ -223,7 +223,7 @@ STANDARD = Profile(
     # demos: HalfCheetah stops early (quick: ~50k steps); Ant takes what 300k steps reach
     n_demos=10, teacher_seed=1000, teacher_max_steps=300_000, teacher_checkpoint_every=10_000,
     teacher_eval_episodes=3, teacher_stop_factor=1.3,
-    # held-out run as long as Table 2's policies: its last checkpoint is the true-reward
+    # held-out run as long as Table 2's policies: its checkpoint nearest them is the true-reward
     # baseline "at the same steps", and it runs past the demos (HalfCheetah ~2,000)
     heldout_seed=2000, heldout_steps=200_000, heldout_checkpoints=11, heldout_episodes=2, random_episodes=4,
     backward_steps=50_000, backward_checkpoints=2, backward_episodes=3,
@@ -235,8 +235,8 @@ STANDARD = Profile(
     policy_cells="all", policy_eval_episodes=5,
 )
 
-#: SB3's PPO defaults (64x64 tanh, 3e-4, 10 epochs of batch 64) on 4 envs x 512 steps, with
-#: VecNormalize. On Walker2d-v4 the rl-zoo HalfCheetah settings the package uses for every
+#: SB3's PPO defaults (64x64 tanh, 3e-4, 10 epochs of batch 64), but 512 steps on each of 4 envs,
+#: with VecNormalize (observations and reward). On Walker2d-v4 the rl-zoo HalfCheetah settings the package uses for every
 #: MuJoCo env gave a demonstrator that lunges and falls after ~170 steps; the demo runs'
 #: curves of both are in benchmarks/results/standard_finetune and standard_walker
 #: (results.json: envs.Walker2d-v4.demos.curve), and these run several times faster here.
@@ -249,7 +249,7 @@ FAST_PPO: Mapping[str, Any] = {
 
 # Walker2d-v4 with a demonstrator that walks (issue 16): the standard profile's budgets, but
 # every true-reward PPO run of the env and Table 2's PPO use FAST_PPO, and the held-out run
-# goes on to 300k steps (past the demos; its 200k checkpoint is still Table 2's baseline).
+# goes on to 300k steps (past the demos; its checkpoint nearest 200k is Table 2's baseline).
 STANDARD_WALKER = dataclasses.replace(
     STANDARD, name="standard_walker", envs=("Walker2d-v4",), heldout_steps=300_000, heldout_checkpoints=16,
     policy_steps={"Walker2d-v4": 200_000}, ppo={"Walker2d-v4": FAST_PPO},

@@ -197,7 +197,7 @@ def _table2_markdown(env_id: str, env_res: Mapping[str, Any], res: Mapping[str, 
     if base:
         base_mean = base["mean"]
         base_note = (f"PPO on the *true* reward (the held-out run, seed {base['seed']}, same settings) at step "
-                     f"{base['step']}" + (f" (< {steps}: the run is shorter)" if steps and base["step"] < steps else "")
+                     f"{base['step']}" + (f" (its checkpoint for {steps} steps)" if steps and base["step"] != steps else "")
                      + f": {base_mean:.0f} ± {base['std']:.0f} over {len(base['returns'])} deterministic episodes "
                      f"(Table 2's evaluation).")
     else:  # caches written before the deterministic baseline: the held-out run's stochastic curve

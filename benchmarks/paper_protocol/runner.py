@@ -228,7 +228,7 @@ class Protocol:
             """Finished, its run folder still there, and fitted with the degrader settings
             the package resolves today (a changed default reruns the cell)."""
             done = self.results["envs"][env_id]["cells"].get(cell, {}).get(str(seed), {})
-            if done.get("status") != "ok" or not Path(done.get("run_dir", "")).exists():
+            if done.get("status") != "ok" or not done.get("run_dir") or not in_repo(done["run_dir"]).exists():
                 return False
             if (cell, env_id) not in current_config and cell in cells and env_id in cells[cell]:
                 spec = cells[cell][env_id]
@@ -319,7 +319,8 @@ class Protocol:
                 if env_res["policy"].get(cell, {}).get("status") == "ok":
                     continue
                 run = env_res["cells"][cell][str(seed)]
-                task = {"kind": "policy", "env_id": env_id, "cell": cell, "seed": seed, "run_dir": run["run_dir"],
+                task = {"kind": "policy", "env_id": env_id, "cell": cell, "seed": seed,
+                        "run_dir": str(in_repo(run["run_dir"])),
                         "demos": {"mean": env_res["demos"]["mean"], "best": env_res["demos"]["best"]}}
                 submit("stage_policy", task, f"policy {env_id} {cell} (seed {seed}, held-out r={r:.3f})")
 
@@ -397,6 +398,13 @@ class Protocol:
         if res["kind"] == "policy":
             return f" | true return {res['eval_true_return_mean']:.1f} ({res['pct_of_demo_best']:.0f}% of best demo)"
         return ""
+
+
+def in_repo(path: str) -> Path:
+    """A path results.json recorded: absolute as it was, or relative to the repository root
+    (``save`` records paths under the repository that way), whatever the working directory."""
+    p = Path(path)
+    return p if p.is_absolute() else ROOT / p
 
 
 def results_key(record: Mapping[str, Any]) -> str:

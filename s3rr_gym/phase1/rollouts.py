@@ -29,6 +29,12 @@ def _checked_obs(o: Any, shape: tuple, where: str) -> np.ndarray:
 #: Salt of the warm-up's action stream (apart from the ε coin's and the random level's).
 _WARMUP_SALT = 0x5741524D
 
+#: The wrappers :class:`RandomWarmup` may step past: they change no observation, action or
+#: reward (``gymnasium.make``'s own, and episode statistics). Any other wrapper is refused.
+_PASS_THROUGH = tuple(c for c in (getattr(gym.wrappers, n, None) for n in (
+    "TimeLimit", "OrderEnforcing", "PassiveEnvChecker", "RecordEpisodeStatistics", "EnvCompatibility",
+    "StepAPICompatibility")) if isinstance(c, type))
+
 
 class RandomWarmup(gym.Wrapper):
     """Starts every episode ``steps`` uniform-random actions after the env's reset state.
@@ -37,8 +43,8 @@ class RandomWarmup(gym.Wrapper):
     ``np.random.default_rng([s, salt])`` (so a seeded rollout is reproducible); the
     returned observation is the one after the warm-up. The warm-up steps the base env
     (``env.unwrapped``), so the time limit and any order checks count from the episode's
-    recorded start; wrappers that change observations, actions or rewards would be skipped
-    by that and are refused. When the env ends the episode during the warm-up it is reset
+    recorded start; wrappers other than ``gymnasium.make``'s own (time limit, order and
+    env checks) and episode statistics would be skipped by that and are refused. When the env ends the episode during the warm-up it is reset
     again (up to ``max_tries`` times, then :class:`~s3rr_gym.errors.ConfigError`).
 
     Example:
@@ -57,8 +63,9 @@ class RandomWarmup(gym.Wrapper):
             raise ConfigError(f"warmup_steps needs a Box action space, got {type(env.action_space).__name__}")
         inner = env
         while isinstance(inner, gym.Wrapper):
-            if isinstance(inner, (gym.ObservationWrapper, gym.ActionWrapper, gym.RewardWrapper)):
-                raise ConfigError(f"warmup_steps steps the base env and would skip the env's {type(inner).__name__}; "
+            if not isinstance(inner, _PASS_THROUGH):
+                raise ConfigError(f"warmup_steps steps the base env and would skip the env's {type(inner).__name__} "
+                                  f"(it passes only {', '.join(sorted(c.__name__ for c in _PASS_THROUGH))}); "
                                   "make the env without it or leave warmup_steps at 0")
             inner = inner.env
         if not (np.isfinite(env.action_space.low).all() and np.isfinite(env.action_space.high).all()):
