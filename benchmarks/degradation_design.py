@@ -60,12 +60,18 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks.common import machine_info, portable, write_doc  # noqa: E402
 from benchmarks.paper_protocol.cells import learner_for  # noqa: E402
-from benchmarks.paper_protocol.finished import add_run_arguments, open_run, policy_on_reward, stage1_data  # noqa: E402
+from benchmarks.paper_protocol.finished import (  # noqa: E402
+    add_run_arguments,
+    open_run,
+    policy_on_reward,
+    resume_doc,
+    stage1_data,
+)
 from benchmarks.paper_protocol.profiles import env_kwargs_for  # noqa: E402
 from s3rr_gym import AIRLConfig, RolloutConfig, S3RRRewardLearner, get_degrader  # noqa: E402
 from s3rr_gym.config import CurveConfig, config_to_dict  # noqa: E402
 from s3rr_gym.degraders.auto import score_candidate  # noqa: E402
-from s3rr_gym.degraders.multi_run import _CROSS_SALT, DEFAULT_CROSS_NOISE, crossed_eta  # noqa: E402
+from s3rr_gym.degraders.multi_run import DEFAULT_CROSS_NOISE  # noqa: E402
 from s3rr_gym.degraders.noise import NoiseDegrader  # noqa: E402
 from s3rr_gym.evaluation import reward_correlation  # noqa: E402
 from s3rr_gym.phase1.airl import AIRLRun  # noqa: E402
@@ -94,7 +100,7 @@ def load_phase1(path: Path) -> Tuple[Optional[AIRLRun], List[LevelResult]]:
 def level_table(out: DegradationOutput) -> List[Dict[str, Any]]:
     rows = []
     for lv, refs in sorted(zip(out.levels, out.reference_returns()), key=lambda p: p[0].spec.eta):
-        rows.append({"eta": lv.spec.eta, "epsilon": lv.stats.get("epsilon", 0.0), "from": lv.stats.get("from"),
+        rows.append({"eta": lv.spec.eta, "epsilon": lv.stats.get("epsilon", 0.0), "from": lv.stats.get("from", lv.stats.get("crossed_from_eta")),
                      "true_return_mean": float(np.mean([np.sum(t.rews) for t in lv.trajectories])),
                      "reference_return_mean": float(np.mean(refs)),
                      "episode_length_mean": float(np.mean([len(t) for t in lv.trajectories])),
@@ -194,9 +200,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                                       "cross_epsilons": list(CROSS_EPSILONS),
                                       "regression": "the profile's (learner_for)"},
                            "machine": machine_info(), "fits": [], "started": time.strftime("%F %T")}
-    if args.resume and args.out.is_file():
-        old = json.loads(args.out.read_text())
-        doc = {**old, "machine": machine_info(), "commands": [*old.get("commands", [old.get("command")]), command]}
+    doc = resume_doc(ap, args, doc)
     done = {(f["seed"], f["design"]) for f in doc["fits"]}
 
     loaded: Dict[Tuple[int, str], Tuple[Optional[AIRLRun], List[LevelResult]]] = {}
@@ -229,16 +233,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         new: List[LevelResult] = []
         if kind == "as_ran":  # the cell's own levels (to check auto_score against the protocol's auto cell)
             new = list(levels)
-        elif kind == "x_noise":
+        elif kind == "x_noise":  # the sublevels cross_noise adds, from the package's own method
+            crosser = get_degrader(cell, cross_noise=CROSS_EPSILONS)
             new = list(levels)
             for lv in levels:
-                if lv.airl is None:  # the random-action level: already the bad end
-                    continue
-                for j, eps in enumerate(CROSS_EPSILONS):
-                    s = ctx.level_seed(int(lv.spec.params["index"]), salt=_CROSS_SALT + j)
-                    trajs = _ROLLER.rollouts(lv.airl, ctx, s, epsilon=eps)
-                    new.append(LevelResult(LevelSpec(eta=crossed_eta(lv.spec.eta, eps)), trajs, None,
-                                           {"epsilon": eps, "from": lv.spec.eta}))
+                if lv.airl is not None:  # the random-action level is already the bad end
+                    new.extend(crosser.crossed_levels(lv.spec, lv.airl, ctx))
         elif kind in ("wide_starts", "wide_only", "wide3_only") or WARMUP.fullmatch(kind):
             # wide_starts: the cell's data plus 15 episodes a level from 10x the env's reset noise;
             # wide_only (wide3_only: 3x): each level's episodes (as many as the cell's) all from those starts;

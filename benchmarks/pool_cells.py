@@ -33,7 +33,13 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks.common import jsonable, machine_info, portable, write_doc  # noqa: E402
 from benchmarks.paper_protocol.cells import learner_for  # noqa: E402
-from benchmarks.paper_protocol.finished import add_run_arguments, open_run, policy_on_reward, stage1_data  # noqa: E402
+from benchmarks.paper_protocol.finished import (  # noqa: E402
+    add_run_arguments,
+    open_run,
+    policy_on_reward,
+    resume_doc,
+    stage1_data,
+)
 from benchmarks.paper_protocol.profiles import env_kwargs_for  # noqa: E402
 from s3rr_gym import RegressionConfig, S3RRRewardLearner  # noqa: E402
 from s3rr_gym.config import config_to_dict  # noqa: E402
@@ -80,12 +86,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     demos, held, _ = stage1_data(proto, args.env)
     doc: Dict[str, Any] = {"command": portable(" ".join(["python", *sys.argv])), "env_id": args.env,
                            "pools": pools, "machine": machine_info(), "fits": [], "started": time.strftime("%F %T")}
-    if args.resume and args.out.is_file():
-        old = json.loads(args.out.read_text())
-        doc = {**old, "pools": pools, "machine": machine_info(), "command": doc["command"],
-               "commands": [*old.get("commands", [old.get("command")]), doc["command"]]}
-        if doc.get("env_id") != args.env:
-            ap.error(f"--resume: {args.out} holds {doc.get('env_id')}, not {args.env}; pass another --out")
+    doc = resume_doc(ap, args, doc, replace=("pools", "command"))
 
     def regression_for(seed: int) -> RegressionConfig:
         """The profile's phase-3 settings with --regression's changes."""

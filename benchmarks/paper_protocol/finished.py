@@ -34,6 +34,21 @@ def open_run(args: argparse.Namespace) -> Tuple[Profile, Protocol, Dict[str, Any
     return profile, proto, json.loads((proto.out / "results.json").read_text())
 
 
+def resume_doc(ap: argparse.ArgumentParser, args: argparse.Namespace, doc: Dict[str, Any],
+               replace: Tuple[str, ...] = ()) -> Dict[str, Any]:
+    """``doc`` (a fresh results document with ``command``, ``env_id`` and ``machine``), or,
+    with ``--resume`` and an existing ``--out``, the earlier document with this run's command
+    appended to its ``commands``, this machine, and ``doc``'s values of ``replace``; an
+    ``--out`` that holds another env is refused."""
+    if not (args.resume and args.out.is_file()):
+        return doc
+    old = json.loads(args.out.read_text())
+    if old.get("env_id") != args.env:
+        ap.error(f"--resume: {args.out} holds {old.get('env_id')}, not {args.env}; pass another --out")
+    return {**old, **{k: doc[k] for k in replace}, "machine": doc["machine"],
+            "commands": [*old.get("commands", [old.get("command")]), doc["command"]]}
+
+
 def stage1_data(proto: Protocol, env_id: str) -> Tuple[List[Any], List[Any], List[str]]:
     """The env's demos, held-out trajectories and held-out labels, from the run's cache."""
     paths = proto.stage1_paths(env_id)

@@ -367,6 +367,13 @@ class MultiRunDegrader(Degrader):
             "rollout_seed": rollout_seed,
         }
         stats.update(self.level_stats(spec, run))
+        return LevelResult(spec, trajs, run, stats, sublevels=self.crossed_levels(spec, run, ctx))
+
+    def crossed_levels(self, spec: LevelSpec, run: AIRLRun, ctx: DegradationContext) -> Tuple[LevelResult, ...]:
+        """``cross_noise``'s sublevels of the trained level ``spec`` (its policy ``run``):
+        one per ε, ``rollouts_per_level`` ε-greedy episodes at η = :func:`crossed_eta`
+        (none for a level at η = 1, or with ``cross_noise`` off)."""
+        index = int(spec.params["index"])
         crossed = []
         for j, eps in enumerate(self._cross if spec.eta < 1.0 else ()):
             seed = ctx.level_seed(index, salt=_CROSS_SALT + j)
@@ -376,7 +383,7 @@ class MultiRunDegrader(Degrader):
                 {"true_return_mean": float(np.mean([float(np.sum(t.rews)) for t in ctrajs])),
                  "rollout_seed": seed, "epsilon": eps, "crossed_from_eta": spec.eta},
             ))
-        return LevelResult(spec, trajs, run, stats, sublevels=tuple(crossed))
+        return tuple(crossed)
 
     def _random_actions_level(self, spec: LevelSpec, ctx: DegradationContext) -> LevelResult:
         seed = ctx.level_seed(int(spec.params["index"]))
