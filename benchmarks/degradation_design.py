@@ -207,7 +207,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
     def phase1(seed: int, cell: str) -> Tuple[Optional[AIRLRun], List[LevelResult]]:
         if (seed, cell) not in loaded:
-            loaded[(seed, cell)] = load_phase1(Path(cells[cell][str(seed)]["phase1_checkpoint"]))
+            base, levels = load_phase1(Path(cells[cell][str(seed)]["phase1_checkpoint"]))
+            if cell != "noise":  # a cell run with cross_noise (model_capacity's and demo_reduction's default):
+                # every design starts from its own levels; x_noise gives back the sublevels it ran with
+                levels = [lv for lv in levels if lv.airl is not None or "epsilon" not in lv.spec.params]
+            loaded[(seed, cell)] = (base, levels)
         return loaded[(seed, cell)]
 
     def reward_dir(seed: int, design: str) -> Path:
@@ -373,11 +377,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         t0 = time.perf_counter()
         kwargs = dict(profile.degrader_kwargs.get(cell, {}))
         learner = learner_for(profile, seed)
-        if kind == "x_noise":
-            kwargs["cross_noise"] = True
-        elif WARMUP.fullmatch(kind):  # every rollout after k random actions, through RolloutConfig.warmup_steps
+        kwargs["cross_noise"] = kind == "x_noise"  # the other designs vary a cell's own levels
+        if WARMUP.fullmatch(kind):  # every rollout after k random actions, through RolloutConfig.warmup_steps
             learner.rollout = learner.rollout.replace(warmup_steps=int(WARMUP.fullmatch(kind).group(1)))
-        else:  # the rollouts from 10x the env's reset noise, through RolloutConfig.env_kwargs
+        elif kind != "x_noise":  # the rollouts from 10x the env's reset noise, through RolloutConfig.env_kwargs
             scale = reset_noise_scale(10.0)
             learner.rollout = learner.rollout.replace(env_kwargs={"reset_noise_scale": scale})
         result = learner.fit(demos, args.env, degrader=get_degrader(cell, **kwargs), env_kwargs=env_kwargs)

@@ -1,6 +1,7 @@
 """The S3RR degraders pinned to the paper's procedure (a fresh AIRL run per level, no
-random level), for the tests of that procedure; the package's default (the fine-tune
-procedure with a random level) is tested in tests/test_finetune.py."""
+random level, no ε-greedy sublevels), for the tests of that procedure; the package's default (the fine-tune
+procedure with a random level, and model_capacity's and demo_reduction's
+``cross_noise=True``) is tested in tests/test_finetune.py."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ def _paper(cls):
         def __init__(self, **kwargs):
             kwargs.setdefault("procedure", "scratch")
             kwargs.setdefault("random_level", False)
+            kwargs.setdefault("cross_noise", False)
             super().__init__(**kwargs)
 
     Paper.__name__ = Paper.__qualname__ = cls.__name__

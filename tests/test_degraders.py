@@ -30,6 +30,7 @@ from s3rr_gym.degraders import (
     NoiseDegrader,
     resolve,
 )
+from s3rr_gym.degraders.multi_run import DEFAULT_CROSS_NOISE, crossed_eta
 from s3rr_gym.degraders.weight_sparsity import L1Adam, actor_sparsity, actor_weights
 
 ENV = "Pendulum-v1"
@@ -317,9 +318,11 @@ def test_fit_with_a_list_pools_levels_and_keeps_each_source():
     assert set(by_source) == {"noise", "demo_reduction"}
     assert sorted(by_source["noise"]) == pytest.approx([round(0.05 * i, 2) for i in range(20)])
     # the default transition schedule on 120 transitions: 120, 100, 30, 10, log-spaced, at
-    # eta x 0.8 below the default random level at eta = 1
-    assert sorted(by_source["demo_reduction"]) == pytest.approx(
-        [0.0, 0.8 * np.log(120 / 100) / np.log(12), 0.8 * np.log(120 / 30) / np.log(12), 0.8, 1.0])
+    # eta x 0.8 below the default random level at eta = 1; each trained level also played
+    # epsilon-greedy at the default cross_noise (0.3, 0.55, 0.9)
+    own = [0.0, 0.8 * np.log(120 / 100) / np.log(12), 0.8 * np.log(120 / 30) / np.log(12), 0.8]
+    crossed = [crossed_eta(eta, eps) for eta in own for eps in DEFAULT_CROSS_NOISE]
+    assert sorted(by_source["demo_reduction"]) == pytest.approx(sorted(own + crossed + [1.0]))
     # one reference reward (the first child's) scores every trajectory
     assert result.diagnostics["reference_reward"].startswith("noise:")
     assert result.diagnostics["degrader"] == "composite"

@@ -106,7 +106,8 @@ def test_bad_procedure_settings_are_refused(kwargs):
 def test_demo_reduction_finetune_fit_end_to_end():
     result = tiny_learner().fit(make_demos([20, 20, 20]), ENV,
                                 degrader=DemoReductionDegrader(counts=(1, 3), procedure="finetune",
-                                                               finetune_timesteps=128, random_level=False))
+                                                               finetune_timesteps=128, random_level=False,
+                                                               cross_noise=False))
     assert result.dataset.levels == (0.0, 1.0)
     assert "base AIRL run" in result.diagnostics["reference_reward"]
 
@@ -242,6 +243,27 @@ def test_cross_noise_fit_end_to_end_and_bad_values_are_refused():
             ModelCapacityDegrader(cross_noise=bad)
     with pytest.raises(ConfigError, match="crossed with epsilon=0.25 has eta 0.4"):
         WeightSparsityDegrader(cross_noise=(0.25,)).levels([])  # 1 - 0.8 * 0.75 = 0.4: another level's eta
+
+
+def test_default_cross_noise_leaves_out_a_copy_at_another_levels_eta():
+    from s3rr_gym.degraders.multi_run import DEFAULT_CROSS_NOISE
+
+    assert ModelCapacityDegrader().cross_noise == DemoReductionDegrader().cross_noise == DEFAULT_CROSS_NOISE
+    assert WeightSparsityDegrader().cross_noise == ()
+    demos = make_demos([20] * 11)
+    # eta = (11 - n) / 10: 0, 0.9, 1; the eta = 0 level crossed at 0.9 would land on the 0.9 level
+    specs = DemoReductionDegrader(counts=(1, 2, 11), random_level=False).levels(demos)
+    assert [s.eta for s in specs] == pytest.approx([0.0, 0.9, 1.0])
+    assert specs[0].params["cross_skipped"] == [0.9] and "cross_skipped" not in specs[1].params
+    with pytest.raises(ConfigError, match="crossed with epsilon=0.9 has eta 0.9"):  # given as a list: refused
+        DemoReductionDegrader(counts=(1, 2, 11), random_level=False, cross_noise=[0.3, 0.55, 0.9]).levels(demos)
+    assert len(DemoReductionDegrader(counts=(1, 3, 6, 10)).levels(make_demos([3] * 10))) == 5  # the paper's counts
+    result = tiny_learner().fit(demos, ENV, degrader=DemoReductionDegrader(
+        counts=(1, 2, 11), random_level=False, finetune_timesteps=128))
+    rows = result.diagnostics["levels"]
+    assert sorted(r["stats"].get("epsilon", 0.0) for r in rows) == [0.0, 0.0, 0.0, 0.3, 0.3, 0.55, 0.55, 0.9]
+    assert [r["params"].get("cross_skipped") for r in rows if r["eta"] == 0.0] == [[0.9]]
+    assert len(result.dataset.levels) == 8
 
 
 class _SubDegrader:

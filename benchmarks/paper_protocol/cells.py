@@ -196,6 +196,7 @@ def stage_cell(task: Mapping[str, Any]) -> Dict[str, Any]:
         for lv in result.diagnostics.get("levels", [])
     ]
     etas = [lv["eta"] for lv in levels]
+    own = [lv for lv in levels if "epsilon" not in (lv.get("params") or {})]
     diag = result.diagnostics
     return {
         "kind": "cell", "status": "ok", "env_id": env_id, "cell": cell, "seed": seed,
@@ -211,6 +212,9 @@ def stage_cell(task: Mapping[str, Any]) -> Dict[str, Any]:
         "monotonic": {
             "spearman_eta_true_return": _spearman(etas, [lv["true_return_mean"] for lv in levels]),
             "spearman_eta_reference_return": _spearman(etas, [lv["reference_return_mean"] for lv in levels]),
+            # the degrader's own levels alone, without cross_noise's sublevels (equal to the above when off)
+            "spearman_eta_true_return_own": _spearman(
+                [lv["eta"] for lv in own], [lv["true_return_mean"] for lv in own]),
         },
         "curve": {**dict(diag.get("curve") or {}),
                   **{k: getattr(result.curve, k) for k in ("method", "spearman", "monotone") if hasattr(result.curve, k)}},

@@ -69,7 +69,9 @@ class DemoReductionDegrader(MultiRunDegrader):
             degrader shares,
             documented once in :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`
             (defaults: g(s) of the η = 0 run scores every level, a uniform-random level at
-            η = 1, and levels that continue one base AIRL run under their degradation).
+            η = 1, levels that continue one base AIRL run under their degradation, and
+            each level's policy also played ε-greedy at ε = 0.3, 0.55, 0.9 as sublevels:
+            ``cross_noise=True``; ``cross_noise=False`` is the paper's levels alone).
 
     Raises:
         ConfigError: a bad schedule, both ``counts`` and ``transitions``, or (from
@@ -87,7 +89,8 @@ class DemoReductionDegrader(MultiRunDegrader):
 
     name = "demo_reduction"
     description = ("S3RR: fewer demo transitions (all, 300, 100, 30, 10), each level continuing one base AIRL "
-                   "run (the paper's 1, 3, 6, 10 demos, a fresh run each: counts=..., procedure='scratch')")
+                   "run, each also played epsilon-greedy at 3 epsilons (the paper's 1, 3, 6, 10 demos, a fresh run each: counts=..., "
+                   "procedure='scratch', cross_noise=False)")
 
     def __init__(
         self,
@@ -99,7 +102,7 @@ class DemoReductionDegrader(MultiRunDegrader):
         random_level: bool = True,
         procedure: str = "finetune",
         finetune_timesteps: Optional[int] = None,
-        cross_noise: Any = (),
+        cross_noise: Any = True,
     ):
         super().__init__(reference=reference, random_level=random_level, procedure=procedure,
                          finetune_timesteps=finetune_timesteps, cross_noise=cross_noise)

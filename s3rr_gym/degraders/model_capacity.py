@@ -98,7 +98,9 @@ class ModelCapacityDegrader(MultiRunDegrader):
             disc_updates: the settings every S3RR degrader shares,
             documented once in :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`
             (defaults: g(s) of the η = 0 run scores every level, a uniform-random level at
-            η = 1, and levels that continue one base AIRL run under their degradation).
+            η = 1, levels that continue one base AIRL run under their degradation, and
+            each level's policy also played ε-greedy at ε = 0.3, 0.55, 0.9 as sublevels:
+            ``cross_noise=True``; ``cross_noise=False`` is the paper's levels alone).
 
     Raises:
         ConfigError: a bad schedule, or both ``layers`` and ``widths``.
@@ -113,7 +115,8 @@ class ModelCapacityDegrader(MultiRunDegrader):
 
     name = "model_capacity"
     description = ("S3RR: the actor pruned to narrower layers (32, 16, 8, 4, 2 units), each level continuing "
-                   "one base AIRL run (the paper's 1..5 layers, a fresh run each: layers=..., procedure='scratch')")
+                   "one base AIRL run, each also played epsilon-greedy at 3 epsilons (the paper's 1..5 layers, a fresh run each: "
+                   "layers=..., procedure='scratch', cross_noise=False)")
 
     def __init__(
         self,
@@ -128,7 +131,7 @@ class ModelCapacityDegrader(MultiRunDegrader):
         random_level: bool = True,
         procedure: str = "finetune",
         finetune_timesteps: Optional[int] = None,
-        cross_noise: Any = (),
+        cross_noise: Any = True,
     ):
         super().__init__(reference=reference, shared_discriminator=shared_discriminator, disc_updates=disc_updates,
                          random_level=random_level, procedure=procedure,

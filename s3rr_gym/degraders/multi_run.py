@@ -178,10 +178,13 @@ class MultiRunDegrader(Degrader):
             probability ε) at each of these ε, ``rollouts_per_level`` episodes each, as
             sublevels at η = :func:`crossed_eta` (no AIRL run; rollouts only; a level
             at η = 1 and the random level are not crossed). ``True``
-            takes :data:`DEFAULT_CROSS_NOISE`; ``()`` (default) is off. Measured in
-            ``benchmarks/results/degradation_design/`` (docs/results.md): it lifts the
-            levels that stop at a policy standing still (Ant-v4), and costs a little where
-            the levels already span (HalfCheetah-v4).
+            takes :data:`DEFAULT_CROSS_NOISE` and leaves out a copy whose η another
+            level has (``params["cross_skipped"]``); a list of ε refuses such a copy;
+            ``()`` is off (this class's default;
+            model_capacity and demo_reduction default to ``True``, weight_sparsity to
+            off). Measured in ``benchmarks/results/degradation_design/``
+            (docs/degraders.md): it lifts the levels that stop at a policy standing still
+            (Ant-v4), and costs a little where the levels already span (HalfCheetah-v4).
 
     Example:
         >>> from s3rr_gym.degraders import get
@@ -200,6 +203,8 @@ class MultiRunDegrader(Degrader):
                  finetune_timesteps: Optional[int] = None, cross_noise: Any = ()):
         self._reference = check_reference(reference)
         self._cross = check_cross_noise(cross_noise)
+        # True (the default ε) leaves out a crossed copy of another level's η; a list refuses it
+        self._cross_strict = cross_noise is not True
         if procedure not in PROCEDURES:
             raise ConfigError(f"procedure must be one of {PROCEDURES}, got {procedure!r}")
         if procedure == "finetune" and shared_discriminator:
@@ -225,9 +230,14 @@ class MultiRunDegrader(Degrader):
         """``specs`` as they are, or (``random_level=True``) squeezed to η × 0.8 with a
         uniform-random level at η = 1 after them (subclasses' :meth:`levels` end with it).
 
+        With ``cross_noise=True`` (the default ε) a crossed copy whose η equals another
+        level's, or an earlier copy's, is left out: its ε is listed in that level's
+        ``params["cross_skipped"]`` (so it shows in the fit's per-level diagnostics).
+
         Raises:
-            ConfigError: with ``cross_noise``, a crossed copy's η equals another level's
-                (their trajectories would merge silently); the message names both.
+            ConfigError: with ``cross_noise`` given as a list of ε, a crossed copy's η
+                equals another level's (their trajectories would merge silently); the
+                message names both.
         """
         out = list(specs)
         if self._random_level:
@@ -235,15 +245,21 @@ class MultiRunDegrader(Degrader):
             out.append(LevelSpec(eta=1.0, params={"index": len(out), "random_actions": True}))
         if self._cross:
             seen: Dict[float, str] = {round(s.eta, 9): f"level eta={s.eta:g}" for s in out}
-            for s in out:
+            for i, s in enumerate(out):
                 if s.params.get("random_actions") or s.eta >= 1.0:  # eta cannot grow: not crossed
                     continue
+                skipped = []
                 for e in self._cross:
                     eta, what = round(crossed_eta(s.eta, e), 9), f"level eta={s.eta:g} crossed with epsilon={e:g}"
                     if eta in seen:
-                        raise ConfigError(f"degrader {self.name!r}: {what} has eta {eta:g}, as {seen[eta]} has; "
-                                          "pick other cross_noise values")
+                        if self._cross_strict:
+                            raise ConfigError(f"degrader {self.name!r}: {what} has eta {eta:g}, as {seen[eta]} has; "
+                                              "pick other cross_noise values")
+                        skipped.append(e)
+                        continue
                     seen[eta] = what
+                if skipped:
+                    out[i] = LevelSpec(eta=s.eta, params={**dict(s.params), "cross_skipped": skipped})
         return out
 
     @property
@@ -375,7 +391,10 @@ class MultiRunDegrader(Degrader):
         (none for a level at η = 1, or with ``cross_noise`` off)."""
         index = int(spec.params["index"])
         crossed = []
+        skipped = spec.params.get("cross_skipped", ())
         for j, eps in enumerate(self._cross if spec.eta < 1.0 else ()):
+            if eps in skipped:  # its eta is another level's (with_random_level); j keeps the others' seeds
+                continue
             seed = ctx.level_seed(index, salt=_CROSS_SALT + j)
             ctrajs = self.rollouts(run, ctx, seed, epsilon=eps)
             crossed.append(LevelResult(
