@@ -15,6 +15,9 @@ Designs (rollout cost = episodes played; phase 3 costs the same in every design)
 
 * ``<s3rr>``: the cell as it ran (5 levels + a random-action level, 5 rollouts each);
   quoted from the protocol's results, not refitted.
+* ``<s3rr>:own``: the cell's own levels alone (for a cell run with ``cross_noise``, the
+  model_capacity and demo_reduction default, its levels without the crossed sublevels; for
+  a cell without, the cell as it ran, refitted). Every other design starts from these.
 * ``<s3rr>:rollouts20``: the same level policies, 20 rollouts each (120 episodes).
 * ``<s3rr>:x_noise``: the cell's data plus every level's policy played epsilon-greedy at
   epsilon 0.3, 0.55 and 0.9, 5 rollouts each (105 episodes); the crossed level's eta is
@@ -44,6 +47,7 @@ The JSON is rewritten after every fit and ``--resume`` keeps what it holds.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import re
 import sys
@@ -77,7 +81,13 @@ from s3rr_gym.evaluation import reward_correlation  # noqa: E402
 from s3rr_gym.phase1.airl import AIRLRun  # noqa: E402
 from s3rr_gym.phase1.checkpoint import Checkpoint  # noqa: E402
 from s3rr_gym.phase1.degradation import _inner  # noqa: E402
-from s3rr_gym.phase1.levels import DegradationContext, DegradationOutput, LevelResult, LevelSpec  # noqa: E402
+from s3rr_gym.phase1.levels import (  # noqa: E402
+    DegradationContext,
+    DegradationOutput,
+    LevelResult,
+    LevelSpec,
+    flatten_levels,
+)
 from s3rr_gym.phase1.rollouts import random_episodes  # noqa: E402
 from s3rr_gym.phase1.serialize import unpack  # noqa: E402
 from s3rr_gym.run_folder import read_run  # noqa: E402
@@ -207,12 +217,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
     def phase1(seed: int, cell: str) -> Tuple[Optional[AIRLRun], List[LevelResult]]:
         if (seed, cell) not in loaded:
-            base, levels = load_phase1(Path(cells[cell][str(seed)]["phase1_checkpoint"]))
-            if cell != "noise":  # a cell run with cross_noise (model_capacity's and demo_reduction's default):
-                # every design starts from its own levels; x_noise gives back the sublevels it ran with
-                levels = [lv for lv in levels if lv.airl is not None or "epsilon" not in lv.spec.params]
-            loaded[(seed, cell)] = (base, levels)
+            loaded[(seed, cell)] = load_phase1(Path(cells[cell][str(seed)]["phase1_checkpoint"]))
         return loaded[(seed, cell)]
+
+    def own_levels(cell: str, levels: Sequence[LevelResult]) -> List[LevelResult]:
+        """A cell's levels without cross_noise's sublevels (model_capacity's and demo_reduction's
+        default): every design but as_ran starts from them; x_noise gives the sublevels back."""
+        return [dataclasses.replace(lv, sublevels=()) for lv in levels]
 
     def reward_dir(seed: int, design: str) -> Path:
         return args.save_rewards / f"{args.env}_{design.replace(':', '_')}_s{seed}"
@@ -231,11 +242,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         ctx = DegradationContext(env_id=args.env, env_kwargs=env_kwargs, airl=AIRLConfig(),
                                  rollout=base_learner.rollout, seed=seed)
         cell, kind = design.split(":")
-        base, levels = phase1(seed, cell)
+        base, ran = phase1(seed, cell)
         if base is None:
             raise SystemExit(f"{cell} s{seed}: no base AIRL run in its checkpoint (not the fine-tune procedure)")
+        levels = own_levels(cell, ran)
         new: List[LevelResult] = []
-        if kind == "as_ran":  # the cell's own levels (to check auto_score against the protocol's auto cell)
+        if kind == "as_ran":  # the cell's levels as it ran, sublevels too (to check auto_score against auto's cell)
+            new = list(flatten_levels(ran))
+        elif kind == "own":  # its own levels alone: a cell run with cross_noise, without its sublevels
             new = list(levels)
         elif kind == "x_noise":  # the sublevels cross_noise adds, from the package's own method
             crosser = get_degrader(cell, cross_noise=CROSS_EPSILONS)
