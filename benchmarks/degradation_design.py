@@ -24,6 +24,8 @@ Designs (rollout cost = episodes played; phase 3 costs the same in every design)
   ``1 - (1 - eta_level)(1 - epsilon)``. These are exactly the sublevels the degrader's
   ``cross_noise=True`` adds (same epsilons, eta, rollout seeds), from the cell's own level
   policies, so the design costs the cell's AIRL runs plus 75 episodes.
+* ``<s3rr>:x_noise_gorder``: the same levels, their etas handed out again in the order of
+  each level's mean reference (g) return (best g at eta 0): eta calibrated by g, no ground truth.
 * ``<s3rr>:wide_starts``: the cell's data plus 15 episodes a level started from 10 x the
   env's reset noise (120 episodes, as ``rollouts20``: the same levels, more varied starts).
 * ``<cell>:wide_only`` (noise too): each level's episodes, as many as the cell's, all from
@@ -251,12 +253,18 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             new = list(flatten_levels(ran))
         elif kind == "own":  # its own levels alone: a cell run with cross_noise, without its sublevels
             new = list(levels)
-        elif kind == "x_noise":  # the sublevels cross_noise adds, from the package's own method
+        elif kind in ("x_noise", "x_noise_gorder"):  # the sublevels cross_noise adds, from the package's own method
             crosser = get_degrader(cell, cross_noise=CROSS_EPSILONS)
             new = list(levels)
             for lv in levels:
                 if lv.airl is not None:  # the random-action level is already the bad end
                     new.extend(crosser.crossed_levels(lv.spec, lv.airl, ctx))
+            if kind == "x_noise_gorder":  # the same etas, handed out in the order of the levels' mean g return
+                g = [float(np.mean(r)) for r in DegradationOutput(tuple(new), base.reference_reward, "").reference_returns()]
+                etas = sorted(lv.spec.eta for lv in new)
+                by_g = sorted(range(len(new)), key=lambda i: -g[i])
+                for eta, i in zip(etas, by_g):
+                    new[i] = dataclasses.replace(new[i], spec=LevelSpec(eta=eta, params=dict(new[i].spec.params)))
         elif kind in ("wide_starts", "wide_only", "wide3_only") or WARMUP.fullmatch(kind):
             # wide_starts: the cell's data plus 15 episodes a level from 10x the env's reset noise;
             # wide_only (wide3_only: 3x): each level's episodes (as many as the cell's) all from those starts;
