@@ -222,7 +222,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             loaded[(seed, cell)] = load_phase1(Path(cells[cell][str(seed)]["phase1_checkpoint"]))
         return loaded[(seed, cell)]
 
-    def own_levels(cell: str, levels: Sequence[LevelResult]) -> List[LevelResult]:
+    def own_levels(levels: Sequence[LevelResult]) -> List[LevelResult]:
         """A cell's levels without cross_noise's sublevels (model_capacity's and demo_reduction's
         default): every design but as_ran starts from them; x_noise gives the sublevels back."""
         return [dataclasses.replace(lv, sublevels=()) for lv in levels]
@@ -247,7 +247,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         base, ran = phase1(seed, cell)
         if base is None:
             raise SystemExit(f"{cell} s{seed}: no base AIRL run in its checkpoint (not the fine-tune procedure)")
-        levels = own_levels(cell, ran)
+        levels = own_levels(ran)
         new: List[LevelResult] = []
         if kind == "as_ran":  # the cell's levels as it ran, sublevels too (to check auto_score against auto's cell)
             new = list(flatten_levels(ran))

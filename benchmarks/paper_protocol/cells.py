@@ -196,7 +196,8 @@ def stage_cell(task: Mapping[str, Any]) -> Dict[str, Any]:
         for lv in result.diagnostics.get("levels", [])
     ]
     etas = [lv["eta"] for lv in levels]
-    own = [lv for lv in levels if "epsilon" not in (lv.get("params") or {})]
+    # cross_noise's sublevels carry crossed_from_eta (a noise level's params hold an epsilon too)
+    own = [lv for lv in levels if "crossed_from_eta" not in (lv.get("stats") or {})]
     diag = result.diagnostics
     return {
         "kind": "cell", "status": "ok", "env_id": env_id, "cell": cell, "seed": seed,
