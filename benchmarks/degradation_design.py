@@ -25,7 +25,11 @@ Designs (rollout cost = episodes played; phase 3 costs the same in every design)
   ``cross_noise=True`` adds (same epsilons, eta, rollout seeds), from the cell's own level
   policies, so the design costs the cell's AIRL runs plus 75 episodes.
 * ``<s3rr>:x_noise_gorder``: the same levels, their etas handed out again in the order of
-  each level's mean reference (g) return (best g at eta 0): eta calibrated by g, no ground truth.
+  each level's mean reference (g) return (best g at eta 0): eta calibrated by g, no ground
+  truth (the package's ``cross_order="reference"``); ``x_noise`` is ``cross_order="formula"``.
+* ``<s3rr>:x_noise_auto``: ``x_noise_gorder`` where g agrees with the levels' order by
+  construction on at least 0.75 of the ordered pairs, else ``x_noise`` (the package's
+  default, ``cross_order="auto"``; the fit records the agreement under ``level_order``).
 * ``<s3rr>:wide_starts``: the cell's data plus 15 episodes a level started from 10 x the
   env's reset noise (120 episodes, as ``rollouts20``: the same levels, more varied starts).
 * ``<cell>:wide_only`` (noise too): each level's episodes, as many as the cell's, all from
@@ -97,6 +101,8 @@ from s3rr_gym.run_folder import read_run  # noqa: E402
 S3RR = ("weight_sparsity", "model_capacity", "demo_reduction")
 WARMUP = re.compile(r"warmup(\d+)_only")
 CROSS_EPSILONS = DEFAULT_CROSS_NOISE
+#: the crossed designs and the cross_order each hands the package's degrader
+CROSS_DESIGNS = {"x_noise": "formula", "x_noise_gorder": "reference", "x_noise_auto": "auto"}
 _ROLLER = NoiseDegrader()  # Degrader.rollouts: the package's own epsilon-greedy rollout loop
 
 
@@ -238,6 +244,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         finally:
             probe.close()
 
+    level_order: Dict[Tuple[int, str], Dict[str, Any]] = {}  # what order_levels did, per crossed design
+
     def build_design(seed: int, design: str) -> Tuple[AIRLRun, List[LevelResult]]:
         """One design's levels, rolled out from the cell's phase-1 policies."""
         base_learner = learner_for(profile, seed)
@@ -253,18 +261,17 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             new = list(flatten_levels(ran))
         elif kind == "own":  # its own levels alone: a cell run with cross_noise, without its sublevels
             new = list(levels)
-        elif kind in ("x_noise", "x_noise_gorder"):  # the sublevels cross_noise adds, from the package's own method
-            crosser = get_degrader(cell, cross_noise=CROSS_EPSILONS)
+        elif kind in CROSS_DESIGNS:  # the sublevels cross_noise adds, from the package's own method
+            crosser = get_degrader(cell, cross_noise=CROSS_EPSILONS, cross_order=CROSS_DESIGNS[kind])
             new = list(levels)
             for lv in levels:
                 if lv.airl is not None:  # the random-action level is already the bad end
                     new.extend(crosser.crossed_levels(lv.spec, lv.airl, ctx))
-            if kind == "x_noise_gorder":  # the same etas, handed out in the order of the levels' mean g return
-                g = [float(np.mean(r)) for r in DegradationOutput(tuple(new), base.reference_reward, "").reference_returns()]
-                etas = sorted(lv.spec.eta for lv in new)
-                by_g = sorted(range(len(new)), key=lambda i: -g[i])
-                for eta, i in zip(etas, by_g):
-                    new[i] = dataclasses.replace(new[i], spec=LevelSpec(eta=eta, params=dict(new[i].spec.params)))
+            # x_noise_gorder: the same etas handed out in the order of the levels' mean g return; x_noise_auto:
+            # that where g agrees with the levels' order by construction (the package's order_levels, its default)
+            ordered, info = crosser.order_levels(new, base.reference_reward)
+            new = list(ordered)
+            level_order[(seed, design)] = info
         elif kind in ("wide_starts", "wide_only", "wide3_only") or WARMUP.fullmatch(kind):
             # wide_starts: the cell's data plus 15 episodes a level from 10x the env's reset noise;
             # wide_only (wide3_only: 3x): each level's episodes (as many as the cell's) all from those starts;
@@ -354,6 +361,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 "spearman_eta_true_return": spearman_eta_true(rows),
                 "cell_spearman_eta_true_return": cell_res["monotonic"]["spearman_eta_true_return"],
                 "regression": config_to_dict(base_learner.regression), "auto_score": auto_score(design, base, new),
+                "level_order": level_order.get((seed, design)),
                 "rollout_s": t_roll, "wall_s": time.perf_counter() - t0, "levels": rows}
 
     for seed in args.seeds:

@@ -206,7 +206,8 @@ def test_cross_noise_plays_each_level_epsilon_greedy_as_sublevels_of_their_own()
     from s3rr_gym.degraders.multi_run import crossed_eta
 
     demos = make_demos([20, 20])
-    deg = WeightSparsityDegrader(lambdas=(0.0, 50.0), finetune_timesteps=128, cross_noise=(0.3, 0.9))
+    deg = WeightSparsityDegrader(lambdas=(0.0, 50.0), finetune_timesteps=128, cross_noise=(0.3, 0.9),
+                                 cross_order="formula")
     plain = WeightSparsityDegrader(lambdas=(0.0, 50.0), finetune_timesteps=128)
     assert deg.config()["cross_noise"] == [0.3, 0.9] and "cross_noise" not in plain.config()  # old checkpoints match
     with tempfile.TemporaryDirectory() as ck:
@@ -259,11 +260,91 @@ def test_default_cross_noise_leaves_out_a_copy_at_another_levels_eta():
         DemoReductionDegrader(counts=(1, 2, 11), random_level=False, cross_noise=[0.3, 0.55, 0.9]).levels(demos)
     assert len(DemoReductionDegrader(counts=(1, 3, 6, 10)).levels(make_demos([3] * 10))) == 5  # the paper's counts
     result = tiny_learner().fit(demos, ENV, degrader=DemoReductionDegrader(
-        counts=(1, 2, 11), random_level=False, finetune_timesteps=128))
+        counts=(1, 2, 11), random_level=False, finetune_timesteps=128, cross_order="formula"))
     rows = result.diagnostics["levels"]
     assert sorted(r["stats"].get("epsilon", 0.0) for r in rows) == [0.0, 0.0, 0.0, 0.3, 0.3, 0.55, 0.55, 0.9]
     assert [r["params"].get("cross_skipped") for r in rows if r["eta"] == 0.0] == [[0.9]]
     assert len(result.dataset.levels) == 8
+
+
+# -- cross_order: the crossed levels' eta by the reference reward, where it can be trusted ---
+def _scored_level(eta, g, *, src=None, eps=0.0, random=False):
+    """A level of two 3-step episodes whose states are all ``g`` (so g(s) = s[0] scores it 3g)."""
+    from imitation.data.types import TrajectoryWithRew
+
+    from s3rr_gym.degraders import LevelResult, LevelSpec
+
+    traj = TrajectoryWithRew(obs=np.full((4, 1), g, dtype=np.float32), acts=np.zeros((3, 1), dtype=np.float32),
+                             infos=None, terminal=False, rews=np.zeros(3, dtype=np.float32))
+    stats = {"random_actions": True} if random else {}
+    if src is not None:
+        stats.update(crossed_from_eta=src, epsilon=eps)
+    return LevelResult(LevelSpec(eta, {"random_actions": True} if random else {}), (traj, traj), None, stats)
+
+
+def _first_state(obs):
+    return np.asarray(obs, dtype=np.float64)[:, 0]
+
+
+def test_cross_order_hands_eta_out_by_the_reference_where_it_agrees_with_the_construction():
+    from s3rr_gym.degraders.multi_run import construction_agreement
+
+    def levels(g0, gx0, g1, gx1, grnd):  # two trained levels, each crossed at 0.5, and the random level
+        return [_scored_level(0.0, g0), _scored_level(0.5, gx0, src=0.0, eps=0.5), _scored_level(0.4, g1),
+                _scored_level(0.7, gx1, src=0.4, eps=0.5), _scored_level(1.0, grnd, random=True)]
+
+    deg = ModelCapacityDegrader(cross_noise=(0.5,))
+    assert deg.cross_order == "auto"
+    # g agrees with every pair the construction orders; the eta = 0 level's noisy copy beats the
+    # eta = 0.4 level (a pair the construction leaves open), so the two swap their eta
+    agreeing = levels(10.0, 7.0, 6.0, 1.0, 0.0)
+    assert construction_agreement(agreeing, [30.0, 21.0, 18.0, 3.0, 0.0]) == 1.0
+    out, info = deg.order_levels(agreeing, _first_state)
+    assert [lv.spec.eta for lv in out] == [0.0, 0.4, 0.5, 0.7, 1.0]
+    assert [lv.stats.get("eta_by_construction") for lv in out] == [None, 0.5, 0.4, None, None]
+    assert info["used"] == "reference" and info["agreement"] == 1.0 and info["moved"] == 2
+    assert [lv.trajectories for lv in out] == [lv.trajectories for lv in agreeing]  # same data, same order
+    # g ordering the construction backwards is not trusted: the formula's eta stay
+    backwards = levels(0.0, 1.0, 3.0, 6.0, 10.0)
+    out, info = deg.order_levels(backwards, _first_state)
+    assert [lv.spec.eta for lv in out] == [0.0, 0.5, 0.4, 0.7, 1.0] and info["used"] == "formula"
+    assert info["agreement"] == 0.0 and "not trusted" in info["reason"]
+    # forced either way
+    out, info = ModelCapacityDegrader(cross_noise=(0.5,), cross_order="reference").order_levels(backwards, _first_state)
+    assert [lv.spec.eta for lv in out] == [1.0, 0.7, 0.5, 0.4, 0.0] and info["used"] == "reference"
+    out, info = ModelCapacityDegrader(cross_noise=(0.5,), cross_order="formula").order_levels(agreeing, _first_state)
+    assert [lv.spec.eta for lv in out] == [0.0, 0.5, 0.4, 0.7, 1.0] and info["used"] == "formula"
+    # without crossing there is nothing to order
+    assert WeightSparsityDegrader().order_levels(agreeing, _first_state) == (tuple(agreeing), {})
+
+
+def test_cross_order_is_checked_recorded_and_resumes_a_checkpoint_of_another_order():
+    import tempfile
+
+    from s3rr_gym.degraders import CompositeDegrader
+
+    for bad in ("g", "", None, 1):
+        with pytest.raises(ConfigError, match="cross_order must be one of"):
+            ModelCapacityDegrader(cross_order=bad)
+    with pytest.raises(ConfigError, match="needs cross_noise"):
+        WeightSparsityDegrader(cross_order="reference")
+    assert ModelCapacityDegrader().config()["cross_order"] == "auto"
+    assert "cross_order" not in ModelCapacityDegrader().fingerprint_config()
+    assert "cross_order" not in WeightSparsityDegrader().config()  # off: absent, as cross_noise
+    comp = CompositeDegrader(["noise", "model_capacity"])
+    assert comp.config()["children"][1]["config"]["cross_order"] == "auto"
+    assert "cross_order" not in comp.fingerprint_config()["children"][1]["config"]
+    demos = make_demos([20, 20])
+    kw = dict(lambdas=(0.0, 50.0), finetune_timesteps=128, cross_noise=(0.3, 0.9))
+    with tempfile.TemporaryDirectory() as ck:
+        formula = WeightSparsityDegrader(cross_order="formula", **kw).degrade(demos, context(), checkpoint_dir=ck)
+        forced = WeightSparsityDegrader(cross_order="reference", **kw).degrade(demos, context(), checkpoint_dir=ck)
+    assert forced.run_info["ran"] == [] and forced.run_info["level_order"]["used"] == "reference"
+    assert formula.run_info["level_order"]["used"] == "formula"
+    assert sorted(lv.spec.eta for lv in forced.levels) == sorted(lv.spec.eta for lv in formula.levels)
+    g = [float(np.mean(r)) for r in forced.reference_returns()]
+    by_eta = [g[i] for i in np.argsort([lv.spec.eta for lv in forced.levels], kind="stable")]
+    assert by_eta == sorted(by_eta, reverse=True)  # the reference's order, best at eta 0
 
 
 class _SubDegrader:

@@ -275,10 +275,11 @@ class Protocol:
                 task = {"kind": "cell", "env_id": env_id, "cell": cell, "seed": seed, "phase": phase[env_id],
                         "degrader": spec["degrader"], "degrader_kwargs": spec["kwargs"], **paths,
                         "fresh": not self.args.resume, "figures_dir": str(self.figures), **self.stage1_paths(env_id)}
-                if cell == "auto":
-                    task["candidate_checkpoints"] = {
-                        cells[c][env_id]["degrader"]: self.cell_paths(env_id, c, seed)["checkpoint_dir"]
-                        for c in deps}
+                if cell == "auto":  # its candidates' own checkpoints: this run's cells, and earlier runs' left in runs/
+                    linked = {c["cell"]: (c["degrader"], self.cell_paths(env_id, c["cell"], seed)["checkpoint_dir"])
+                              for c in spec["kwargs"]["candidates"]}
+                    task["candidate_checkpoints"] = {deg: ck for c, (deg, ck) in linked.items()
+                                                     if c in deps or Path(ck).is_dir()}
                 submit("stage_cell", task, f"cell {env_id} {cell} seed {seed}")
             if any(k not in finished[env_id] for k in plan[env_id]):
                 return

@@ -138,6 +138,22 @@ class Degrader(abc.ABC):
         """Plain settings that identify this degrader (for manifests and checkpoints)."""
         return {}
 
+    def fingerprint_config(self) -> Dict[str, Any]:
+        """The part of :meth:`config` that changes what phase 1's units of work compute
+        (it keys the checkpoint, :func:`s3rr_gym.phase1.checkpoint.fit_arguments`);
+        default: all of it. A setting that only :meth:`order_levels` reads is left out,
+        so a checkpoint resumes under another value of it."""
+        return self.config()
+
+    def order_levels(
+        self, levels: Sequence[LevelResult], reference: ReferenceReward
+    ) -> Tuple[Tuple[LevelResult, ...], Dict[str, Any]]:
+        """Phase 1's last step, once ``reference`` scores every level: the levels (flat,
+        in order) with the η that phases 2-3 see, and a plain record of what was done
+        (``{}``: nothing; it lands in the fit's ``diagnostics["execution"]["level_order"]``).
+        Default: the levels as they are."""
+        return tuple(levels), {}
+
     def airl_cost(self, demos: Sequence[Trajectory], ctx: DegradationContext) -> Optional[float]:
         """AIRL generator steps this degrader trains, in units of
         ``ctx.airl.total_timesteps``, its shared step included (``degrader="auto"``

@@ -152,11 +152,35 @@ class CompositeDegrader(Degrader):
             return child_reference()
         return pick_reference(self._reference, results, child_reference)
 
+    def order_levels(
+        self, levels: Sequence[LevelResult], reference: ReferenceReward
+    ) -> Tuple[Tuple[LevelResult, ...], Dict[str, Any]]:
+        """Each child orders its own levels (e.g. a crossed S3RR child's ``cross_order``),
+        scored by the composite's one reference reward; the record is per child source."""
+        out = list(levels)
+        info: Dict[str, Any] = {}
+        for child, source in zip(self._children, self._sources):
+            where = [i for i, lv in enumerate(out) if (lv.stats or {}).get("source") == source]
+            if not where:
+                continue
+            ordered, rec = child.order_levels([out[i] for i in where], reference)
+            for i, lv in zip(where, ordered):
+                out[i] = lv
+            if rec:
+                info[source] = rec
+        return tuple(out), info
+
     def config(self) -> Dict[str, Any]:
+        return self._config(lambda c: c.config())
+
+    def fingerprint_config(self) -> Dict[str, Any]:
+        return self._config(lambda c: c.fingerprint_config())
+
+    def _config(self, child_config: Any) -> Dict[str, Any]:
         ref = self._reference if isinstance(self._reference, int) else f"custom ({type(self._reference).__name__})"
         return {
             "children": [
-                {"name": c.name, "source": s, "config": c.config()} for c, s in zip(self._children, self._sources)
+                {"name": c.name, "source": s, "config": child_config(c)} for c, s in zip(self._children, self._sources)
             ],
             "reference": ref,
         }

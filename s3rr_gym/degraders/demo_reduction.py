@@ -65,7 +65,7 @@ class DemoReductionDegrader(MultiRunDegrader):
             least two), or None: every transition, then :data:`DEFAULT_TRANSITIONS`
             (unless ``counts`` is given).
         subset_seed: seeds the permutation that picks the subsets.
-        reference, random_level, procedure, finetune_timesteps, cross_noise: the settings every S3RR
+        reference, random_level, procedure, finetune_timesteps, cross_noise, cross_order: the settings every S3RR
             degrader shares,
             documented once in :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`
             (defaults: g(s) of the η = 0 run scores every level, a uniform-random level at
@@ -103,9 +103,11 @@ class DemoReductionDegrader(MultiRunDegrader):
         procedure: str = "finetune",
         finetune_timesteps: Optional[int] = None,
         cross_noise: Any = True,
+        cross_order: str = "auto",
     ):
         super().__init__(reference=reference, random_level=random_level, procedure=procedure,
-                         finetune_timesteps=finetune_timesteps, cross_noise=cross_noise)
+                         finetune_timesteps=finetune_timesteps, cross_noise=cross_noise,
+                         cross_order=cross_order)
         if counts is not None and transitions is not None:
             raise ConfigError("give demo_reduction either counts (whole demos) or transitions, not both")
         self._default_transitions = counts is None and transitions is None

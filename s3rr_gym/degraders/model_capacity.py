@@ -94,7 +94,7 @@ class ModelCapacityDegrader(MultiRunDegrader):
         widths: the widths of the width schedule (distinct positive ints, ≥ 2;
             default :data:`DEFAULT_WIDTHS`).
         depth: hidden layers of every level of the width schedule.
-        reference, random_level, procedure, finetune_timesteps, cross_noise, shared_discriminator,
+        reference, random_level, procedure, finetune_timesteps, cross_noise, cross_order, shared_discriminator,
             disc_updates: the settings every S3RR degrader shares,
             documented once in :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`
             (defaults: g(s) of the η = 0 run scores every level, a uniform-random level at
@@ -132,10 +132,12 @@ class ModelCapacityDegrader(MultiRunDegrader):
         procedure: str = "finetune",
         finetune_timesteps: Optional[int] = None,
         cross_noise: Any = True,
+        cross_order: str = "auto",
     ):
         super().__init__(reference=reference, shared_discriminator=shared_discriminator, disc_updates=disc_updates,
                          random_level=random_level, procedure=procedure,
-                         finetune_timesteps=finetune_timesteps, cross_noise=cross_noise)
+                         finetune_timesteps=finetune_timesteps, cross_noise=cross_noise,
+                         cross_order=cross_order)
         if layers is not None and widths is not None:
             raise ConfigError("give model_capacity either layers (with width) or widths (with depth), not both")
         if layers is None and width is not None:

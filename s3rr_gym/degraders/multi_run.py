@@ -8,6 +8,7 @@ policy) and picks the reference reward that scores every level.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
@@ -16,6 +17,7 @@ from imitation.data.types import Trajectory
 from s3rr_gym.degraders.base import AIRL_BASE_KEY, AIRL_SALT, DegradationContext, Degrader, LevelResult, LevelSpec
 from s3rr_gym.errors import ConfigError
 from s3rr_gym.phase1.airl import AIRLRun, Generator, ReferenceReward, train_airl_shared
+from s3rr_gym.phase1.levels import DegradationOutput
 from s3rr_gym.phase1.rollouts import random_episodes
 
 ReferenceFn = Callable[[Sequence[LevelResult]], Union[ReferenceReward, Tuple[ReferenceReward, str]]]
@@ -38,6 +40,15 @@ RANDOM_LEVEL_SQUEEZE = 0.8
 _CROSS_SALT = 100
 #: ``cross_noise=True``: the ε of the crossed copies (benchmarks/degradation_design.py's).
 DEFAULT_CROSS_NOISE = (0.3, 0.55, 0.9)
+
+
+#: ``cross_order``: how the levels' η are set once they are crossed with noise.
+CROSS_ORDERS = ("auto", "reference", "formula")
+#: ``cross_order="auto"``: the reference reward orders the levels when it agrees with the
+#: order they have by construction on at least this share of the pairs that have one.
+#: Set on 18 fits of benchmarks/results/degradation_design/cross_noise_*.json, where the
+#: agreement fell in two groups (docs/degraders.md).
+CROSS_ORDER_MIN_AGREEMENT = 0.75
 
 
 def crossed_eta(eta: float, epsilon: float) -> float:
@@ -71,6 +82,59 @@ def check_cross_noise(value: Any) -> Tuple[float, ...]:
     if any(not 0.0 < e < 1.0 for e in eps) or len(set(eps)) != len(eps):
         raise ConfigError(f"cross_noise must be {accepted} (0 is the level itself, 1 the random level); got {value!r}")
     return tuple(sorted(eps))
+
+
+def construction_rank(level: LevelResult) -> Tuple[float, float]:
+    """Where a level sits on the two axes of a crossed degradation: the η of the trained
+    level its policy comes from, and the ε it is played at (a uniform-random level is
+    (1, 1), below every other)."""
+    stats = level.stats or {}
+    if level.spec.params.get("random_actions") or stats.get("random_actions"):
+        return 1.0, 1.0
+    if "crossed_from_eta" in stats:
+        return float(stats["crossed_from_eta"]), float(stats.get("epsilon", 0.0))
+    return float(level.spec.eta), 0.0
+
+
+def construction_agreement(levels: Sequence[LevelResult], means: Sequence[float]) -> Optional[float]:
+    """The share of the level pairs ordered by construction (one level is no more
+    degraded than the other on both axes of :func:`construction_rank`, and less on one)
+    whose mean reference returns ``means`` put the less degraded level higher; ``None``
+    when no pair is ordered.
+
+    Example:
+        >>> a = LevelResult(LevelSpec(0.0), ())
+        >>> b = LevelResult(LevelSpec(0.5), (), None, {"crossed_from_eta": 0.0, "epsilon": 0.5})
+        >>> c = LevelResult(LevelSpec(0.4), ())
+        >>> construction_agreement([a, b, c], [3.0, 1.0, 2.0])  # a>b, a>c right; b, c unordered
+        1.0
+    """
+    ranks = [construction_rank(lv) for lv in levels]
+    ordered = right = 0
+    for i, (ri, mi) in enumerate(zip(ranks, means)):
+        for rj, mj in zip(ranks[i + 1:], means[i + 1:]):
+            if ri == rj:
+                continue
+            if ri[0] <= rj[0] and ri[1] <= rj[1]:
+                ordered, right = ordered + 1, right + (mi > mj)
+            elif rj[0] <= ri[0] and rj[1] <= ri[1]:
+                ordered, right = ordered + 1, right + (mj > mi)
+    return right / ordered if ordered else None
+
+
+def order_by_reference(levels: Sequence[LevelResult], means: Sequence[float]) -> Tuple[LevelResult, ...]:
+    """The same set of η handed out again by mean reference return: the highest gets the
+    lowest η. Each level keeps its params; a moved level's ``stats["eta_by_construction"]``
+    is the η it had."""
+    etas = sorted(lv.spec.eta for lv in levels)
+    by_ref = sorted(range(len(levels)), key=lambda i: (-float(means[i]), i))
+    out = list(levels)
+    for eta, i in zip(etas, by_ref):
+        lv = levels[i]
+        if eta != lv.spec.eta:
+            out[i] = dataclasses.replace(lv, spec=LevelSpec(eta=eta, params=dict(lv.spec.params)),
+                                         stats={**dict(lv.stats or {}), "eta_by_construction": lv.spec.eta})
+    return tuple(out)
 
 
 def check_reference(reference: Any) -> ReferenceOption:
@@ -185,6 +249,17 @@ class MultiRunDegrader(Degrader):
             off). Measured in ``benchmarks/results/degradation_design/``
             (docs/degraders.md): it lifts the levels that stop at a policy standing still
             (Ant-v4), and costs a little where the levels already span (HalfCheetah-v4).
+        cross_order: how crossed levels get their η once the reference reward scores
+            them (no effect with ``cross_noise`` off). ``"formula"``: each keeps
+            :func:`crossed_eta`, which prices a step of noise like a step of the
+            degradation. ``"reference"``: the same η handed out again in the order of
+            the levels' mean reference return (:func:`order_by_reference`). ``"auto"``
+            (default): ``"reference"`` when the reference reward agrees with the order
+            the levels have by construction (less degradation and less noise scores
+            higher) on at least :data:`CROSS_ORDER_MIN_AGREEMENT` of the pairs
+            (:func:`construction_agreement`), else ``"formula"``; the fit's
+            ``diagnostics["execution"]["level_order"]`` says which and why.
+            It reorders after phase 1's units, so a checkpoint resumes under any value.
 
     Example:
         >>> from s3rr_gym.degraders import get
@@ -200,9 +275,15 @@ class MultiRunDegrader(Degrader):
 
     def __init__(self, *, reference: ReferenceOption = "lowest_eta", shared_discriminator: bool = False,
                  disc_updates: str = "split", random_level: bool = False, procedure: str = "scratch",
-                 finetune_timesteps: Optional[int] = None, cross_noise: Any = ()):
+                 finetune_timesteps: Optional[int] = None, cross_noise: Any = (), cross_order: str = "auto"):
         self._reference = check_reference(reference)
         self._cross = check_cross_noise(cross_noise)
+        if not isinstance(cross_order, str) or cross_order not in CROSS_ORDERS:
+            raise ConfigError(f"cross_order must be one of {CROSS_ORDERS}, got {cross_order!r}")
+        if cross_order != "auto" and not self._cross:
+            raise ConfigError(f"cross_order={cross_order!r} orders the levels crossed with noise; "
+                              "it needs cross_noise=True (or a list of epsilon)")
+        self._cross_order = cross_order
         # True (the default ε) leaves out a crossed copy of another level's η; a list refuses it
         self._cross_strict = cross_noise is not True
         if procedure not in PROCEDURES:
@@ -266,6 +347,44 @@ class MultiRunDegrader(Degrader):
     def cross_noise(self) -> Tuple[float, ...]:
         """The ε of each level's crossed copies (empty: off)."""
         return self._cross
+
+    @property
+    def cross_order(self) -> str:
+        """``"auto"``, ``"reference"`` or ``"formula"`` (see the class docstring)."""
+        return self._cross_order
+
+    def order_levels(
+        self, levels: Sequence[LevelResult], reference: ReferenceReward
+    ) -> Tuple[Tuple[LevelResult, ...], Dict[str, Any]]:
+        """With ``cross_noise`` on: the levels' η as ``cross_order`` says, and the record
+        of the choice (the agreement of the reference reward with the levels' order by
+        construction, the threshold, the order used); otherwise the levels as they are."""
+        levels = tuple(levels)
+        if not self._cross or len(levels) < 2:
+            return levels, {}
+        means = [float(np.mean(r)) if len(r) else float("-inf")
+                 for r in DegradationOutput(levels, reference, "").reference_returns()]
+        agreement = construction_agreement(levels, means)
+        info: Dict[str, Any] = {"cross_order": self._cross_order, "agreement": agreement,
+                                "min_agreement": CROSS_ORDER_MIN_AGREEMENT}
+        if self._cross_order == "reference":
+            used, why = "reference", "cross_order='reference'"
+        elif self._cross_order == "formula":
+            used, why = "formula", "cross_order='formula'"
+        elif agreement is not None and agreement >= CROSS_ORDER_MIN_AGREEMENT:
+            used = "reference"
+            why = (f"the reference reward orders {agreement:.2f} of the level pairs ordered by construction "
+                   f"as they are (>= {CROSS_ORDER_MIN_AGREEMENT:g})")
+        else:
+            used = "formula"
+            shown = "no pair" if agreement is None else f"{agreement:.2f}"
+            why = (f"the reference reward orders {shown} of the level pairs ordered by construction as they are "
+                   f"(< {CROSS_ORDER_MIN_AGREEMENT:g}), so it is not trusted to order them")
+        info.update(used=used, reason=why)
+        if used == "reference":
+            levels = order_by_reference(levels, means)
+            info["moved"] = sum(1 for lv in levels if "eta_by_construction" in (lv.stats or {}))
+        return levels, info
 
     @property
     def procedure(self) -> str:
@@ -437,4 +556,9 @@ class MultiRunDegrader(Degrader):
             out.update({"procedure": self._procedure, "finetune_timesteps": self._finetune_timesteps})
         if self._cross:  # absent when off, as above
             out["cross_noise"] = list(self._cross)
+            out["cross_order"] = self._cross_order
         return out
+
+    def fingerprint_config(self) -> Dict[str, Any]:
+        # cross_order only reorders after the units ran (order_levels): a checkpoint resumes under any value
+        return {k: v for k, v in self.config().items() if k != "cross_order"}

@@ -182,7 +182,7 @@ class WeightSparsityDegrader(MultiRunDegrader):
             ``None``: ``"finetune"`` with ``procedure="finetune"``, else ``"calibrated"``.
         penalty: ``"proximal"`` (default) or ``"subgradient"``.
         sparsity_threshold: |w| below this counts as zero in the level stats.
-        reference, random_level, procedure, finetune_timesteps, cross_noise, shared_discriminator,
+        reference, random_level, procedure, finetune_timesteps, cross_noise, cross_order, shared_discriminator,
             disc_updates: the settings every S3RR degrader shares,
             documented once in :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`
             (defaults: g(s) of the η = 0 run scores every level, a uniform-random level at
@@ -211,10 +211,12 @@ class WeightSparsityDegrader(MultiRunDegrader):
         procedure: str = "finetune",
         finetune_timesteps: Optional[int] = None,
         cross_noise: Any = (),
+        cross_order: str = "auto",
     ):
         super().__init__(reference=reference, shared_discriminator=shared_discriminator, disc_updates=disc_updates,
                          random_level=random_level, procedure=procedure,
-                         finetune_timesteps=finetune_timesteps, cross_noise=cross_noise)
+                         finetune_timesteps=finetune_timesteps, cross_noise=cross_noise,
+                         cross_order=cross_order)
         if lambdas is None:  # each procedure's own calibrated schedule
             lambdas = "finetune" if procedure == "finetune" else "calibrated"
         if isinstance(lambdas, str):

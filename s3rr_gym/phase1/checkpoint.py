@@ -85,7 +85,7 @@ def fit_arguments(
             "sha256": demos_digest(demos),
         },
         "env": {"id": ctx.env_id, "kwargs": dict(ctx.env_kwargs)},
-        "degrader": {"name": degrader.name, "class": f"{cls.__module__}.{cls.__qualname__}", "config": degrader.config()},
+        "degrader": {"name": degrader.name, "class": f"{cls.__module__}.{cls.__qualname__}", "config": _fingerprint_config(degrader)},
         "levels": [{"eta": s.eta, "params": dict(s.params)} for s in specs],
         "airl": ctx.airl,
         # without env_kwargs / warmup_steps when unset, so checkpoints written before those settings still match
@@ -93,6 +93,13 @@ def fit_arguments(
                     if k not in ("env_kwargs", "warmup_steps") or v},
         "seed": ctx.seed,
     })
+
+
+def _fingerprint_config(degrader: LevelWork) -> Dict[str, Any]:
+    """The degrader's settings that change its units' results (``fingerprint_config``,
+    else all of ``config``)."""
+    fn = getattr(degrader, "fingerprint_config", None)
+    return fn() if fn is not None else degrader.config()
 
 
 def fingerprint(arguments: Mapping[str, Any]) -> str:

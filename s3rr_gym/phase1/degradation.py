@@ -161,6 +161,12 @@ def run_degradation(
     levels = flatten_levels(results)
     check_distinct_etas(levels, name)
     ref, source = degrader.reference_reward(results, shared)
+    order = getattr(degrader, "order_levels", None)  # a LevelWork without it keeps its levels' eta
+    order_info: Dict[str, Any] = {}
+    if order is not None:
+        levels, order_info = order(levels, ref)
+        levels = tuple(levels)
+        check_distinct_etas(levels, name)
     shared_stats = dict(shared.stats) if isinstance(shared, AIRLRun) else {}
     run_info = {
         **executor.describe(),
@@ -171,6 +177,8 @@ def run_degradation(
         "checkpoint_dir": None if checkpoint is None else str(checkpoint.path),
         "shared_from_cache": from_cache,
     }
+    if order_info:
+        run_info["level_order"] = dict(order_info)
     return DegradationOutput(levels, ref, source, shared_stats, run_info=run_info)
 
 
