@@ -311,7 +311,10 @@ def test_weight_sparsity_fit_yields_its_levels_with_sparsity():
 
 def test_fit_with_a_list_pools_levels_and_keeps_each_source():
     demos = make_demos([12] * 10)
-    result = tiny_learner().fit(demos, ENV, degrader=["noise", "demo_reduction"])
+    from s3rr_gym.degraders import DemoReductionDegrader as PackageDemoReduction  # its defaults, not the paper's
+
+    # cross_order="formula": every crossed copy at its formula eta (the default may leave them out, as here)
+    result = tiny_learner().fit(demos, ENV, degrader=["noise", PackageDemoReduction(cross_order="formula")])
     by_source = {}
     for d in result.dataset:
         by_source.setdefault(d.source, []).append(d.eta)

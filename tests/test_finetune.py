@@ -208,7 +208,7 @@ def test_cross_noise_plays_each_level_epsilon_greedy_as_sublevels_of_their_own()
     demos = make_demos([20, 20])
     deg = WeightSparsityDegrader(lambdas=(0.0, 50.0), finetune_timesteps=128, cross_noise=(0.3, 0.9),
                                  cross_order="formula")
-    plain = WeightSparsityDegrader(lambdas=(0.0, 50.0), finetune_timesteps=128)
+    plain = WeightSparsityDegrader(lambdas=(0.0, 50.0), finetune_timesteps=128, cross_noise=False)
     assert deg.config()["cross_noise"] == [0.3, 0.9] and "cross_noise" not in plain.config()  # old checkpoints match
     with tempfile.TemporaryDirectory() as ck:
         out = deg.degrade(demos, context(), checkpoint_dir=ck)
@@ -234,7 +234,7 @@ def test_cross_noise_plays_each_level_epsilon_greedy_as_sublevels_of_their_own()
 def test_cross_noise_fit_end_to_end_and_bad_values_are_refused():
     demos = make_demos([20, 20, 20])
     result = tiny_learner().fit(demos, ENV, degrader=DemoReductionDegrader(
-        counts=(1, 3), finetune_timesteps=128, random_level=False, cross_noise=True))
+        counts=(1, 3), finetune_timesteps=128, random_level=False, cross_noise=True, cross_order="formula"))
     # two levels; the one at eta = 0 gets three crossed copies, the one at eta = 1 none (eta cannot grow)
     assert len(result.dataset.levels) == 2 + 3
     rows = result.diagnostics["levels"]
@@ -250,7 +250,8 @@ def test_default_cross_noise_leaves_out_a_copy_at_another_levels_eta():
     from s3rr_gym.degraders.multi_run import DEFAULT_CROSS_NOISE
 
     assert ModelCapacityDegrader().cross_noise == DemoReductionDegrader().cross_noise == DEFAULT_CROSS_NOISE
-    assert WeightSparsityDegrader().cross_noise == ()
+    assert WeightSparsityDegrader().cross_noise == DEFAULT_CROSS_NOISE
+    assert ModelCapacityDegrader().cross_order == "auto"
     demos = make_demos([20] * 11)
     # eta = (11 - n) / 10: 0, 0.9, 1; the eta = 0 level crossed at 0.9 would land on the 0.9 level
     specs = DemoReductionDegrader(counts=(1, 2, 11), random_level=False).levels(demos)
@@ -304,18 +305,29 @@ def test_cross_order_hands_eta_out_by_the_reference_where_it_agrees_with_the_con
     assert [lv.stats.get("eta_by_construction") for lv in out] == [None, 0.5, 0.4, None, None]
     assert info["used"] == "reference" and info["agreement"] == 1.0 and info["moved"] == 2
     assert [lv.trajectories for lv in out] == [lv.trajectories for lv in agreeing]  # same data, same order
-    # g ordering the construction backwards is not trusted: the formula's eta stay
+    # g ordering the construction backwards cannot place the crossed copies: they are left out
     backwards = levels(0.0, 1.0, 3.0, 6.0, 10.0)
     out, info = deg.order_levels(backwards, _first_state)
-    assert [lv.spec.eta for lv in out] == [0.0, 0.5, 0.4, 0.7, 1.0] and info["used"] == "formula"
-    assert info["agreement"] == 0.0 and "not trusted" in info["reason"]
+    assert [lv.spec.eta for lv in out] == [0.0, 0.4, 1.0] and info["used"] == "own" and info["left_out"] == 2
+    assert out == (backwards[0], backwards[2], backwards[4])
+    assert info["agreement"] == 0.0 and "left out" in info["reason"]
     # forced either way
     out, info = ModelCapacityDegrader(cross_noise=(0.5,), cross_order="reference").order_levels(backwards, _first_state)
     assert [lv.spec.eta for lv in out] == [1.0, 0.7, 0.5, 0.4, 0.0] and info["used"] == "reference"
     out, info = ModelCapacityDegrader(cross_noise=(0.5,), cross_order="formula").order_levels(agreeing, _first_state)
     assert [lv.spec.eta for lv in out] == [0.0, 0.5, 0.4, 0.7, 1.0] and info["used"] == "formula"
     # without crossing there is nothing to order
-    assert WeightSparsityDegrader().order_levels(agreeing, _first_state) == (tuple(agreeing), {})
+    assert WeightSparsityDegrader(cross_noise=False).order_levels(agreeing, _first_state) == (tuple(agreeing), {})
+    # a composite has each child order its own levels, scored by the one reference reward
+    import dataclasses
+
+    from s3rr_gym.degraders import CompositeDegrader
+
+    comp = CompositeDegrader(["noise", ModelCapacityDegrader(cross_noise=(0.5,))])
+    tagged = [dataclasses.replace(lv, stats={**lv.stats, "source": src})
+              for src, group in (("noise", agreeing[:2]), ("model_capacity", backwards)) for lv in group]
+    out, info = comp.order_levels(tagged, _first_state)
+    assert out == tuple(tagged[:2]) + (tagged[2], tagged[4], tagged[6]) and set(info) == {"model_capacity"}
 
 
 def test_cross_order_is_checked_recorded_and_resumes_a_checkpoint_of_another_order():
@@ -327,10 +339,10 @@ def test_cross_order_is_checked_recorded_and_resumes_a_checkpoint_of_another_ord
         with pytest.raises(ConfigError, match="cross_order must be one of"):
             ModelCapacityDegrader(cross_order=bad)
     with pytest.raises(ConfigError, match="needs cross_noise"):
-        WeightSparsityDegrader(cross_order="reference")
+        WeightSparsityDegrader(cross_noise=False, cross_order="reference")
     assert ModelCapacityDegrader().config()["cross_order"] == "auto"
     assert "cross_order" not in ModelCapacityDegrader().fingerprint_config()
-    assert "cross_order" not in WeightSparsityDegrader().config()  # off: absent, as cross_noise
+    assert "cross_order" not in WeightSparsityDegrader(cross_noise=False).config()  # off: absent, as cross_noise
     comp = CompositeDegrader(["noise", "model_capacity"])
     assert comp.config()["children"][1]["config"]["cross_order"] == "auto"
     assert "cross_order" not in comp.fingerprint_config()["children"][1]["config"]

@@ -149,7 +149,7 @@ class Degrader(abc.ABC):
         self, levels: Sequence[LevelResult], reference: ReferenceReward
     ) -> Tuple[Tuple[LevelResult, ...], Dict[str, Any]]:
         """Phase 1's last step, once ``reference`` scores every level: the levels (flat,
-        in order) with the η that phases 2-3 see, and a plain record of what was done
+        in order; some may be left out) with the η that phases 2-3 see, and a plain record of what was done
         (``{}``: nothing; it lands in the fit's ``diagnostics["execution"]["level_order"]``).
         Default: the levels as they are."""
         return tuple(levels), {}

@@ -157,17 +157,25 @@ class CompositeDegrader(Degrader):
     ) -> Tuple[Tuple[LevelResult, ...], Dict[str, Any]]:
         """Each child orders its own levels (e.g. a crossed S3RR child's ``cross_order``),
         scored by the composite's one reference reward; the record is per child source."""
-        out = list(levels)
+        by_source = {source: child for child, source in zip(self._children, self._sources)}
+        groups: List[Tuple[Any, List[LevelResult]]] = []  # runs of one child's levels, in order
+        for lv in levels:
+            src = (lv.stats or {}).get("source")
+            if groups and groups[-1][0] == src:
+                groups[-1][1].append(lv)
+            else:
+                groups.append((src, [lv]))
+        out: List[LevelResult] = []
         info: Dict[str, Any] = {}
-        for child, source in zip(self._children, self._sources):
-            where = [i for i, lv in enumerate(out) if (lv.stats or {}).get("source") == source]
-            if not where:
+        for src, group in groups:
+            child = by_source.get(src)
+            if child is None:
+                out.extend(group)
                 continue
-            ordered, rec = child.order_levels([out[i] for i in where], reference)
-            for i, lv in zip(where, ordered):
-                out[i] = lv
+            ordered, rec = child.order_levels(group, reference)  # may leave some out (cross_order's "own")
+            out.extend(ordered)
             if rec:
-                info[source] = rec
+                info[src] = rec
         return tuple(out), info
 
     def config(self) -> Dict[str, Any]:

@@ -70,8 +70,9 @@ class DemoReductionDegrader(MultiRunDegrader):
             documented once in :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`
             (defaults: g(s) of the η = 0 run scores every level, a uniform-random level at
             η = 1, levels that continue one base AIRL run under their degradation, and
-            each level's policy also played ε-greedy at ε = 0.3, 0.55, 0.9 as sublevels:
-            ``cross_noise=True``; ``cross_noise=False`` is the paper's levels alone).
+            each level's policy also played ε-greedy at ε = 0.3, 0.55, 0.9 as sublevels,
+            ``cross_noise=True``, placed by g where g agrees with their construction:
+            ``cross_order="auto"``; ``cross_noise=False`` is the paper's levels alone).
 
     Raises:
         ConfigError: a bad schedule, both ``counts`` and ``transitions``, or (from

@@ -244,11 +244,11 @@ class MultiRunDegrader(Degrader):
             at η = 1 and the random level are not crossed). ``True``
             takes :data:`DEFAULT_CROSS_NOISE` and leaves out a copy whose η another
             level has (``params["cross_skipped"]``); a list of ε refuses such a copy;
-            ``()`` is off (this class's default;
-            model_capacity and demo_reduction default to ``True``, weight_sparsity to
-            off). Measured in ``benchmarks/results/degradation_design/``
-            (docs/degraders.md): it lifts the levels that stop at a policy standing still
-            (Ant-v4), and costs a little where the levels already span (HalfCheetah-v4).
+            ``()`` is off (this class's default; the three S3RR degraders default to
+            ``True``). Measured in ``benchmarks/results/degradation_design/``
+            (docs/degraders.md): with ``cross_order="auto"`` it lifts the levels that stop
+            at a policy standing still (Ant-v4) and leaves them as they are where g
+            cannot order them (HalfCheetah-v4).
         cross_order: how crossed levels get their η once the reference reward scores
             them (no effect with ``cross_noise`` off). ``"formula"``: each keeps
             :func:`crossed_eta`, which prices a step of noise like a step of the
@@ -257,7 +257,9 @@ class MultiRunDegrader(Degrader):
             (default): ``"reference"`` when the reference reward agrees with the order
             the levels have by construction (less degradation and less noise scores
             higher) on at least :data:`CROSS_ORDER_MIN_AGREEMENT` of the pairs
-            (:func:`construction_agreement`), else ``"formula"``; the fit's
+            (:func:`construction_agreement`); else nothing can place the crossed copies
+            against the degrader's own levels, so they are left out (``"own"``: the
+            levels of ``cross_noise=False``). The fit's
             ``diagnostics["execution"]["level_order"]`` says which and why.
             It reorders after phase 1's units, so a checkpoint resumes under any value.
 
@@ -376,14 +378,19 @@ class MultiRunDegrader(Degrader):
             why = (f"the reference reward orders {agreement:.2f} of the level pairs ordered by construction "
                    f"as they are (>= {CROSS_ORDER_MIN_AGREEMENT:g})")
         else:
-            used = "formula"
+            used = "own"
             shown = "no pair" if agreement is None else f"{agreement:.2f}"
             why = (f"the reference reward orders {shown} of the level pairs ordered by construction as they are "
-                   f"(< {CROSS_ORDER_MIN_AGREEMENT:g}), so it is not trusted to order them")
+                   f"(< {CROSS_ORDER_MIN_AGREEMENT:g}), so it cannot place the crossed copies: they are left out "
+                   "and the degrader's own levels stay")
         info.update(used=used, reason=why)
         if used == "reference":
             levels = order_by_reference(levels, means)
             info["moved"] = sum(1 for lv in levels if "eta_by_construction" in (lv.stats or {}))
+        elif used == "own":
+            kept = tuple(lv for lv in levels if "crossed_from_eta" not in (lv.stats or {}))
+            info["left_out"] = len(levels) - len(kept)
+            levels = kept
         return levels, info
 
     @property

@@ -186,7 +186,10 @@ class WeightSparsityDegrader(MultiRunDegrader):
             disc_updates: the settings every S3RR degrader shares,
             documented once in :class:`~s3rr_gym.degraders.multi_run.MultiRunDegrader`
             (defaults: g(s) of the η = 0 run scores every level, a uniform-random level at
-            η = 1, and levels that continue one base AIRL run under their degradation).
+            η = 1, levels that continue one base AIRL run under their degradation, and
+            each level's policy also played ε-greedy at ε = 0.3, 0.55, 0.9 as sublevels,
+            ``cross_noise=True``, placed by g where g agrees with their construction:
+            ``cross_order="auto"``; ``cross_noise=False`` is the paper's levels alone).
 
     Example:
         >>> deg = WeightSparsityDegrader(lambdas="paper", random_level=False)
@@ -196,7 +199,8 @@ class WeightSparsityDegrader(MultiRunDegrader):
 
     name = "weight_sparsity"
     description = ("S3RR: an L1 penalty on the actor (proximal step under Adam), each level continuing one base "
-                   "AIRL run (the paper's fresh run per level: procedure='scratch')")
+                   "AIRL run, each also played epsilon-greedy at 3 epsilons (the paper's fresh run per level: "
+                   "procedure='scratch', cross_noise=False)")
 
     def __init__(
         self,
@@ -210,7 +214,7 @@ class WeightSparsityDegrader(MultiRunDegrader):
         random_level: bool = True,
         procedure: str = "finetune",
         finetune_timesteps: Optional[int] = None,
-        cross_noise: Any = (),
+        cross_noise: Any = True,
         cross_order: str = "auto",
     ):
         super().__init__(reference=reference, shared_discriminator=shared_discriminator, disc_updates=disc_updates,
