@@ -70,7 +70,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         by: Dict[tuple, Dict[str, Any]] = {}
         for fit in doc["fits"]:
             cell, _, kind = fit["design"].partition(":")
-            if kind in ("x_noise", "x_noise_gorder", "x_noise_auto"):
+            if kind in ("x_noise", "x_noise_gorder", "x_noise_auto", "own"):
                 by.setdefault((cell, fit["seed"]), {})[kind] = fit
         for (cell, seed), fits in sorted(by.items()):
             auto = fits.get("x_noise_auto")
@@ -81,13 +81,16 @@ def main(argv: Optional[List[str]] = None) -> int:
             else:
                 continue
             # the formula's Pearson: an x_noise refit, else (a crossed cell) the cell itself
-            any_fit = next(iter(fits.values()))
+            any_fit = fits.get("x_noise") or fits.get("x_noise_auto") or fits.get("x_noise_gorder")
+            # the own levels alone: an <cell>:own refit, else (an uncrossed cell, the earlier machine's) the cell
+            own = fits["own"]["held_out_pearson"] if "own" in fits else (
+                None if name.startswith("cross_noise_") else any_fit["cell_held_out_pearson"])
             formula = fits["x_noise"]["held_out_pearson"] if "x_noise" in fits else (
                 any_fit["cell_held_out_pearson"] if name.startswith("cross_noise_") else None)
             cells.append({
                 "file": name, "data": what, "env_id": doc["env_id"], "cell": cell, "seed": seed,
                 "agreement": agree, "uses_g_order": agree is not None and agree >= CROSS_ORDER_MIN_AGREEMENT,
-                "pearson": {"formula": formula,
+                "pearson": {"formula": formula, "own": own,
                             # x_noise_gorder's, else x_noise_auto's where it took g's order (the same fit)
                             "g_order": fits["x_noise_gorder"]["held_out_pearson"] if "x_noise_gorder" in fits else (
                                 auto["held_out_pearson"] if auto is not None and auto["level_order"]["used"]
@@ -103,11 +106,16 @@ def main(argv: Optional[List[str]] = None) -> int:
         agree = [c["agreement"] for c in rows]
         entry: Dict[str, Any] = {"n_cells": len(rows), "agreement_min": min(agree), "agreement_max": max(agree),
                                  "uses_g_order": sum(c["uses_g_order"] for c in rows)}
-        for order in ("formula", "g_order", "auto"):
+        for order in ("formula", "g_order", "auto", "own"):
             vals = [c["pearson"][order] for c in rows if c["pearson"][order] is not None]
             if len(vals) == len(rows):
                 entry[f"{order}_pearson_mean"] = float(np.mean(vals))
-        summary[name] = entry
+        pairs = [(c["pearson"]["own"], c["pearson"]["formula"]) for c in rows
+                 if c["pearson"]["own"] is not None and c["pearson"]["formula"] is not None]
+        if pairs:  # where g is not trusted auto falls back to the own levels, not to the formula
+            entry["own_above_formula"] = sum(o > f for o, f in pairs)
+            entry["own_vs_formula_cells"] = len(pairs)
+        summary[Path(name).stem] = entry  # no dot: the docs' result markers are dotted key paths
     passing = [c["agreement"] for c in cells if c["uses_g_order"]]
     failing = [c["agreement"] for c in cells if not c["uses_g_order"]]
     doc = {
