@@ -50,7 +50,7 @@ def agreement_of(rows: List[Dict[str, Any]]) -> Optional[float]:
     levels, means = [], []
     for r in rows:
         if r.get("from") is None:
-            random = r["eta"] == 1.0  # the random-action level (every cell here has one)
+            random = r["eta"] == 1.0  # the random-action level: every stored cell ran random_level=True
             levels.append(LevelResult(LevelSpec(r["eta"], {"random_actions": True} if random else {}), (), None,
                                       {"random_actions": True} if random else {}))
         else:
@@ -93,8 +93,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                 "pearson": {"formula": formula, "own": own,
                             # x_noise_gorder's, else x_noise_auto's where it took g's order (the same fit)
                             "g_order": fits["x_noise_gorder"]["held_out_pearson"] if "x_noise_gorder" in fits else (
-                                auto["held_out_pearson"] if auto is not None and auto["level_order"]["used"]
-                                == "reference" else None),
+                                auto["held_out_pearson"] if auto is not None and (auto.get("level_order") or {})
+                                .get("used") == "reference" else None),
                             "auto": auto["held_out_pearson"] if auto is not None else None,
                             "noise": any_fit["noise_held_out_pearson"]},
             })
@@ -131,7 +131,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     for name, s in summary.items():
         print(f"{name:34s} {s['n_cells']:2d} cells  agreement {s['agreement_min']:.2f}..{s['agreement_max']:.2f}  "
               f"g's order in {s['uses_g_order']}", flush=True)
-    print(f"lowest passing {doc['gap']['lowest_passing']:.3f}, highest failing {doc['gap']['highest_failing']:.3f}")
+    print(f"lowest passing {doc['gap']['lowest_passing']}, highest failing {doc['gap']['highest_failing']}")
     return 0
 
 

@@ -394,9 +394,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
     for design in args.package_fit:  # the same design through the package's own fit, phase 1 trained afresh
         cell, kind = design.split(":")
-        if kind not in ("x_noise", "wide_only") and not WARMUP.fullmatch(kind):
-            raise SystemExit(f"--package-fit takes <cell>:x_noise, <cell>:wide_only or <cell>:warmup<k>_only "
-                             f"designs, got {design!r}")
+        if kind not in (*CROSS_DESIGNS, "wide_only") and not WARMUP.fullmatch(kind):
+            raise SystemExit(f"--package-fit takes <cell>:x_noise[_gorder|_auto], <cell>:wide_only or "
+                             f"<cell>:warmup<k>_only designs, got {design!r}")
+        crossed = kind in CROSS_DESIGNS
         seed = args.seeds[0]
         key = f"{design}:s{seed}"
         if key in doc.get("package_fit", {}):
@@ -407,17 +408,19 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         t0 = time.perf_counter()
         kwargs = dict(profile.degrader_kwargs.get(cell, {}))
         learner = learner_for(profile, seed)
-        kwargs["cross_noise"] = kind == "x_noise"  # the other designs vary a cell's own levels
+        kwargs["cross_noise"] = crossed  # the other designs vary a cell's own levels
+        if crossed:
+            kwargs["cross_order"] = CROSS_DESIGNS[kind]  # the design's order of the crossed levels
         if WARMUP.fullmatch(kind):  # every rollout after k random actions, through RolloutConfig.warmup_steps
             learner.rollout = learner.rollout.replace(warmup_steps=int(WARMUP.fullmatch(kind).group(1)))
-        elif kind != "x_noise":  # the rollouts from 10x the env's reset noise, through RolloutConfig.env_kwargs
+        elif not crossed:  # the rollouts from 10x the env's reset noise, through RolloutConfig.env_kwargs
             scale = reset_noise_scale(10.0)
             learner.rollout = learner.rollout.replace(env_kwargs={"reset_noise_scale": scale})
         result = learner.fit(demos, args.env, degrader=get_degrader(cell, **kwargs), env_kwargs=env_kwargs)
         corr = reward_correlation(result.reward_net, held)
         cell_run = read_run(Path(cells[cell][str(seed)]["run_dir"])).dataset()
         plain = {round(lv.eta, 9) for lv in cell_run}
-        mine = [d for d in result.dataset if round(d.eta, 9) in plain]
+        mine = [d for d in result.dataset if round(d.eta, 9) in plain]  # the formula's eta: x_noise only
         same_plain = None if kind != "x_noise" else len(mine) == len(cell_run) and all(
             np.array_equal(a.trajectory.obs, b.trajectory.obs) for a, b in zip(mine, cell_run))
         doc.setdefault("package_fit", {})[key] = {

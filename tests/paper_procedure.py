@@ -1,7 +1,7 @@
 """The S3RR degraders pinned to the paper's procedure (a fresh AIRL run per level, no
 random level, no ε-greedy sublevels), for the tests of that procedure; the package's default (the fine-tune
-procedure with a random level, and model_capacity's and demo_reduction's
-``cross_noise=True``) is tested in tests/test_finetune.py."""
+procedure with a random level, and every S3RR degrader's ``cross_noise=True`` with
+``cross_order="auto"``) is tested in tests/test_finetune.py."""
 
 from __future__ import annotations
 

@@ -314,6 +314,9 @@ def test_cross_order_hands_eta_out_by_the_reference_where_it_agrees_with_the_con
     # forced either way
     out, info = ModelCapacityDegrader(cross_noise=(0.5,), cross_order="reference").order_levels(backwards, _first_state)
     assert [lv.spec.eta for lv in out] == [1.0, 0.7, 0.5, 0.4, 0.0] and info["used"] == "reference"
+    flat = levels(2.0, 2.0, 2.0, 2.0, 2.0)  # equal g: the built order stands
+    out, _ = ModelCapacityDegrader(cross_noise=(0.5,), cross_order="reference").order_levels(flat, _first_state)
+    assert out == tuple(flat)
     out, info = ModelCapacityDegrader(cross_noise=(0.5,), cross_order="formula").order_levels(agreeing, _first_state)
     assert [lv.spec.eta for lv in out] == [0.0, 0.5, 0.4, 0.7, 1.0] and info["used"] == "formula"
     # without crossing there is nothing to order

@@ -275,11 +275,18 @@ class Protocol:
                 task = {"kind": "cell", "env_id": env_id, "cell": cell, "seed": seed, "phase": phase[env_id],
                         "degrader": spec["degrader"], "degrader_kwargs": spec["kwargs"], **paths,
                         "fresh": not self.args.resume, "figures_dir": str(self.figures), **self.stage1_paths(env_id)}
-                if cell == "auto":  # its candidates' own checkpoints: this run's cells, and earlier runs' left in runs/
-                    linked = {c["cell"]: (c["degrader"], self.cell_paths(env_id, c["cell"], seed)["checkpoint_dir"])
-                              for c in spec["kwargs"]["candidates"]}
-                    task["candidate_checkpoints"] = {deg: ck for c, (deg, ck) in linked.items()
-                                                     if c in deps or Path(ck).is_dir()}
+                if cell == "auto":  # its candidates' own checkpoints: this run's cells, and (--resume) the finished
+                    # cells of the results being resumed at today's settings (one stale link would retrain them all)
+                    def as_today(cand: Mapping[str, Any], seed: int = seed) -> bool:
+                        done = self.results["envs"][env_id]["cells"].get(cand["cell"], {}).get(str(seed), {})
+                        return (done.get("status") == "ok" and jsonable(done.get("degrader_config"))
+                                == jsonable(build_degrader(cand["degrader"], cand["kwargs"]).config()))
+
+                    task["candidate_checkpoints"] = {
+                        c["degrader"]: self.cell_paths(env_id, c["cell"], seed)["checkpoint_dir"]
+                        for c in spec["kwargs"]["candidates"]
+                        if c["cell"] in deps or (self.args.resume and as_today(c) and Path(
+                            self.cell_paths(env_id, c["cell"], seed)["checkpoint_dir"]).is_dir())}
                 submit("stage_cell", task, f"cell {env_id} {cell} seed {seed}")
             if any(k not in finished[env_id] for k in plan[env_id]):
                 return

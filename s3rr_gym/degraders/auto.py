@@ -29,6 +29,12 @@ levels in phase 2) and are reported for every candidate, but weigh 0 by default:
 * ``fit``: the r² (clipped to [0, 1]) of the phase-2 curve on the g-scored level means;
 * ``separation``: the between-level share of the variance of the g returns (η²).
 
+A crossed S3RR candidate whose ``cross_order`` handed its η out in g's order scores
+``monotonicity`` and ``concordance`` near 1 by construction, so these criteria favour
+it; every criterion scores a candidate at the η its own ``order_levels`` gave (in pool
+mode, ordered by its own reference reward, which is the chosen one's when they share
+the base AIRL run, as the defaults do).
+
 They were the default score until they were measured on the standard profile
 (HalfCheetah-v4, the fast round): there g ordered demo_reduction's near-identical
 policies almost perfectly (its η = 0 run's g prefers its own gait) and inverted plain
@@ -429,9 +435,15 @@ class AutoDegrader(CompositeDegrader):
         return out
 
     def config(self) -> Dict[str, Any]:
+        return self._auto_config(lambda c: c.config())
+
+    def fingerprint_config(self) -> Dict[str, Any]:
+        return self._auto_config(lambda c: c.fingerprint_config())
+
+    def _auto_config(self, child_config: Any) -> Dict[str, Any]:
         return {
             "candidates": [
-                {"name": c.name, "source": s, "config": c.config()} for c, s in zip(self._children, self._sources)
+                {"name": c.name, "source": s, "config": child_config(c)} for c, s in zip(self._children, self._sources)
             ],
             "mode": self._mode, "weights": dict(self._weights), "pool_fraction": self._pool_fraction,
             "cost_limit": self._cost_limit,

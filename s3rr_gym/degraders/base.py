@@ -146,12 +146,14 @@ class Degrader(abc.ABC):
         return self.config()
 
     def order_levels(
-        self, levels: Sequence[LevelResult], reference: ReferenceReward
+        self, levels: Sequence[LevelResult], reference: ReferenceReward,
+        means: Optional[Sequence[float]] = None,
     ) -> Tuple[Tuple[LevelResult, ...], Dict[str, Any]]:
         """Phase 1's last step, once ``reference`` scores every level: the levels (flat,
         in order; some may be left out) with the η that phases 2-3 see, and a plain record of what was done
         (``{}``: nothing; it lands in the fit's ``diagnostics["execution"]["level_order"]``).
-        Default: the levels as they are."""
+        ``means``: each level's mean reference return, when the caller scored them (a
+        composite). Default: the levels as they are."""
         return tuple(levels), {}
 
     def airl_cost(self, demos: Sequence[Trajectory], ctx: DegradationContext) -> Optional[float]:

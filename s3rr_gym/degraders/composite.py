@@ -14,9 +14,10 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
+import numpy as np
 from imitation.data.types import Trajectory
 
-from s3rr_gym.degraders.base import DegradationContext, Degrader, LevelResult, LevelSpec
+from s3rr_gym.degraders.base import DegradationContext, DegradationOutput, Degrader, LevelResult, LevelSpec
 from s3rr_gym.degraders.multi_run import ReferenceFn, pick_reference
 from s3rr_gym.degraders.registry import resolve
 from s3rr_gym.errors import ConfigError, UnknownDegraderError
@@ -153,26 +154,34 @@ class CompositeDegrader(Degrader):
         return pick_reference(self._reference, results, child_reference)
 
     def order_levels(
-        self, levels: Sequence[LevelResult], reference: ReferenceReward
+        self, levels: Sequence[LevelResult], reference: ReferenceReward,
+        means: Optional[Sequence[float]] = None,
     ) -> Tuple[Tuple[LevelResult, ...], Dict[str, Any]]:
         """Each child orders its own levels (e.g. a crossed S3RR child's ``cross_order``),
-        scored by the composite's one reference reward; the record is per child source."""
+        scored by the composite's one reference reward over all its levels; the record is
+        per child source. A composite nested in another keeps its children's η (the
+        outer one renames their sources)."""
         by_source = {source: child for child, source in zip(self._children, self._sources)}
-        groups: List[Tuple[Any, List[LevelResult]]] = []  # runs of one child's levels, in order
-        for lv in levels:
+        levels = tuple(levels)
+        # scored once over every level, as the pooled dataset pads early-ended episodes
+        all_means = [float(np.mean(r)) if len(r) else float("-inf")
+                     for r in DegradationOutput(levels, reference, "").reference_returns()]
+        groups: List[Tuple[Any, List[LevelResult], List[float]]] = []  # runs of one child's levels, in order
+        for lv, m in zip(levels, all_means):
             src = (lv.stats or {}).get("source")
             if groups and groups[-1][0] == src:
                 groups[-1][1].append(lv)
+                groups[-1][2].append(m)
             else:
-                groups.append((src, [lv]))
+                groups.append((src, [lv], [m]))
         out: List[LevelResult] = []
         info: Dict[str, Any] = {}
-        for src, group in groups:
+        for src, group, means in groups:
             child = by_source.get(src)
             if child is None:
                 out.extend(group)
                 continue
-            ordered, rec = child.order_levels(group, reference)  # may leave some out (cross_order's "own")
+            ordered, rec = child.order_levels(group, reference, means)  # may leave some out ("own")
             out.extend(ordered)
             if rec:
                 info[src] = rec

@@ -127,7 +127,8 @@ def order_by_reference(levels: Sequence[LevelResult], means: Sequence[float]) ->
     lowest η. Each level keeps its params; a moved level's ``stats["eta_by_construction"]``
     is the η it had."""
     etas = sorted(lv.spec.eta for lv in levels)
-    by_ref = sorted(range(len(levels)), key=lambda i: (-float(means[i]), i))
+    # equal means keep the order they were built in (their own eta), then list order
+    by_ref = sorted(range(len(levels)), key=lambda i: (-float(means[i]), levels[i].spec.eta, i))
     out = list(levels)
     for eta, i in zip(etas, by_ref):
         lv = levels[i]
@@ -249,11 +250,12 @@ class MultiRunDegrader(Degrader):
             (docs/degraders.md): with ``cross_order="auto"`` it lifts the levels that stop
             at a policy standing still (Ant-v4) and leaves them as they are where g
             cannot order them (HalfCheetah-v4).
-        cross_order: how crossed levels get their η once the reference reward scores
-            them (no effect with ``cross_noise`` off). ``"formula"``: each keeps
-            :func:`crossed_eta`, which prices a step of noise like a step of the
-            degradation. ``"reference"``: the same η handed out again in the order of
-            the levels' mean reference return (:func:`order_by_reference`). ``"auto"``
+        cross_order: how the levels get their η once the reference reward scores
+            them (no effect with ``cross_noise`` off). ``"formula"``: each crossed level
+            keeps :func:`crossed_eta`, which prices a step of noise like a step of the
+            degradation. ``"reference"``: the same set of η handed out again to every
+            level (own, crossed and random alike) in the order of the levels' mean
+            reference return (:func:`order_by_reference`). ``"auto"``
             (default): ``"reference"`` when the reference reward agrees with the order
             the levels have by construction (less degradation and less noise scores
             higher) on at least :data:`CROSS_ORDER_MIN_AGREEMENT` of the pairs
@@ -356,16 +358,20 @@ class MultiRunDegrader(Degrader):
         return self._cross_order
 
     def order_levels(
-        self, levels: Sequence[LevelResult], reference: ReferenceReward
+        self, levels: Sequence[LevelResult], reference: ReferenceReward,
+        means: Optional[Sequence[float]] = None,
     ) -> Tuple[Tuple[LevelResult, ...], Dict[str, Any]]:
         """With ``cross_noise`` on: the levels' η as ``cross_order`` says, and the record
         of the choice (the agreement of the reference reward with the levels' order by
-        construction, the threshold, the order used); otherwise the levels as they are."""
+        construction, the threshold, the order used); otherwise the levels as they are.
+        ``means``: each level's mean reference return as the dataset will score it (a
+        composite passes its children's, padded over all its levels); default: scored here."""
         levels = tuple(levels)
         if not self._cross or len(levels) < 2:
             return levels, {}
-        means = [float(np.mean(r)) if len(r) else float("-inf")
-                 for r in DegradationOutput(levels, reference, "").reference_returns()]
+        if means is None:
+            means = [float(np.mean(r)) if len(r) else float("-inf")
+                     for r in DegradationOutput(levels, reference, "").reference_returns()]
         agreement = construction_agreement(levels, means)
         info: Dict[str, Any] = {"cross_order": self._cross_order, "agreement": agreement,
                                 "min_agreement": CROSS_ORDER_MIN_AGREEMENT}

@@ -9,7 +9,10 @@
    (:mod:`s3rr_gym.phase1.executors`); each finished unit is written to the
    checkpoint (:mod:`s3rr_gym.phase1.checkpoint`) as soon as it arrives;
 4. the outputs unpacked **in level order** (:mod:`s3rr_gym.phase1.serialize`) and the
-   degrader's reference reward picked, into a
+   degrader's reference reward picked;
+5. the degrader's ``order_levels(levels, reference)`` (when it has one): the η phases 2-3
+   see, which may hand the η out again or leave sublevels out (the S3RR degraders'
+   ``cross_order``), recorded in ``run_info["level_order"]``; all into a
    :class:`~s3rr_gym.phase1.levels.DegradationOutput`.
 """
 
@@ -58,8 +61,10 @@ def run_degradation(
     Returns:
         A :class:`~s3rr_gym.phase1.levels.DegradationOutput` whose levels are in
         ``levels()`` order, each level's sublevels right after it
-        (:func:`~s3rr_gym.phase1.levels.flatten_levels`); its ``run_info`` says which
-        units ran and which were reused.
+        (:func:`~s3rr_gym.phase1.levels.flatten_levels`), at the η the degrader's
+        ``order_levels`` gave them (some sublevels may be left out); its ``run_info``
+        says which units ran and which were reused, and ``level_order`` what
+        ``order_levels`` did.
 
     Raises:
         CheckpointMismatchError: ``checkpoint_dir`` belongs to other arguments.
