@@ -28,7 +28,7 @@ Designs (rollout cost = episodes played; phase 3 costs the same in every design)
   each level's mean reference (g) return (best g at eta 0): eta calibrated by g, no ground
   truth (the package's ``cross_order="reference"``); ``x_noise`` is ``cross_order="formula"``.
 * ``<s3rr>:x_noise_auto``: ``x_noise_gorder`` where g agrees with the levels' order by
-  construction on at least 0.75 of the ordered pairs, else ``x_noise`` (the package's
+  construction on at least 0.75 of the ordered pairs, else the own levels (the package's
   default, ``cross_order="auto"``; the fit records the agreement under ``level_order``).
 * ``<s3rr>:wide_starts``: the cell's data plus 15 episodes a level started from 10 x the
   env's reset noise (120 episodes, as ``rollouts20``: the same levels, more varied starts).

@@ -197,9 +197,9 @@ def stage_cell(task: Mapping[str, Any]) -> Dict[str, Any]:
     ]
     etas = [lv["eta"] for lv in levels]
     # cross_noise's sublevels carry crossed_from_eta (a noise level's params hold an epsilon too)
-    own = [lv for lv in levels if "crossed_from_eta" not in (lv.get("stats") or {})]
     # the eta each level had before cross_order handed them out again by g (absent: it kept its own)
     built = [(lv.get("stats") or {}).get("eta_by_construction", lv["eta"]) for lv in levels]
+    own = [(eta, lv) for eta, lv in zip(built, levels) if "crossed_from_eta" not in (lv.get("stats") or {})]
     diag = result.diagnostics
     return {
         "kind": "cell", "status": "ok", "env_id": env_id, "cell": cell, "seed": seed,
@@ -217,8 +217,7 @@ def stage_cell(task: Mapping[str, Any]) -> Dict[str, Any]:
             "spearman_eta_reference_return": _spearman(etas, [lv["reference_return_mean"] for lv in levels]),
             # the degrader's own levels alone, without cross_noise's sublevels (equal to the above when off)
             "spearman_eta_true_return_own": _spearman(
-                [(lv.get("stats") or {}).get("eta_by_construction", lv["eta"]) for lv in own],
-                [lv["true_return_mean"] for lv in own]),
+                [eta for eta, _ in own], [lv["true_return_mean"] for _, lv in own]),
             # every level at the eta it was built with (cross_order="formula"; equal to the first when unmoved)
             "spearman_eta_true_return_construction": _spearman(built, [lv["true_return_mean"] for lv in levels]),
         },

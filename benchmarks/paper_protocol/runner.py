@@ -282,11 +282,11 @@ class Protocol:
                         return (done.get("status") == "ok" and jsonable(done.get("degrader_config"))
                                 == jsonable(build_degrader(cand["degrader"], cand["kwargs"]).config()))
 
+                    cands = [(c, self.cell_paths(env_id, c["cell"], seed)["checkpoint_dir"])
+                             for c in spec["kwargs"]["candidates"]]
                     task["candidate_checkpoints"] = {
-                        c["degrader"]: self.cell_paths(env_id, c["cell"], seed)["checkpoint_dir"]
-                        for c in spec["kwargs"]["candidates"]
-                        if c["cell"] in deps or (self.args.resume and as_today(c) and Path(
-                            self.cell_paths(env_id, c["cell"], seed)["checkpoint_dir"]).is_dir())}
+                        c["degrader"]: ck for c, ck in cands
+                        if c["cell"] in deps or (self.args.resume and as_today(c) and Path(ck).is_dir())}
                 submit("stage_cell", task, f"cell {env_id} {cell} seed {seed}")
             if any(k not in finished[env_id] for k in plan[env_id]):
                 return

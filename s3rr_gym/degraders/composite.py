@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
-import numpy as np
 from imitation.data.types import Trajectory
 
 from s3rr_gym.degraders.base import DegradationContext, DegradationOutput, Degrader, LevelResult, LevelSpec
@@ -164,8 +163,7 @@ class CompositeDegrader(Degrader):
         by_source = {source: child for child, source in zip(self._children, self._sources)}
         levels = tuple(levels)
         # scored once over every level, as the pooled dataset pads early-ended episodes
-        all_means = [float(np.mean(r)) if len(r) else float("-inf")
-                     for r in DegradationOutput(levels, reference, "").reference_returns()]
+        all_means = DegradationOutput(levels, reference, "").reference_return_means()
         groups: List[Tuple[Any, List[LevelResult], List[float]]] = []  # runs of one child's levels, in order
         for lv, m in zip(levels, all_means):
             src = (lv.stats or {}).get("source")

@@ -47,7 +47,8 @@ CROSS_ORDERS = ("auto", "reference", "formula")
 #: ``cross_order="auto"``: the reference reward orders the levels when it agrees with the
 #: order they have by construction on at least this share of the pairs that have one.
 #: Set on 18 fits of benchmarks/results/degradation_design/cross_noise_*.json, where the
-#: agreement fell in two groups (docs/degraders.md).
+#: agreement fell in two groups; benchmarks/results/cross_order_guard.json checks it on
+#: every stored crossed design (docs/degraders.md).
 CROSS_ORDER_MIN_AGREEMENT = 0.75
 
 
@@ -370,8 +371,7 @@ class MultiRunDegrader(Degrader):
         if not self._cross or len(levels) < 2:
             return levels, {}
         if means is None:
-            means = [float(np.mean(r)) if len(r) else float("-inf")
-                     for r in DegradationOutput(levels, reference, "").reference_returns()]
+            means = DegradationOutput(levels, reference, "").reference_return_means()
         agreement = construction_agreement(levels, means)
         info: Dict[str, Any] = {"cross_order": self._cross_order, "agreement": agreement,
                                 "min_agreement": CROSS_ORDER_MIN_AGREEMENT}

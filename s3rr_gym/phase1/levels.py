@@ -158,6 +158,11 @@ class DegradationOutput:
         sizes = np.cumsum([0] + [len(lv.trajectories) for lv in self.levels])
         return [np.asarray(out[a:b], dtype=np.float64) for a, b in zip(sizes[:-1], sizes[1:])]
 
+    def reference_return_means(self) -> List[float]:
+        """Per level (in ``levels`` order), the mean of :meth:`reference_returns`
+        (``-inf`` for a level without rollouts, so it ranks last)."""
+        return [float(np.mean(r)) if len(r) else float("-inf") for r in self.reference_returns()]
+
     def dataset(self, default_source: str) -> DegradationDataset:
         """Every rollout with its level's η and its reference return
         (:meth:`reference_returns`), in level order.
