@@ -14,7 +14,12 @@ of a protocol run::
 
 A variant is a mapping of ``RegressionConfig`` fields laid over the profile's regression
 settings and the package's defaults; its key ``"curve"`` (a mapping of ``CurveConfig``
-fields) changes phase 2 too, e.g. ``{"linear": {"curve": {"method": "linear"}}}``. ``--random-level`` also refits every cell with what
+fields) changes phase 2 too, e.g. ``{"linear": {"curve": {"method": "linear"}}}``, and its key
+``"degrader"`` (keyword arguments laid over the cell's degrader's) changes what runs after
+phase 1, e.g. ``{"formula": {"degrader": {"cross_order": "formula"}}}``. Every row also says
+whether the reward ranks the held-out trajectories that beat the demos' best above the demos
+(``past_demos``, as ``reward_probe.py``); ``--save-runs DIR`` keeps each refit's run folder
+(``DIR/<env>/<cell>/s<seed>/<variant>``) for ``table2_seed.py --reward-dir``. ``--random-level`` also refits every cell with what
 ``random_level=True`` adds to a multi-run degrader: the cell's levels squeezed to η × 0.8
 and a level of uniform-random actions at η = 1 (``rollouts_per_level`` episodes), then
 phases 2–3 on that dataset (variant name suffixed ``+random_level``)::
@@ -39,9 +44,10 @@ from typing import Any, Dict, Optional, Sequence
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.common import machine_info, write_doc  # noqa: E402
+from benchmarks.common import machine_info, portable, write_doc  # noqa: E402
 from benchmarks.paper_protocol.cells import build_degrader, learner_for  # noqa: E402
 from benchmarks.paper_protocol.data import load_heldout, load_trajectories  # noqa: E402
+from benchmarks.paper_protocol.finished import past_demos  # noqa: E402
 from benchmarks.paper_protocol.profiles import PROFILES, env_kwargs_for  # noqa: E402
 from benchmarks.paper_protocol.runner import Protocol  # noqa: E402
 from s3rr_gym import RegressionConfig, S3RRRewardLearner  # noqa: E402
@@ -82,6 +88,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--cache", help="its demo cache (default runs/protocol-cache)")
     ap.add_argument("--random-level", action="store_true",
                     help="also refit with a uniform-random level at eta = 1 (random_level=True's data)")
+    ap.add_argument("--save-runs", type=Path, help="keep each refit's run folder under this folder")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
     profile = PROFILES[args.profile]
@@ -106,23 +113,32 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         for name, changes in variants.items():
             changes = dict(changes)
             curve_changes = changes.pop("curve", {})
+            degrader_changes = changes.pop("degrader", {})
             regression = RegressionConfig(**{**config_to_dict(base.regression), **changes})
             curve = base.curve.replace(**curve_changes) if curve_changes else base.curve
             learner = S3RRRewardLearner(seed=seed, progress=False, airl=base.airl, rollout=base.rollout,
                                         curve=curve, regression=regression)
             t0 = time.perf_counter()
-            result = learner.fit(demos, env_id, degrader=build_degrader(spec["degrader"], spec["kwargs"]),
+            result = learner.fit(demos, env_id, degrader=build_degrader(spec["degrader"], {**spec["kwargs"], **degrader_changes}),
                                  env_kwargs=env_kwargs_for(env_id, profile), checkpoint_dir=ckpt)
             corr = reward_correlation(result.reward_net, held)
             g = reward_correlation(result.reference_reward, held)
             row = {"env_id": env_id, "cell": cell, "seed": seed, "variant": name,
-                   "changes": {**changes, **({"curve": curve_changes} if curve_changes else {})},
+                   "changes": {**changes, **({"curve": curve_changes} if curve_changes else {}),
+                               **({"degrader": degrader_changes} if degrader_changes else {})},
                    "curve_method": result.curve.method,
                    "held_out_pearson": corr.pearson, "held_out_spearman": corr.spearman,
-                   "g_held_out_pearson": g.pearson, "wall_s": time.perf_counter() - t0}
+                   "g_held_out_pearson": g.pearson, "past_demos": past_demos(result.reward_net, demos, held),
+                   "level_order": result.diagnostics.get("execution", {}).get("level_order"),
+                   "wall_s": time.perf_counter() - t0}
+            if args.save_runs:
+                run_dir = args.save_runs / env_id / cell / f"s{seed}" / name
+                result.save(run_dir, overwrite=True)
+                row["run_dir"] = portable(str(run_dir))
             doc["fits"].append(row)
             print(f"{env_id} {cell} s{seed} {name}: held-out r={corr.pearson:.3f} rho={corr.spearman:.3f} "
-                  f"(g {g.pearson:.3f}; {row['wall_s']:.0f} s)", flush=True)
+                  f"(g {g.pearson:.3f}; past the demos {row['past_demos']['faster_share_above_demos']}; "
+                  f"{row['wall_s']:.0f} s)", flush=True)
             write_doc(args.out, doc)
             if args.random_level:
                 t0 = time.perf_counter()

@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.common import machine_info, portable, write_doc  # noqa: E402
-from benchmarks.paper_protocol.finished import add_run_arguments, open_run, stage1_data  # noqa: E402
+from benchmarks.paper_protocol.finished import add_run_arguments, open_run, past_demos, stage1_data  # noqa: E402
 from s3rr_gym.run_folder import read_run  # noqa: E402
 
 CELLS = ("weight_sparsity", "model_capacity", "demo_reduction", "noise")
@@ -69,12 +69,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 still = read_run(Path(mc["run_dir"])).dataset()
                 top = max(e for e in still.levels if e < 1.0)  # the strongest trained level
                 still_trajs = [d.trajectory for d in still.at(top)]
-                demo_l = float(np.mean([reward.trajectory_return(t) for t in demos]))
-                fast_l = [reward.trajectory_return(t) for t in faster]
+                past = past_demos(reward, demos, held)
                 env_doc["cells"].setdefault(cell, {})[str(seed)] = {
-                    "demos_learned_mean": demo_l,
-                    "faster_learned_mean": float(np.mean(fast_l)) if fast_l else None,
-                    "faster_share_above_demos": float(np.mean([x > demo_l for x in fast_l])) if fast_l else None,
+                    **{k: past[k] for k in ("demos_learned_mean", "faster_learned_mean", "faster_share_above_demos")},
                     "strongest_mc_level": {"eta": top, "true_mean": float(np.mean([true_return(t) for t in still_trajs])),
                                            "learned_mean": float(np.mean([reward.trajectory_return(t) for t in still_trajs]))},
                     "held_out_pearson": res["correlation"]["held_out"]["pearson"],

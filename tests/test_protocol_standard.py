@@ -103,3 +103,23 @@ def test_profile_ppo_overrides_are_recorded_only_when_set_and_name_their_own_cac
     assert plain.stage1_paths("Ant-v4") == other.stage1_paths("Ant-v4")
     a, b = plain.stage1_paths("Walker2d-v4"), other.stage1_paths("Walker2d-v4")
     assert all(a[k] != b[k] for k in a)
+
+
+def test_past_demos_counts_faster_trajectories_the_reward_ranks_above_the_demos():
+    import types
+
+    import numpy as np
+
+    from benchmarks.paper_protocol.finished import past_demos
+
+    def traj(true_return, learned):
+        return types.SimpleNamespace(rews=np.array([true_return / 2, true_return / 2]), learned=learned)
+
+    reward = types.SimpleNamespace(trajectory_return=lambda t: t.learned)
+    demos = [traj(90.0, 5.0), traj(100.0, 7.0)]  # best 100, learned mean 6
+    held = [traj(50.0, 1.0), traj(150.0, 8.0), traj(200.0, 4.0), traj(120.0, 6.5)]
+    got = past_demos(reward, demos, held)
+    assert got["n_faster_than_demos"] == 3  # 150, 200, 120 beat the demos' best
+    assert got["faster_share_above_demos"] == 2 / 3  # 8 and 6.5 beat 6; 4 does not
+    assert got["demos_learned_mean"] == 6.0
+    assert past_demos(reward, demos, held[:1])["faster_share_above_demos"] is None

@@ -25,7 +25,7 @@ from benchmarks.paper_protocol.profiles import (
 )
 from s3rr_gym import AIRLConfig, PPOConfig, RegressionConfig, RolloutConfig, S3RRRewardLearner
 from s3rr_gym._util import jsonable
-from s3rr_gym.agents import evaluate_agent, plain_hyperparams, train_on_reward
+from s3rr_gym.agents import evaluate_agent, plain_hyperparams, train_on_reward, train_ppo
 from s3rr_gym.config import config_to_dict
 from s3rr_gym.degraders import get
 from s3rr_gym.errors import CheckpointMismatchError
@@ -241,13 +241,16 @@ def stage_policy(task: Mapping[str, Any]) -> Dict[str, Any]:
     profile = Profile(**task["profile"])
     env_id, seed = task["env_id"], int(task["seed"])
     started = time.perf_counter()
-    reward, _ = open_reward(task["run_dir"])
+    reward = open_reward(task["run_dir"])[0] if task.get("run_dir") else None  # None: the env's true reward
     kwargs = env_kwargs_for(env_id, profile)
     steps = int(profile.policy_steps[env_id])
+    if reward is None and profile.policy_algo != "ppo":
+        raise ValueError("a true-reward baseline (no run_dir) is PPO only")
     if profile.policy_algo == "ppo":
-        agent = train_on_reward(reward, env_id, steps, algo="ppo", seed=seed, env_kwargs=kwargs,
-                                hyperparams=profile.ppo_for(env_id),
-                                n_envs=int((profile.ppo_for(env_id) or {}).get("n_envs", 1)))
+        ppo = {"seed": seed, "env_kwargs": kwargs, "hyperparams": profile.ppo_for(env_id),
+               "n_envs": int((profile.ppo_for(env_id) or {}).get("n_envs", 1))}
+        agent = (train_on_reward(reward, env_id, steps, algo="ppo", **ppo) if reward is not None
+                 else train_ppo(env_id, steps, label=f"{env_id} true-reward baseline", **ppo))
         settings = {"algo": "ppo", **plain_hyperparams(agent.hyperparams), "vecnormalize": "obs+reward"}
     elif profile.policy_algo == "sac":
         hp = {**dict(ENV_SPECS[env_id].sac_kwargs), "policy_kwargs": {"net_arch": [256, 256]},

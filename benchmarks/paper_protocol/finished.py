@@ -11,7 +11,9 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Tuple
+from typing import Any, Dict, List, Mapping, Sequence, Tuple
+
+import numpy as np
 
 from benchmarks.paper_protocol.cells import stage_policy
 from benchmarks.paper_protocol.data import load_heldout, load_trajectories
@@ -66,3 +68,16 @@ def policy_on_reward(profile: Profile, env_id: str, seed: int, cell: str, reward
                         "demos": {"best": demo_stats["best"], "mean": demo_stats["mean"]}})
     rec.pop("run_dir", None)
     return rec
+
+
+def past_demos(reward: Any, demos: Sequence[Any], held: Sequence[Any]) -> Dict[str, Any]:
+    """Does ``reward`` rank behaviour past the demos above the demos? Of the held-out
+    trajectories whose true return beats the demos' best, the share whose learned return
+    beats the demos' mean learned return (Table 2 can only beat the demonstrator when the
+    reward prefers such behaviour; held-out Pearson alone does not say so)."""
+    best = max(float(np.sum(t.rews)) for t in demos)
+    demo_l = float(np.mean([reward.trajectory_return(t) for t in demos]))
+    fast_l = [float(reward.trajectory_return(t)) for t in held if float(np.sum(t.rews)) > best]
+    return {"demos_learned_mean": demo_l, "n_faster_than_demos": len(fast_l),
+            "faster_learned_mean": float(np.mean(fast_l)) if fast_l else None,
+            "faster_share_above_demos": float(np.mean([x > demo_l for x in fast_l])) if fast_l else None}
