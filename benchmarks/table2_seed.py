@@ -17,9 +17,17 @@ the cell's own (key ``<reward-dir>``; the cell still gives the demos and held-ou
 the refit's, read from ``--refit-json``). ``--true-reward`` trains the same PPO on the env's own
 reward (key ``true_reward/<env>/ppo<k>``): Table 2's baseline at the same PPO seeds::
 
-    python benchmarks/table2_seed.py --results benchmarks/results/standard_cross_order \
-        --env Ant-v4 --cell model_capacity --seed 0 --ppo-seed 1 \
+    python benchmarks/table2_seed.py --results benchmarks/results/standard_cross_order \\
+        --env Ant-v4 --cell model_capacity --seed 0 --ppo-seed 1 \\
         --reward-dir runs/refit/Ant-v4/model_capacity/s0/formula --out benchmarks/results/table2_seed.json
+
+Every run rewrites the file's ``summary``: per reward, its PPO seeds' true returns, their
+mean, the share that reach the demos' best and the mean against the true-reward runs at the
+same PPO seeds. ``--summarise --import-protocol <results> --env <env>`` adds the protocol's own
+Table 2 runs of that results folder (each on its cell's best seed) and rewrites the summary::
+
+    python benchmarks/table2_seed.py --summarise --import-protocol benchmarks/results/standard_cross_order \\
+        --env Ant-v4 --out benchmarks/results/table2_seed.json
 """
 
 from __future__ import annotations
@@ -32,6 +40,9 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any, Dict, List
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -41,18 +52,92 @@ from benchmarks.paper_protocol.cells import stage_policy  # noqa: E402
 from benchmarks.paper_protocol.profiles import PROFILES  # noqa: E402
 
 
+def _flat(changes: Any, prefix: str = "") -> List[str]:
+    out: List[str] = []
+    for k, v in sorted((changes or {}).items()):
+        out += _flat(v, f"{prefix}{k}.") if isinstance(v, dict) else [f"{prefix}{k}={v}"]
+    return out
+
+
+def reward_label(row: Dict[str, Any]) -> str:
+    """Which reward a run trained on: ``true_reward/<env>``, or ``<env>/<cell>/s<seed>`` and the
+    refit's changes (a refit without changes reproduces the cell's own reward). Dots become
+    ``_`` so the label can sit in a results marker's dotted key."""
+    if row.get("reward") == "true":
+        return f"true_reward/{row['env_id']}"
+    changes = _flat(row.get("refit_changes")) if row.get("reward_dir") else []
+    label = "/".join([f"{row['env_id']}/{row['cell']}/s{row.get('reward_seed', row['seed'])}", *[c.split(".")[-1] for c in changes]])
+    return label.replace(".", "_")
+
+
+def summarise(doc: Dict[str, Any]) -> Dict[str, Any]:
+    """Per reward: its PPO seeds' true returns, their mean, min and max, the share that reach
+    the demos' best, and the mean against the true-reward baseline's mean over the same PPO
+    seeds (where it ran them)."""
+    groups: Dict[str, Dict[int, Dict[str, Any]]] = {}
+    for row in doc["runs"].values():
+        groups.setdefault(reward_label(row), {})[int(row.get("ppo_seed", row["seed"]))] = row
+    out: Dict[str, Any] = {}
+    for label, runs in sorted(groups.items()):
+        seeds = sorted(runs)
+        vals = [float(runs[k]["eval_true_return_mean"]) for k in seeds]
+        base = groups.get(f"true_reward/{runs[seeds[0]]['env_id']}", {})
+        same = [k for k in seeds if k in base]
+        rec: Dict[str, Any] = {"ppo_seeds": seeds, "returns": vals, "mean": float(np.mean(vals)),
+                               "min": float(np.min(vals)), "max": float(np.max(vals)),
+                               "held_out_pearson": runs[seeds[0]].get("held_out_pearson"),
+                               "share_at_demo_best": float(np.mean([runs[k]["pct_of_demo_best"] >= 100.0 for k in seeds]))}
+        if same and not label.startswith("true_reward/"):
+            b = float(np.mean([base[k]["eval_true_return_mean"] for k in same]))
+            m = float(np.mean([runs[k]["eval_true_return_mean"] for k in same]))
+            rec["vs_true_reward"] = {"ppo_seeds": same, "mean": m, "true_reward_mean": b, "ratio": m / b}
+        base_label = label.rsplit("/", 1)[0]
+        if label.count("/") > 2 and base_label in groups:  # a refit's reward beside its cell's own
+            mine, theirs = runs, groups[base_label]
+            paired = [k for k in seeds if k in theirs]
+            diffs = [mine[k]["eval_true_return_mean"] - theirs[k]["eval_true_return_mean"] for k in paired]
+            rec["vs_cell_reward"] = {"ppo_seeds": paired, "wins": int(sum(x > 0 for x in diffs)),
+                                     "mean_difference": float(np.mean(diffs)) if diffs else None}
+        out[label] = rec
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--results", type=Path, required=True, help="a protocol results folder (its results.json)")
-    ap.add_argument("--env", required=True)
-    ap.add_argument("--cell", required=True)
-    ap.add_argument("--seed", type=int, required=True)
+    ap.add_argument("--results", type=Path, help="a protocol results folder (its results.json)")
+    ap.add_argument("--env")
+    ap.add_argument("--cell")
+    ap.add_argument("--seed", type=int)
     ap.add_argument("--ppo-seed", type=int, help="PPO's seed (default: the cell's seed, as the protocol)")
     ap.add_argument("--reward-dir", type=Path, help="a refit's run folder to train on instead of the cell's")
     ap.add_argument("--true-reward", action="store_true", help="train on the env's true reward (the baseline)")
     ap.add_argument("--refit-json", type=Path, help="the refit_phase3.py JSON that made --reward-dir")
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--summarise", action="store_true", help="only rewrite --out's per-reward summary")
+    ap.add_argument("--import-protocol", type=Path, metavar="RESULTS",
+                    help="with --summarise: add the Table 2 runs a protocol results folder holds for --env")
     args = ap.parse_args(argv)
+    if args.import_protocol and not (args.summarise and args.env):
+        ap.error("--import-protocol goes with --summarise and --env")
+    if not args.summarise and None in (args.results, args.env, args.cell, args.seed):
+        ap.error("a run needs --results, --env, --cell and --seed (or pass --summarise)")
+    if args.summarise:
+        doc = json.loads(args.out.read_text())
+        if args.import_protocol:
+            res = json.loads((args.import_protocol / "results.json").read_text())
+            for cell, pol in res["envs"][args.env].get("policy", {}).items():
+                if pol.get("status") != "ok":
+                    continue
+                run = res["envs"][args.env]["cells"][cell][str(pol["seed"])]
+                key = f"{portable(str(args.import_protocol))}/{args.env}/{cell}/s{pol['seed']}"
+                doc["runs"].setdefault(key, {**pol, "held_out_pearson": run["correlation"]["held_out"]["pearson"],
+                                             "level_order": run.get("level_order"), "reward_seed": pol["seed"],
+                                             "ppo_seed": pol["seed"], "imported_from": f"{key} (the protocol's Table 2)"})
+        doc["summary"] = summarise(doc)
+        write_doc(args.out, doc)
+        for label, rec in doc["summary"].items():
+            print(f"{label}: PPO seeds {rec['ppo_seeds']} -> {[round(v) for v in rec['returns']]}, mean {rec['mean']:.0f}")
+        return 0
     import torch as th
 
     th.set_num_threads(1)  # as the protocol's workers
@@ -89,6 +174,7 @@ def main(argv=None) -> int:
         fcntl.flock(lock, fcntl.LOCK_EX)
         doc = json.loads(args.out.read_text()) if args.out.is_file() else {"what": __doc__.splitlines()[0], "runs": {}}
         doc["runs"][key] = row
+        doc["summary"] = summarise(doc)
         write_doc(args.out, doc)
     print(f"{key}: true return {out['eval_true_return_mean']:.0f} ({out['pct_of_demo_best']:.0f}% of the demos' best)")
     return 0
