@@ -14,6 +14,13 @@ lands::
 
 Run from the folder the protocol ran in (its run folders and caches are not committed).
 It only evaluates saved rewards (seconds).
+
+``--reward-dirs`` scores other saved rewards instead (e.g. the refits that
+``refit_phase3.py --save-runs`` kept) against the demos and against episodes of the zero
+action, which on Ant-v4 stands still: does a reward prefer standing to the demos' gait? ::
+
+    python benchmarks/reward_probe.py --results benchmarks/results/standard_cross_order --envs Ant-v4 \\
+        --reward-dirs runs/refit/Ant-v4/*/s*/* --out benchmarks/results/reward_probe_refit_ant.json
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ import time
 from pathlib import Path
 from typing import Any, Dict, Optional, Sequence
 
+import gymnasium as gym
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -31,6 +39,7 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks.common import machine_info, portable, write_doc  # noqa: E402
 from benchmarks.paper_protocol.finished import add_run_arguments, open_run, past_demos, stage1_data  # noqa: E402
+from benchmarks.paper_protocol.profiles import env_kwargs_for  # noqa: E402
 from s3rr_gym.run_folder import read_run  # noqa: E402
 
 CELLS = ("weight_sparsity", "model_capacity", "demo_reduction", "noise")
@@ -40,14 +49,48 @@ def true_return(t: Any) -> float:
     return float(np.sum(t.rews))
 
 
+def zero_action_probe(args: argparse.Namespace, proto: Any, env_kwargs: Dict[str, Any], episodes: int = 5) -> int:
+    """Each of ``--reward-dirs``' rewards on the demos and on ``episodes`` zero-action episodes."""
+    from s3rr_gym.agents import rollouts
+
+    if len(args.envs) != 1:
+        raise SystemExit("--reward-dirs takes one env")
+    env = args.envs[0]
+    demos, _, _ = stage1_data(proto, env)
+    probe = gym.make(env, **env_kwargs)
+    shape = probe.action_space.shape
+    probe.close()
+    still = rollouts(lambda obs: np.zeros((len(obs),) + shape, np.float32), env, episodes, seed=123,
+                     env_kwargs=env_kwargs)
+    doc: Dict[str, Any] = {"command": portable(" ".join(["python", *sys.argv])), "machine": machine_info(),
+                           "env_id": env, "demos_true_mean": float(np.mean([true_return(t) for t in demos])),
+                           "zero_action_true_mean": float(np.mean([true_return(t) for t in still])),
+                           "zero_action_episodes": episodes, "env_kwargs": env_kwargs, "rewards": {}}
+    for d in sorted(p for p in args.reward_dirs if (p / "run.json").is_file()):
+        reward = read_run(d).reward()
+        dl = float(np.mean([reward.trajectory_return(t) for t in demos]))
+        zl = float(np.mean([reward.trajectory_return(t) for t in still]))
+        doc["rewards"][portable(str(d))] = {"demos_learned_mean": dl, "zero_action_learned_mean": zl,
+                                            "zero_action_over_demos": zl / dl}
+        print(f"{portable(str(d))}: demos {dl:.2f}, zero action {zl:.2f} ({zl / dl:.2f} of the demos')", flush=True)
+    ratios = [v["zero_action_over_demos"] for v in doc["rewards"].values()]
+    doc["summary"] = {"n_rewards": len(ratios), "zero_action_over_demos_min": float(np.min(ratios)),
+                      "zero_action_over_demos_max": float(np.max(ratios))}
+    write_doc(args.out, doc)
+    return 0
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_run_arguments(ap)
     ap.add_argument("--envs", nargs="+", required=True)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--reward-dirs", type=Path, nargs="+", help="score these run folders' rewards (one env)")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
-    _, proto, results = open_run(args)
+    profile, proto, results = open_run(args)
+    if args.reward_dirs:
+        return zero_action_probe(args, proto, env_kwargs_for(args.envs[0], profile))
     doc: Dict[str, Any] = {"command": portable(" ".join(["python", *sys.argv])), "machine": machine_info(),
                            "started": time.strftime("%F %T"), "envs": {}, "summary": {}}
     for env in args.envs:
