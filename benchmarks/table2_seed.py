@@ -36,11 +36,12 @@ import argparse
 import fcntl
 import hashlib
 import json
+import re
 import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, Dict, List
+from typing import Any, Dict, List, Optional
 
 import numpy as np
 
@@ -70,13 +71,27 @@ def reward_label(row: Dict[str, Any]) -> str:
     return label.replace(".", "_")
 
 
+def results_of(row: Dict[str, Any]) -> Optional[str]:
+    """The protocol results folder a run's reward (or demos) came from."""
+    if row.get("results"):
+        return row["results"]
+    got = re.search(r"--results (\S+)", row.get("command", "")) or re.match(r"(.+)/[^/]+/[^/]+/s\d+ \(", row.get("imported_from", ""))
+    return got.group(1) if got else None
+
+
 def summarise(doc: Dict[str, Any]) -> Dict[str, Any]:
     """Per reward: its PPO seeds' true returns, their mean, min and max, the share that reach
     the demos' best, and the mean against the true-reward baseline's mean over the same PPO
-    seeds (where it ran them)."""
+    seeds (where it ran them). A label names a reward within one results folder per env, so a
+    file that mixes two folders' cells of one env is refused."""
     groups: Dict[str, Dict[int, Dict[str, Any]]] = {}
+    folders: Dict[str, set] = {}
     for row in doc["runs"].values():
         groups.setdefault(reward_label(row), {})[int(row.get("ppo_seed", row["seed"]))] = row
+        folders.setdefault(row["env_id"], set()).add(results_of(row))
+    mixed = {env: sorted(map(str, f)) for env, f in folders.items() if len(f) > 1}
+    if mixed:
+        raise ValueError(f"runs of one env from several results folders {mixed}; use one --out per folder")
     out: Dict[str, Any] = {}
     for label, runs in sorted(groups.items()):
         seeds = sorted(runs)
@@ -119,6 +134,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.import_protocol and not (args.summarise and args.env):
         ap.error("--import-protocol goes with --summarise and --env")
+    if args.reward_dir and not args.refit_json:
+        ap.error("--reward-dir needs --refit-json (the refit's changes name the reward in the summary)")
     if not args.summarise and None in (args.results, args.env, args.cell, args.seed):
         ap.error("a run needs --results, --env, --cell and --seed (or pass --summarise)")
     if args.summarise:
@@ -132,7 +149,8 @@ def main(argv=None) -> int:
                 key = f"{portable(str(args.import_protocol))}/{args.env}/{cell}/s{pol['seed']}"
                 doc["runs"].setdefault(key, {**pol, "held_out_pearson": run["correlation"]["held_out"]["pearson"],
                                              "level_order": run.get("level_order"), "reward_seed": pol["seed"],
-                                             "ppo_seed": pol["seed"], "imported_from": f"{key} (the protocol's Table 2)"})
+                                             "ppo_seed": pol["seed"], "results": portable(str(args.import_protocol)),
+                                             "imported_from": f"{key} (the protocol's Table 2)"})
         doc["summary"] = summarise(doc)
         write_doc(args.out, doc)
         for label, rec in doc["summary"].items():
@@ -166,7 +184,7 @@ def main(argv=None) -> int:
                  "level_order": cell.get("level_order"), "degrader_config": cell.get("degrader_config")}
     if ppo_seed != args.seed or args.true_reward:
         key += f"/ppo{ppo_seed}"
-    row = {**out, **facts, "reward_seed": args.seed, "ppo_seed": ppo_seed,
+    row = {**out, **facts, "reward_seed": args.seed, "ppo_seed": ppo_seed, "results": portable(str(args.results)),
            "command": portable(" ".join(["python", *sys.argv])), "machine": machine_info(),
            "total_wall_s": time.perf_counter() - started}
     lock_path = Path(tempfile.gettempdir()) / f"table2_seed-{hashlib.sha1(str(args.out.resolve()).encode()).hexdigest()[:12]}.lock"
