@@ -31,7 +31,6 @@ import time
 from pathlib import Path
 from typing import Any, Dict, Optional, Sequence
 
-import gymnasium as gym
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -57,9 +56,7 @@ def zero_action_probe(args: argparse.Namespace, proto: Any, env_kwargs: Dict[str
         raise SystemExit("--reward-dirs takes one env")
     env = args.envs[0]
     demos, _, _ = stage1_data(proto, env)
-    probe = gym.make(env, **env_kwargs)
-    shape = probe.action_space.shape
-    probe.close()
+    shape = demos[0].acts.shape[1:]  # the env's action shape
     still = rollouts(lambda obs: np.zeros((len(obs),) + shape, np.float32), env, episodes, seed=123,
                      env_kwargs=env_kwargs)
     doc: Dict[str, Any] = {"command": portable(" ".join(["python", *sys.argv])), "machine": machine_info(),

@@ -36,12 +36,11 @@ import argparse
 import fcntl
 import hashlib
 import json
-import re
 import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List
 
 import numpy as np
 
@@ -53,10 +52,11 @@ from benchmarks.paper_protocol.cells import stage_policy  # noqa: E402
 from benchmarks.paper_protocol.profiles import PROFILES  # noqa: E402
 
 
-def _flat(changes: Any, prefix: str = "") -> List[str]:
+def _leaves(changes: Any) -> List[str]:
+    """``key=value`` for every leaf of a refit's (nested) changes, sorted by key."""
     out: List[str] = []
     for k, v in sorted((changes or {}).items()):
-        out += _flat(v, f"{prefix}{k}.") if isinstance(v, dict) else [f"{prefix}{k}={v}"]
+        out += _leaves(v) if isinstance(v, dict) else [f"{k}={v}"]
     return out
 
 
@@ -66,17 +66,9 @@ def reward_label(row: Dict[str, Any]) -> str:
     ``_`` so the label can sit in a results marker's dotted key."""
     if row.get("reward") == "true":
         return f"true_reward/{row['env_id']}"
-    changes = _flat(row.get("refit_changes")) if row.get("reward_dir") else []
-    label = "/".join([f"{row['env_id']}/{row['cell']}/s{row.get('reward_seed', row['seed'])}", *[c.split(".")[-1] for c in changes]])
+    changes = _leaves(row.get("refit_changes")) if row.get("reward_dir") else []
+    label = "/".join([f"{row['env_id']}/{row['cell']}/s{row.get('reward_seed', row['seed'])}", *changes])
     return label.replace(".", "_")
-
-
-def results_of(row: Dict[str, Any]) -> Optional[str]:
-    """The protocol results folder a run's reward (or demos) came from."""
-    if row.get("results"):
-        return row["results"]
-    got = re.search(r"--results (\S+)", row.get("command", "")) or re.match(r"(.+)/[^/]+/[^/]+/s\d+ \(", row.get("imported_from", ""))
-    return got.group(1) if got else None
 
 
 def summarise(doc: Dict[str, Any]) -> Dict[str, Any]:
@@ -88,7 +80,7 @@ def summarise(doc: Dict[str, Any]) -> Dict[str, Any]:
     folders: Dict[str, set] = {}
     for row in doc["runs"].values():
         groups.setdefault(reward_label(row), {})[int(row.get("ppo_seed", row["seed"]))] = row
-        folders.setdefault(row["env_id"], set()).add(results_of(row))
+        folders.setdefault(row["env_id"], set()).add(row.get("results"))
     mixed = {env: sorted(map(str, f)) for env, f in folders.items() if len(f) > 1}
     if mixed:
         raise ValueError(f"runs of one env from several results folders {mixed}; use one --out per folder")
@@ -106,8 +98,8 @@ def summarise(doc: Dict[str, Any]) -> Dict[str, Any]:
             b = float(np.mean([base[k]["eval_true_return_mean"] for k in same]))
             m = float(np.mean([runs[k]["eval_true_return_mean"] for k in same]))
             rec["vs_true_reward"] = {"ppo_seeds": same, "mean": m, "true_reward_mean": b, "ratio": m / b}
-        base_label = label.rsplit("/", 1)[0]
-        if label.count("/") > 2 and base_label in groups:  # a refit's reward beside its cell's own
+        base_label = "/".join(label.split("/")[:3])  # <env>/<cell>/s<seed>: the cell's own reward
+        if base_label != label and base_label in groups:  # a refit's reward beside its cell's own
             mine, theirs = runs, groups[base_label]
             paired = [k for k in seeds if k in theirs]
             diffs = [mine[k]["eval_true_return_mean"] - theirs[k]["eval_true_return_mean"] for k in paired]

@@ -247,8 +247,8 @@ def stage_policy(task: Mapping[str, Any]) -> Dict[str, Any]:
     if reward is None and profile.policy_algo != "ppo":
         raise ValueError("a true-reward baseline (no run_dir) is PPO only")
     if profile.policy_algo == "ppo":
-        ppo = {"seed": seed, "env_kwargs": kwargs, "hyperparams": profile.ppo_for(env_id),
-               "n_envs": int((profile.ppo_for(env_id) or {}).get("n_envs", 1))}
+        hp = profile.ppo_for(env_id)
+        ppo = {"seed": seed, "env_kwargs": kwargs, "hyperparams": hp, "n_envs": int((hp or {}).get("n_envs", 1))}
         agent = (train_on_reward(reward, env_id, steps, algo="ppo", **ppo) if reward is not None
                  else train_ppo(env_id, steps, label=f"{env_id} true-reward baseline", **ppo))
         settings = {"algo": "ppo", **plain_hyperparams(agent.hyperparams), "vecnormalize": "obs+reward"}
