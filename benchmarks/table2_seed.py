@@ -109,6 +109,35 @@ def summarise(doc: Dict[str, Any]) -> Dict[str, Any]:
     return out
 
 
+def summarise_cells(doc: Dict[str, Any]) -> Dict[str, Any]:
+    """Per ``<env>/<cell>``: every run on one of the cell's own rewards (any reward seed, any
+    PPO seed; refits left out), their mean, min and max, the share that reach the demos'
+    best, the mean over the demos' best, and the mean against the true-reward runs at the
+    same PPO seeds (each run beside the baseline run of its PPO seed)."""
+    base = {(r["env_id"], int(r.get("ppo_seed", r["seed"]))): r for r in doc["runs"].values() if r.get("reward") == "true"}
+    cells: Dict[str, List[Dict[str, Any]]] = {}
+    for row in doc["runs"].values():
+        if row.get("reward") != "true" and not row.get("reward_dir"):
+            cells.setdefault(f"{row['env_id']}/{row['cell']}", []).append(row)
+    out: Dict[str, Any] = {}
+    for name, rows in sorted(cells.items()):
+        rows = sorted(rows, key=lambda r: (r.get("reward_seed", r["seed"]), r.get("ppo_seed", r["seed"])))
+        vals = [float(r["eval_true_return_mean"]) for r in rows]
+        rec: Dict[str, Any] = {
+            "runs": [{"reward_seed": r.get("reward_seed", r["seed"]), "ppo_seed": r.get("ppo_seed", r["seed"]),
+                      "return": v} for r, v in zip(rows, vals)],
+            "n": len(vals), "mean": float(np.mean(vals)), "min": float(np.min(vals)), "max": float(np.max(vals)),
+            "share_at_demo_best": float(np.mean([r["pct_of_demo_best"] >= 100.0 for r in rows])),
+            "mean_over_demo_best": float(np.mean([r["pct_of_demo_best"] for r in rows])) / 100.0}
+        keys = [(r["env_id"], int(r.get("ppo_seed", r["seed"]))) for r in rows]
+        paired = [(v, base[k]["eval_true_return_mean"]) for k, v in zip(keys, vals) if k in base]
+        if paired:
+            m, b = float(np.mean([p[0] for p in paired])), float(np.mean([p[1] for p in paired]))
+            rec["vs_true_reward"] = {"n": len(paired), "mean": m, "true_reward_mean": b, "ratio": m / b}
+        out[name] = rec
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--results", type=Path, help="a protocol results folder (its results.json)")
@@ -143,7 +172,7 @@ def main(argv=None) -> int:
                                              "level_order": run.get("level_order"), "reward_seed": pol["seed"],
                                              "ppo_seed": pol["seed"], "results": portable(str(args.import_protocol)),
                                              "imported_from": f"{key} (the protocol's Table 2)"})
-        doc["summary"] = summarise(doc)
+        doc["summary"], doc["cell_summary"] = summarise(doc), summarise_cells(doc)
         write_doc(args.out, doc)
         for label, rec in doc["summary"].items():
             print(f"{label}: PPO seeds {rec['ppo_seeds']} -> {[round(v) for v in rec['returns']]}, mean {rec['mean']:.0f}")
@@ -184,7 +213,7 @@ def main(argv=None) -> int:
         fcntl.flock(lock, fcntl.LOCK_EX)
         doc = json.loads(args.out.read_text()) if args.out.is_file() else {"what": __doc__.splitlines()[0], "runs": {}}
         doc["runs"][key] = row
-        doc["summary"] = summarise(doc)
+        doc["summary"], doc["cell_summary"] = summarise(doc), summarise_cells(doc)
         write_doc(args.out, doc)
     print(f"{key}: true return {out['eval_true_return_mean']:.0f} ({out['pct_of_demo_best']:.0f}% of the demos' best)")
     return 0
