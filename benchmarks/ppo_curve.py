@@ -52,10 +52,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--true-reward", action="store_true", help="train on the env's own reward")
     ap.add_argument("--steps", type=int, default=600_000)
     ap.add_argument("--every", type=int, default=50_000, help="evaluate a snapshot every this many steps")
-    ap.add_argument("--episodes", type=int, default=5, help="evaluation episodes a snapshot")
+    ap.add_argument("--episodes", type=int, help="evaluation episodes a snapshot (default: Table 2's, the profile's)")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
-    if args.steps < 1 or args.every < 1 or args.episodes < 1:
+    if args.steps < 1 or args.every < 1 or (args.episodes is not None and args.episodes < 1):
         ap.error("--steps, --every and --episodes must be positive")
     import torch as th
 
@@ -67,6 +67,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     profile = PROFILES[res["profile"]]
     if profile.policy_algo != "ppo":
         ap.error(f"profile {profile.name} trains Table 2 with {profile.policy_algo}, not PPO")
+    episodes = profile.policy_eval_episodes if args.episodes is None else args.episodes
     cell = res["envs"][args.env]["cells"][args.cell][str(args.seed)]
     ppo_seed = args.seed if args.ppo_seed is None else args.ppo_seed
     reward = open_reward(cell["run_dir"])[0]
@@ -75,7 +76,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     kwargs = env_kwargs_for(args.env, profile)
     cap = {"max_episode_steps": profile.episode_steps} if profile.episode_steps else {}
     shape = demos[0].acts.shape[1:]
-    still = rollouts(lambda obs: np.zeros((len(obs),) + shape, np.float32), args.env, args.episodes, seed=123,
+    still = rollouts(lambda obs: np.zeros((len(obs),) + shape, np.float32), args.env, episodes, seed=123,
                      env_kwargs={**kwargs, **cap})
     hp = profile.ppo_for(args.env)
     started = time.perf_counter()
@@ -87,7 +88,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     curve = []
     for snap in agent.snapshots:
         agent.use(snap)
-        ev = evaluate_agent(agent, args.env, n_episodes=args.episodes, seed=6_000_000, env_kwargs={**kwargs, **cap},
+        ev = evaluate_agent(agent, args.env, n_episodes=episodes, seed=6_000_000, env_kwargs={**kwargs, **cap},
                             reward=reward, deterministic=True)
         curve.append({"step": int(snap.timesteps), "true_return": ev["true_return_mean"],
                       "learned_return": ev["learned_return_mean"],
@@ -98,7 +99,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     row: Dict[str, Any] = {
         "env_id": args.env, "cell": args.cell, "reward_seed": args.seed, "ppo_seed": ppo_seed,
         "reward": "true" if args.true_reward else "learned", "steps": args.steps, "every": args.every,
-        "eval": {"episodes": args.episodes, "seed": 6_000_000, "deterministic": True},
+        "eval": {"episodes": episodes, "seed": 6_000_000, "deterministic": True},
         "settings": {"algo": "ppo", **{k: v for k, v in (hp or {}).items()}}, "curve": curve,
         "demos_true_best": float(max(np.sum(t.rews) for t in demos)),
         "demos_learned_mean": demos_l,
