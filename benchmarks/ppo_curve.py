@@ -42,19 +42,49 @@ from benchmarks.paper_protocol.profiles import PROFILES, env_kwargs_for  # noqa:
 from benchmarks.paper_protocol.runner import Protocol  # noqa: E402
 
 
+def summarise(doc: Dict[str, Any], table2_steps: int = 200_000) -> Dict[str, Any]:
+    """Per run, at the snapshot nearest Table 2's steps and at the last: the true return, it
+    over the demos' best, the learned return over the demos' learned mean; and beside the
+    true-reward run of the same env and PPO seed (where one ran) at the same snapshot."""
+    out: Dict[str, Any] = {}
+    for key, row in sorted(doc["runs"].items()):
+        base = doc["runs"].get(f"true_reward/{row['env_id']}/ppo{row['ppo_seed']}")
+        rec: Dict[str, Any] = {}
+        for name, snap in (("table2", min(row["curve"], key=lambda c: abs(c["step"] - table2_steps))),
+                           ("last", row["curve"][-1])):
+            at: Dict[str, Any] = {"step": snap["step"], "true_return": snap["true_return"],
+                                  "over_demos_best": snap["true_return"] / row["demos_true_best"],
+                                  "learned_over_demos": snap["learned_return"] / row["demos_learned_mean"]}
+            same = [c for c in (base or {}).get("curve", []) if c["step"] == snap["step"]]
+            if same and row.get("reward") != "true":
+                at["true_reward_run"] = same[0]["true_return"]
+                at["vs_true_reward"] = snap["true_return"] / same[0]["true_return"]
+            rec[name] = at
+        out[key] = rec
+    return out
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--results", type=Path, required=True, help="a protocol results folder (its results.json)")
-    ap.add_argument("--env", required=True)
-    ap.add_argument("--cell", required=True, help="the cell whose reward trains PPO (or scores a true-reward run)")
-    ap.add_argument("--seed", type=int, required=True, help="the cell's seed")
+    ap.add_argument("--results", type=Path, help="a protocol results folder (its results.json)")
+    ap.add_argument("--env")
+    ap.add_argument("--cell", help="the cell whose reward trains PPO (or scores a true-reward run)")
+    ap.add_argument("--seed", type=int, help="the cell's seed")
     ap.add_argument("--ppo-seed", type=int, help="PPO's seed (default: the cell's seed, as the protocol)")
     ap.add_argument("--true-reward", action="store_true", help="train on the env's own reward")
     ap.add_argument("--steps", type=int, default=600_000)
     ap.add_argument("--every", type=int, default=50_000, help="evaluate a snapshot every this many steps")
     ap.add_argument("--episodes", type=int, help="evaluation episodes a snapshot (default: Table 2's, the profile's)")
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--summarise", action="store_true", help="only rewrite --out's summary")
     args = ap.parse_args(argv)
+    if args.summarise:
+        doc = json.loads(args.out.read_text())
+        doc["summary"] = summarise(doc)
+        write_doc(args.out, doc)
+        return 0
+    if None in (args.results, args.env, args.cell, args.seed):
+        ap.error("a run needs --results, --env, --cell and --seed (or pass --summarise)")
     if args.steps < 1 or args.every < 1 or (args.episodes is not None and args.episodes < 1):
         ap.error("--steps, --every and --episodes must be positive")
     import torch as th
@@ -115,6 +145,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         fcntl.flock(lock, fcntl.LOCK_EX)
         doc = json.loads(args.out.read_text()) if args.out.is_file() else {"what": __doc__.splitlines()[0], "runs": {}}
         doc["runs"][key] = row
+        doc["summary"] = summarise(doc)
         write_doc(args.out, doc)
     print(f"{key}: demos' learned return {demos_l:.1f}, zero action {row['zero_action_learned_mean']:.1f}")
     return 0
