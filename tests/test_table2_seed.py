@@ -22,6 +22,7 @@ def _doc():
         "a11": _row("A", "mc", 1, 1, 900.0),
         "a22": _row("A", "mc", 2, 2, 1200.0),  # no baseline at PPO seed 2
         "refit": _row("A", "mc", 0, 0, 3000.0, reward_dir="runs/refit/x", refit_changes={"cross_order": "formula"}),
+        "same": _row("A", "mc", 2, 1, 700.0, reward_dir="runs/refit/y", refit_changes={}),  # reproduces s2's reward
     }
     return {"runs": runs}
 
@@ -29,14 +30,14 @@ def _doc():
 def test_cell_summary_pools_the_cells_own_rewards_against_the_baseline_of_each_runs_ppo_seed():
     cells = summarise_cells(_doc())
     rec = cells["A/mc"]
-    assert rec["n"] == 4  # the refit is left out
-    assert rec["mean"] == pytest.approx((1500 + 500 + 900 + 1200) / 4)
-    assert rec["share_at_demo_best"] == pytest.approx(0.5)
+    assert rec["n"] == 5  # the formula refit is left out, the one that changes nothing counts
+    assert rec["mean"] == pytest.approx((1500 + 500 + 900 + 1200 + 700) / 5)
+    assert rec["share_at_demo_best"] == pytest.approx(0.4)
     assert rec["mean_over_demo_best"] == pytest.approx(rec["mean"] / 1000.0)
     vs = rec["vs_true_reward"]  # env A's baseline only, and only where its PPO seed ran
-    assert vs["n"] == 3
-    assert vs["true_reward_mean"] == pytest.approx((2000 + 1000 + 1000) / 3)
-    assert vs["ratio"] == pytest.approx(((1500 + 500 + 900) / 3) / ((2000 + 1000 + 1000) / 3))
+    assert vs["n"] == 4
+    assert vs["true_reward_mean"] == pytest.approx((2000 + 1000 + 1000 + 1000) / 4)
+    assert vs["ratio"] == pytest.approx(((1500 + 500 + 900 + 700) / 4) / ((2000 + 1000 + 1000 + 1000) / 4))
     assert "A/noise" not in cells and "B/noise" not in cells  # baselines are not cells
 
 
