@@ -10,7 +10,7 @@ and whether the reward or PPO holds it there: a policy whose learned return is b
 demos' has not found what the reward prefers::
 
     python benchmarks/ppo_curve.py --results benchmarks/results/standard_cross_order --env Ant-v4 \\
-        --cell model_capacity --seed 0 --steps 600000 --out benchmarks/results/ppo_curve_ant.json
+        --cell model_capacity --seed 0 --ppo-seed 0 --steps 500000 --out benchmarks/results/ppo_curve_ant.json
 
 ``--true-reward`` trains on the env's own reward (the learned return is then the cell's
 reward's view of that run). Each finished run is added to ``--out`` under

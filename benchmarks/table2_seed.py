@@ -111,9 +111,10 @@ def summarise(doc: Dict[str, Any]) -> Dict[str, Any]:
 
 def summarise_cells(doc: Dict[str, Any]) -> Dict[str, Any]:
     """Per ``<env>/<cell>``: every run on one of the cell's own rewards (any reward seed, any
-    PPO seed; a refit counts only when it changes nothing, i.e. reproduces the cell's reward), their mean, min and max, the share that reach the demos'
-    best, the mean over the demos' best, and the mean against the true-reward runs at the
-    same PPO seeds (each run beside the baseline run of its PPO seed)."""
+    PPO seed; a refit counts only when it changes nothing, i.e. reproduces the cell's
+    reward), their mean, min and max, the share that reach the demos' best, the mean over
+    the demos' best, and the mean against the true-reward runs at the same PPO seeds (each
+    run beside the baseline run of its PPO seed)."""
     base = {(r["env_id"], int(r.get("ppo_seed", r["seed"]))): r for r in doc["runs"].values() if r.get("reward") == "true"}
     cells: Dict[str, List[Dict[str, Any]]] = {}
     for row in doc["runs"].values():
