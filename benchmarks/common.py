@@ -20,7 +20,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any, Dict, Optional
+from typing import Any, Callable, Dict, Optional
 
 import numpy as np
 
@@ -126,3 +126,20 @@ def write_atomic(path: Path, text: str) -> None:
 def write_doc(path: Path, doc: Any) -> None:
     """A results document as indented JSON (:func:`jsonable` first), written atomically."""
     write_atomic(path, json.dumps(jsonable(doc), indent=2))
+
+
+def add_run(path: Path, key: str, row: Any, fresh: Dict[str, Any], summarise: Callable[[Dict[str, Any]], None]) -> None:
+    """Add ``row`` under ``runs[key]`` of the results document at ``path`` (``fresh`` when there
+    is none), let ``summarise`` update the document's summaries, and write it; under a file
+    lock, so runs started side by side add to one file."""
+    import fcntl
+    import hashlib
+    import tempfile
+
+    digest = hashlib.sha1(str(Path(path).resolve()).encode()).hexdigest()[:12]
+    with open(Path(tempfile.gettempdir()) / f"results-{digest}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        doc = json.loads(Path(path).read_text()) if Path(path).is_file() else fresh
+        doc["runs"][key] = row
+        summarise(doc)
+        write_doc(path, doc)

@@ -22,11 +22,8 @@ demo cache are not committed).
 from __future__ import annotations
 
 import argparse
-import fcntl
-import hashlib
 import json
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Dict, Optional, Sequence
@@ -36,8 +33,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.common import machine_info, portable, write_doc  # noqa: E402
-from benchmarks.paper_protocol.finished import stage1_data  # noqa: E402
+from benchmarks.common import add_run, machine_info, portable, write_doc  # noqa: E402
+from benchmarks.paper_protocol.finished import stage1_data, zero_action_episodes  # noqa: E402
 from benchmarks.paper_protocol.profiles import PROFILES, env_kwargs_for  # noqa: E402
 from benchmarks.paper_protocol.runner import Protocol  # noqa: E402
 
@@ -89,7 +86,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         ap.error("--steps, --every and --episodes must be positive")
     import torch as th
 
-    from s3rr_gym.agents import evaluate_agent, rollouts, train_ppo
+    from s3rr_gym.agents import evaluate_agent, train_ppo
     from s3rr_gym.run_folder import open_reward
 
     th.set_num_threads(1)  # as the protocol's workers
@@ -105,9 +102,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     demos, _, _ = stage1_data(proto, args.env)
     kwargs = env_kwargs_for(args.env, profile)
     cap = {"max_episode_steps": profile.episode_steps} if profile.episode_steps else {}
-    shape = demos[0].acts.shape[1:]
-    still = rollouts(lambda obs: np.zeros((len(obs),) + shape, np.float32), args.env, episodes, seed=123,
-                     env_kwargs={**kwargs, **cap})
+    still = zero_action_episodes(args.env, demos, episodes, {**kwargs, **cap})
     hp = profile.ppo_for(args.env)
     started = time.perf_counter()
     agent = train_ppo(args.env, args.steps, seed=ppo_seed, hyperparams=hp, env_kwargs=kwargs,
@@ -130,7 +125,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         "env_id": args.env, "cell": args.cell, "reward_seed": args.seed, "ppo_seed": ppo_seed,
         "reward": "true" if args.true_reward else "learned", "steps": args.steps, "every": args.every,
         "eval": {"episodes": episodes, "seed": 6_000_000, "deterministic": True},
-        "settings": {"algo": "ppo", **{k: v for k, v in (hp or {}).items()}}, "curve": curve,
+        "settings": {"algo": "ppo", **(hp or {})}, "curve": curve,
         "demos_true_best": float(max(np.sum(t.rews) for t in demos)),
         "demos_learned_mean": demos_l,
         "zero_action_true_mean": float(np.mean([np.sum(t.rews) for t in still])),
@@ -140,13 +135,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         "command": portable(" ".join(["python", *sys.argv])), "machine": machine_info(),
     }
     key = (f"true_reward/{args.env}" if args.true_reward else f"{args.env}/{args.cell}/s{args.seed}") + f"/ppo{ppo_seed}"
-    lock_path = Path(tempfile.gettempdir()) / f"ppo_curve-{hashlib.sha1(str(args.out.resolve()).encode()).hexdigest()[:12]}.lock"
-    with open(lock_path, "w") as lock:  # runs started side by side add to one file
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        doc = json.loads(args.out.read_text()) if args.out.is_file() else {"what": __doc__.splitlines()[0], "runs": {}}
-        doc["runs"][key] = row
-        doc["summary"] = summarise(doc)
-        write_doc(args.out, doc)
+    add_run(args.out, key, row, {"what": __doc__.splitlines()[0], "runs": {}},
+            lambda doc: doc.update(summary=summarise(doc)))
     print(f"{key}: demos' learned return {demos_l:.1f}, zero action {row['zero_action_learned_mean']:.1f}")
     return 0
 

@@ -37,7 +37,13 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.common import machine_info, portable, write_doc  # noqa: E402
-from benchmarks.paper_protocol.finished import add_run_arguments, open_run, past_demos, stage1_data  # noqa: E402
+from benchmarks.paper_protocol.finished import (  # noqa: E402
+    add_run_arguments,
+    open_run,
+    past_demos,
+    stage1_data,
+    zero_action_episodes,
+)
 from benchmarks.paper_protocol.profiles import env_kwargs_for  # noqa: E402
 from s3rr_gym.run_folder import read_run  # noqa: E402
 
@@ -50,15 +56,11 @@ def true_return(t: Any) -> float:
 
 def zero_action_probe(args: argparse.Namespace, proto: Any, env_kwargs: Dict[str, Any], episodes: int = 5) -> int:
     """Each of ``--reward-dirs``' rewards on the demos and on ``episodes`` zero-action episodes."""
-    from s3rr_gym.agents import rollouts
-
     if len(args.envs) != 1:
         raise SystemExit("--reward-dirs takes one env")
     env = args.envs[0]
     demos, _, _ = stage1_data(proto, env)
-    shape = demos[0].acts.shape[1:]  # the env's action shape
-    still = rollouts(lambda obs: np.zeros((len(obs),) + shape, np.float32), env, episodes, seed=123,
-                     env_kwargs=env_kwargs)
+    still = zero_action_episodes(env, demos, episodes, env_kwargs)
     doc: Dict[str, Any] = {"command": portable(" ".join(["python", *sys.argv])), "machine": machine_info(),
                            "env_id": env, "demos_true_mean": float(np.mean([true_return(t) for t in demos])),
                            "zero_action_true_mean": float(np.mean([true_return(t) for t in still])),

@@ -33,11 +33,8 @@ Table 2 runs of that results folder (each on its cell's best seed) and rewrites 
 from __future__ import annotations
 
 import argparse
-import fcntl
-import hashlib
 import json
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Dict, List
@@ -47,7 +44,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.common import machine_info, portable, write_doc  # noqa: E402
+from benchmarks.common import add_run, machine_info, portable, write_doc  # noqa: E402
 from benchmarks.paper_protocol.cells import stage_policy  # noqa: E402
 from benchmarks.paper_protocol.profiles import PROFILES  # noqa: E402
 
@@ -60,6 +57,15 @@ def _leaves(changes: Any) -> List[str]:
     return out
 
 
+def _ppo_seed(row: Dict[str, Any]) -> int:
+    """The PPO seed of a run (older rows have only ``seed``, which was it)."""
+    return int(row.get("ppo_seed", row["seed"]))
+
+
+def _reward_seed(row: Dict[str, Any]) -> int:
+    return int(row.get("reward_seed", row["seed"]))
+
+
 def reward_label(row: Dict[str, Any]) -> str:
     """Which reward a run trained on: ``true_reward/<env>``, or ``<env>/<cell>/s<seed>`` and the
     refit's changes (a refit without changes reproduces the cell's own reward). Dots become
@@ -67,7 +73,7 @@ def reward_label(row: Dict[str, Any]) -> str:
     if row.get("reward") == "true":
         return f"true_reward/{row['env_id']}"
     changes = _leaves(row.get("refit_changes")) if row.get("reward_dir") else []
-    label = "/".join([f"{row['env_id']}/{row['cell']}/s{row.get('reward_seed', row['seed'])}", *changes])
+    label = "/".join([f"{row['env_id']}/{row['cell']}/s{_reward_seed(row)}", *changes])
     return label.replace(".", "_")
 
 
@@ -79,7 +85,7 @@ def summarise(doc: Dict[str, Any]) -> Dict[str, Any]:
     groups: Dict[str, Dict[int, Dict[str, Any]]] = {}
     folders: Dict[str, set] = {}
     for row in doc["runs"].values():
-        groups.setdefault(reward_label(row), {})[int(row.get("ppo_seed", row["seed"]))] = row
+        groups.setdefault(reward_label(row), {})[_ppo_seed(row)] = row
         folders.setdefault(row["env_id"], set()).add(row.get("results"))
     mixed = {env: sorted(map(str, f)) for env, f in folders.items() if len(f) > 1}
     if mixed:
@@ -115,22 +121,21 @@ def summarise_cells(doc: Dict[str, Any]) -> Dict[str, Any]:
     reward), their mean, min and max, the share that reach the demos' best, the mean over
     the demos' best, and the mean against the true-reward runs at the same PPO seeds (each
     run beside the baseline run of its PPO seed)."""
-    base = {(r["env_id"], int(r.get("ppo_seed", r["seed"]))): r for r in doc["runs"].values() if r.get("reward") == "true"}
+    base = {(r["env_id"], _ppo_seed(r)): r for r in doc["runs"].values() if r.get("reward") == "true"}
     cells: Dict[str, List[Dict[str, Any]]] = {}
     for row in doc["runs"].values():
         if row.get("reward") != "true" and reward_label(row).count("/") == 2:  # refits that change nothing count
             cells.setdefault(f"{row['env_id']}/{row['cell']}", []).append(row)
     out: Dict[str, Any] = {}
     for name, rows in sorted(cells.items()):
-        rows = sorted(rows, key=lambda r: (r.get("reward_seed", r["seed"]), r.get("ppo_seed", r["seed"])))
+        rows = sorted(rows, key=lambda r: (_reward_seed(r), _ppo_seed(r)))
         vals = [float(r["eval_true_return_mean"]) for r in rows]
         rec: Dict[str, Any] = {
-            "runs": [{"reward_seed": r.get("reward_seed", r["seed"]), "ppo_seed": r.get("ppo_seed", r["seed"]),
-                      "return": v} for r, v in zip(rows, vals)],
+            "runs": [{"reward_seed": _reward_seed(r), "ppo_seed": _ppo_seed(r), "return": v} for r, v in zip(rows, vals)],
             "n": len(vals), "mean": float(np.mean(vals)), "min": float(np.min(vals)), "max": float(np.max(vals)),
             "share_at_demo_best": float(np.mean([r["pct_of_demo_best"] >= 100.0 for r in rows])),
             "mean_over_demo_best": float(np.mean([r["pct_of_demo_best"] for r in rows])) / 100.0}
-        keys = [(r["env_id"], int(r.get("ppo_seed", r["seed"]))) for r in rows]
+        keys = [(r["env_id"], _ppo_seed(r)) for r in rows]
         paired = [(v, base[k]["eval_true_return_mean"]) for k, v in zip(keys, vals) if k in base]
         if paired:
             m, b = float(np.mean([p[0] for p in paired])), float(np.mean([p[1] for p in paired]))
@@ -209,13 +214,8 @@ def main(argv=None) -> int:
     row = {**out, **facts, "reward_seed": args.seed, "ppo_seed": ppo_seed, "results": portable(str(args.results)),
            "command": portable(" ".join(["python", *sys.argv])), "machine": machine_info(),
            "total_wall_s": time.perf_counter() - started}
-    lock_path = Path(tempfile.gettempdir()) / f"table2_seed-{hashlib.sha1(str(args.out.resolve()).encode()).hexdigest()[:12]}.lock"
-    with open(lock_path, "w") as lock:  # runs started side by side add to one file
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        doc = json.loads(args.out.read_text()) if args.out.is_file() else {"what": __doc__.splitlines()[0], "runs": {}}
-        doc["runs"][key] = row
-        doc["summary"], doc["cell_summary"] = summarise(doc), summarise_cells(doc)
-        write_doc(args.out, doc)
+    add_run(args.out, key, row, {"what": __doc__.splitlines()[0], "runs": {}},
+            lambda doc: doc.update(summary=summarise(doc), cell_summary=summarise_cells(doc)))
     print(f"{key}: true return {out['eval_true_return_mean']:.0f} ({out['pct_of_demo_best']:.0f}% of the demos' best)")
     return 0
 

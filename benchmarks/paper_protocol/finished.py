@@ -70,6 +70,16 @@ def policy_on_reward(profile: Profile, env_id: str, seed: int, cell: str, reward
     return rec
 
 
+def zero_action_episodes(env_id: str, demos: Sequence[Any], episodes: int, env_kwargs: Mapping[str, Any]) -> List[Any]:
+    """``episodes`` episodes of the zero action (the demos give its shape; on Ant-v4 it stands
+    still), from the same start states (seed 123) for every script that scores them."""
+    from s3rr_gym.agents import rollouts
+
+    shape = demos[0].acts.shape[1:]
+    return rollouts(lambda obs: np.zeros((len(obs),) + shape, np.float32), env_id, episodes, seed=123,
+                    env_kwargs=dict(env_kwargs))
+
+
 def past_demos(reward: Any, demos: Sequence[Any], held: Sequence[Any]) -> Dict[str, Any]:
     """Does ``reward`` rank behaviour past the demos above the demos? Of the held-out
     trajectories whose true return beats the demos' best, the share whose learned return
