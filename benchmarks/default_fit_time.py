@@ -2,7 +2,8 @@
 a default fit of any built-in degrader on HalfCheetah finishes in <= 15 minutes on 2 cores).
 
 Each degrader is one ``S3RRRewardLearner(seed=...).fit(demos, env, degrader=name)`` with
-every setting at its default (AIRL, rollouts, curve, the 3 x 3,000-iteration regression),
+every setting at its default (AIRL, rollouts, curve, regression: 3 x 500 iterations today; the
+committed default_fit_time*.json ran at the earlier 3 x 3,000),
 in this process, one after the other; the JSON (``--out``) is rewritten after each fit,
 so a killed run keeps the finished ones, and ``--resume`` skips them::
 

@@ -352,7 +352,7 @@ class CurveConfig(Replaceable):
 
 @dataclass(frozen=True, kw_only=True)
 class RegressionConfig(Replaceable):
-    """Phase 3: snippet regression of an ensemble of reward nets ([SSRR] defaults)."""
+    """Phase 3: snippet regression of an ensemble of reward nets ([SSRR]'s, but 500 iterations)."""
 
     hidden_sizes: Tuple[int, ...] = (256, 256)
     """Hidden ReLU layers of each ensemble member."""
@@ -412,8 +412,12 @@ class RegressionConfig(Replaceable):
     """Adam learning rate."""
     batch_size: int = 64
     """Snippets per step."""
-    iterations: int = 3000
-    """Optimiser steps per ensemble member."""
+    iterations: int = 500
+    """Optimiser steps per ensemble member. [SSRR] trains 3,000 (``iterations=3000``); past
+    500 the reward fits the degradation data closer and ranks unseen behaviour worse: on the
+    standard profile's 36 cells 3 x 3,000 lost held-out Pearson on Ant-v4 and HalfCheetah-v4
+    and stopped beating AIRL's g in some Ant-v4 cells, while Walker2d-v4 gained a little
+    (``benchmarks/results/refit_iterations.json``; docs/design.md, phase 3)."""
     n_snippets: int = 5000
     """Snippets drawn per member before the train/validation split."""
     validation_fraction: float = 0.2

@@ -191,7 +191,7 @@ QUICK = Profile(
     # the committed quick_fast results ran at the default 245,760 via --airl-timesteps
     airl=dict(total_timesteps=122_880),
     rollouts_per_level=5,
-    # SSRR's net and loss; 400 iterations of one member instead of 3000 x 3
+    # SSRR's net and loss; 400 iterations of one member instead of the package's 3 x 500
     regression=dict(hidden_sizes=(256, 256), ensemble_size=1, iterations=400),
     noise_levels=None, degrader_kwargs={}, cells=CELLS,
     policy_algo="ppo", policy_steps={"HalfCheetah-v4": 60_000, "Ant-v4": 60_000}, policy_cells=2,
@@ -206,7 +206,7 @@ PAPER = Profile(
     backward_steps=300_000, backward_checkpoints=3, backward_episodes=3,
     airl=dict(total_timesteps=1_000_000),
     rollouts_per_level=5,
-    regression=dict(),  # SSRR defaults: 2x256, ensemble of 3, 3000 iterations, 5000 snippets
+    regression=dict(iterations=3000),  # SSRR's: 2x256, ensemble of 3, 3000 iterations (the package: 500), 5000 snippets
     noise_levels=tuple(round(0.05 * i, 2) for i in range(21)),  # the S3RR paper: 21 levels in [0, 1]
     degrader_kwargs={}, cells=CELLS,
     policy_algo="sac", policy_steps={"HalfCheetah-v4": 1_000_000, "Ant-v4": 2_000_000}, policy_cells="all",
@@ -214,9 +214,10 @@ PAPER = Profile(
 )
 
 # Every cell of three envs over three seeds, Table 2 for every cell (issue 16). Phase 3 is
-# one member of 500 iterations, not the package default of 3 x 3,000: at the default it
-# costs ~3.7x a noise fit's phase 1 (quickstart_seeds.json: regression_s / degradation_s),
-# which would triple the profile's wall time on 2 cores. The S3RR cells run the package's
+# one member of 500 iterations; the package default is 3 x 500 (it was 3 x 3,000 when these
+# cells ran). Every cell refitted at 3 x 500 from its phase-1 data ranks the held-out set
+# as well as at 1 x 500 (benchmarks/results/refit_iterations.json, `vs`), so the committed
+# cells stand for the default. The S3RR cells run the package's
 # defaults (the fine-tune procedure); weight_sparsity_shared keeps the paper's procedure.
 STANDARD = Profile(
     name="standard", envs=("HalfCheetah-v4", "Ant-v4", "Walker2d-v4"), seeds=(0, 1, 2), episode_steps=None,

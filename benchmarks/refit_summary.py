@@ -1,0 +1,124 @@
+"""Merge ``refit_phase3.py`` JSONs and summarise them per env and phase-3 setting.
+
+``refit_phase3.py`` writes one JSON per invocation; a sweep over envs that need different
+profiles (``standard`` for HalfCheetah-v4 and Ant-v4, ``standard_walker`` for Walker2d-v4)
+or that ran side by side gives several. This script pools their fits, names each fit's
+setting by its ``RegressionConfig`` changes (``ensemble_size`` x ``iterations``: "3x500"),
+drops repeated fits of one (env, cell, seed, setting) (phase 3 is deterministic on one
+machine: a repeat is the same reward), and writes per env and setting: held-out Pearson
+over every cell and seed (mean, min), per cell (mean over seeds), how often the reward
+beats AIRL's g on the same held-out set, the share of held-out trajectories past the demos'
+best that the reward ranks above the demos (``past_demos``), and the mean fit wall time.
+Beside each setting, ``vs`` gives the paired difference to ``--baseline`` on the cells and
+seeds both hold::
+
+    python benchmarks/refit_summary.py runs/refit_default/sweep_*.json --baseline 1x500 \\
+        --out benchmarks/results/refit_iterations.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any, Dict, List, Mapping
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.common import portable, write_doc  # noqa: E402
+
+#: the profile's phase-3 setting a variant is laid over (standard and standard_walker)
+PROFILE_SETTING = {"ensemble_size": 1, "iterations": 500}
+
+
+def setting_name(changes: Mapping[str, Any]) -> str:
+    """``"<members>x<iterations>"`` plus any other change, e.g. ``"3x500"``."""
+    merged = {**PROFILE_SETTING, **changes}
+    rest = {k: v for k, v in sorted(merged.items()) if k not in PROFILE_SETTING}
+    name = f"{merged['ensemble_size']}x{merged['iterations']}"
+    return name + (" " + json.dumps(rest, sort_keys=True) if rest else "")
+
+
+def pool(docs: List[Mapping[str, Any]]) -> List[Dict[str, Any]]:
+    """Every fit once per (env, cell, seed, setting), first seen kept; a repeat that scores
+    otherwise is refused (it would mean the inputs are not the same fit)."""
+    seen: Dict[tuple, float] = {}
+    rows = []
+    for doc in docs:
+        for fit in doc["fits"]:
+            key = (fit["env_id"], fit["cell"], fit["seed"], setting_name(fit["changes"]))
+            if key in seen:
+                if abs(seen[key] - fit["held_out_pearson"]) > 1e-6:
+                    raise SystemExit(f"{key}: two fits of one setting differ "
+                                     f"({seen[key]:.6f} vs {fit['held_out_pearson']:.6f}); pool runs of one machine")
+                continue
+            seen[key] = fit["held_out_pearson"]
+            rows.append({**fit, "setting": key[3]})
+    return rows
+
+
+def summarise(rows: List[Mapping[str, Any]], baseline: str) -> Dict[str, Any]:
+    out: Dict[str, Any] = {}
+    index = {(r["env_id"], r["cell"], r["seed"], r["setting"]): r for r in rows}
+    for env in sorted({r["env_id"] for r in rows}):
+        out[env] = {}
+        for setting in sorted({r["setting"] for r in rows if r["env_id"] == env}):
+            mine = [r for r in rows if r["env_id"] == env and r["setting"] == setting]
+            cells: Dict[str, List[float]] = {}
+            for r in mine:
+                cells.setdefault(r["cell"], []).append(r["held_out_pearson"])
+            shares = [r["past_demos"]["faster_share_above_demos"] for r in mine
+                      if r.get("past_demos", {}).get("faster_share_above_demos") is not None]
+            pearson = [r["held_out_pearson"] for r in mine]
+            entry = {
+                "n": len(mine), "held_out_pearson_mean": float(np.mean(pearson)),
+                "held_out_pearson_min": float(np.min(pearson)),
+                "cells": {c: {"mean": float(np.mean(v)), "n": len(v)} for c, v in sorted(cells.items())},
+                "beats_g": sum(r["held_out_pearson"] > r["g_held_out_pearson"] for r in mine),
+                "past_demos_share_mean": float(np.mean(shares)) if shares else None,
+                "wall_s_mean": float(np.mean([r["wall_s"] for r in mine])),
+            }
+            pairs = [(r, index.get((env, r["cell"], r["seed"], baseline))) for r in mine]
+            pairs = [(r, b) for r, b in pairs if b is not None]
+            if setting != baseline and pairs:
+                diffs = [r["held_out_pearson"] - b["held_out_pearson"] for r, b in pairs]
+                entry["vs"] = {"baseline": baseline, "n": len(pairs), "pearson_diff_mean": float(np.mean(diffs)),
+                               "better": sum(d > 0 for d in diffs)}
+            out[env][setting] = entry
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("inputs", nargs="+", type=Path, help="refit_phase3.py JSONs")
+    ap.add_argument("--baseline", default="1x500", help="the setting the others are paired with")
+    ap.add_argument("--note", default=None, help="a line on how the inputs were made (kept in the JSON)")
+    ap.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args(argv)
+    docs = [json.loads(p.read_text()) for p in args.inputs]
+    rows = pool(docs)
+    doc = {
+        "what": "refit_phase3.py fits pooled per (env, cell, seed, phase-3 setting); summary per env and setting",
+        "commands": [portable(d.get("command", "")) for d in docs],
+        "unfinished": [portable(str(p)) for p, d in zip(args.inputs, docs) if "finished" not in d],
+        **({"note": args.note} if args.note else {}),
+        "machine": docs[-1].get("machine"),
+        "summary": summarise(rows, args.baseline),
+        "fits": rows,
+    }
+    write_doc(args.out, doc)
+    for env, settings in doc["summary"].items():
+        for s, e in settings.items():
+            vs = e.get("vs")
+            print(f"{env:15s} {s:8s} n={e['n']:2d} pearson {e['held_out_pearson_mean']:.3f} (min {e['held_out_pearson_min']:.3f}) "
+                  f"beats g {e['beats_g']}/{e['n']} past demos {e['past_demos_share_mean']}"
+                  + (f" vs {vs['baseline']}: {vs['pearson_diff_mean']:+.3f} ({vs['better']}/{vs['n']} better)" if vs else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
