@@ -6,7 +6,7 @@ or that ran side by side gives several. This script pools their fits, names each
 setting by its ``RegressionConfig`` changes (``ensemble_size`` x ``iterations``: "3x500"),
 drops repeated fits of one (env, cell, seed, setting) (phase 3 is deterministic on one
 machine: a repeat is the same reward), and writes per env and setting: held-out Pearson
-over every cell and seed (mean, min), per cell (mean over seeds), how often the reward
+over every cell and seed (mean, min), per cell (mean and sample std over seeds), how often the reward
 beats AIRL's g on the same held-out set, the share of held-out trajectories past the demos'
 best that the reward ranks above the demos (``past_demos``), and the mean fit wall time.
 Beside each setting, ``vs`` gives the paired difference to ``--baseline`` on the cells and
@@ -77,7 +77,8 @@ def summarise(rows: List[Mapping[str, Any]], baseline: str) -> Dict[str, Any]:
             entry = {
                 "n": len(mine), "held_out_pearson_mean": float(np.mean(pearson)),
                 "held_out_pearson_min": float(np.min(pearson)),
-                "cells": {c: {"mean": float(np.mean(v)), "n": len(v)} for c, v in sorted(cells.items())},
+                "cells": {c: {"mean": float(np.mean(v)), "std": float(np.std(v, ddof=1)) if len(v) > 1 else None,
+                              "n": len(v)} for c, v in sorted(cells.items())},
                 "beats_g": sum(r["held_out_pearson"] > r["g_held_out_pearson"] for r in mine),
                 "past_demos_share_mean": float(np.mean(shares)) if shares else None,
                 "wall_s_mean": float(np.mean([r["wall_s"] for r in mine])),

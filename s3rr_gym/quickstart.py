@@ -70,8 +70,8 @@ class QuickstartBudget(Replaceable):
     """Degradation rollouts per noise level (phase 1's data)."""
     regression_iterations: Optional[int] = 1_000
     """Phase-3 iterations per ensemble member (``None``:
-    :class:`~s3rr_gym.config.RegressionConfig`'s default, 500; the quickstart's numbers were
-    measured at 1,000)."""
+    :class:`~s3rr_gym.config.RegressionConfig`'s default, 500). The README's quickstart
+    numbers (``benchmarks/results/quickstart_seeds_5min.json``) ran at this value, 1,000."""
     ensemble_size: Optional[int] = None
     """Phase-3 reward nets (``None``: :class:`~s3rr_gym.config.RegressionConfig`'s default)."""
     agent_timesteps: int = 30_000

@@ -39,7 +39,8 @@ def test_summary_pairs_each_setting_with_the_baseline_on_shared_cells():
     assert s["1x500"]["n"] == 2 and s["1x500"]["held_out_pearson_mean"] == pytest.approx(0.85)
     assert s["1x500"]["beats_g"] == 1 and "vs" not in s["1x500"]
     long = s["1x3000"]
-    assert long["cells"] == {"mc": {"mean": 0.7, "n": 1}, "ws": {"mean": 0.6, "n": 1}}
+    assert long["cells"] == {"mc": {"mean": 0.7, "std": None, "n": 1}, "ws": {"mean": 0.6, "std": None, "n": 1}}
+    assert s["1x500"]["cells"]["mc"]["std"] == pytest.approx(0.0707107, rel=1e-5)
     assert long["vs"] == {"baseline": "1x500", "n": 1, "pearson_diff_mean": pytest.approx(-0.2), "better": 0}
     assert long["past_demos_share_mean"] == pytest.approx(0.25)
 
