@@ -22,7 +22,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any, Dict, List, Mapping
+from typing import Any, Dict, List, Mapping, Optional
 
 import numpy as np
 
@@ -30,17 +30,32 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.common import portable, write_doc  # noqa: E402
+from benchmarks.paper_protocol.profiles import PROFILES  # noqa: E402
+from s3rr_gym import RegressionConfig  # noqa: E402
+from s3rr_gym.config import config_to_dict  # noqa: E402
 
-#: the profile's phase-3 setting a variant is laid over (standard and standard_walker)
-PROFILE_SETTING = {"ensemble_size": 1, "iterations": 500}
+SIZE_KEYS = ("ensemble_size", "iterations")
 
 
-def setting_name(changes: Mapping[str, Any]) -> str:
-    """``"<members>x<iterations>"`` plus any other change, e.g. ``"3x500"``."""
-    merged = {**PROFILE_SETTING, **changes}
-    rest = {k: v for k, v in sorted(merged.items()) if k not in PROFILE_SETTING}
+def base_setting(profile: Optional[str]) -> Dict[str, Any]:
+    """The phase-3 settings a refit's variant is laid over: the package's defaults under the
+    profile's ``regression`` (``refit_phase3.py`` does the same)."""
+    base = config_to_dict(RegressionConfig())
+    if profile is not None:
+        if profile not in PROFILES:
+            raise SystemExit(f"unknown profile {profile!r} in a refit JSON; known: {sorted(PROFILES)}")
+        base.update(PROFILES[profile].regression)
+    return json.loads(json.dumps(base))  # tuples as lists, as the JSON holds them
+
+
+def setting_name(changes: Mapping[str, Any], base: Mapping[str, Any], variant: str = "") -> str:
+    """``"<members>x<iterations>"`` of the resolved settings, e.g. ``"3x500"``, plus every other
+    change that differs from ``base`` (JSON) and ``+random_level`` for ``--random-level`` rows."""
+    merged = {**base, **json.loads(json.dumps(changes))}
+    rest = {k: v for k, v in sorted(merged.items()) if k not in SIZE_KEYS and (k not in base or base[k] != v)}
     name = f"{merged['ensemble_size']}x{merged['iterations']}"
-    return name + (" " + json.dumps(rest, sort_keys=True) if rest else "")
+    name += " " + json.dumps(rest, sort_keys=True) if rest else ""
+    return name + ("+random_level" if variant.endswith("+random_level") else "")
 
 
 def pool(docs: List[Mapping[str, Any]]) -> List[Dict[str, Any]]:
@@ -49,8 +64,9 @@ def pool(docs: List[Mapping[str, Any]]) -> List[Dict[str, Any]]:
     seen: Dict[tuple, float] = {}
     rows = []
     for doc in docs:
+        base = base_setting(doc.get("profile"))
         for fit in doc["fits"]:
-            key = (fit["env_id"], fit["cell"], fit["seed"], setting_name(fit["changes"]))
+            key = (fit["env_id"], fit["cell"], fit["seed"], setting_name(fit["changes"], base, fit.get("variant", "")))
             if key in seen:
                 if abs(seen[key] - fit["held_out_pearson"]) > 1e-6:
                     raise SystemExit(f"{key}: two fits of one setting differ "
@@ -72,7 +88,7 @@ def summarise(rows: List[Mapping[str, Any]], baseline: str) -> Dict[str, Any]:
             for r in mine:
                 cells.setdefault(r["cell"], []).append(r["held_out_pearson"])
             shares = [r["past_demos"]["faster_share_above_demos"] for r in mine
-                      if r.get("past_demos", {}).get("faster_share_above_demos") is not None]
+                      if (r.get("past_demos") or {}).get("faster_share_above_demos") is not None]
             pearson = [r["held_out_pearson"] for r in mine]
             entry = {
                 "n": len(mine), "held_out_pearson_mean": float(np.mean(pearson)),
@@ -102,6 +118,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     docs = [json.loads(p.read_text()) for p in args.inputs]
     rows = pool(docs)
+    if args.baseline not in {r["setting"] for r in rows}:
+        raise SystemExit(f"--baseline {args.baseline!r} names no pooled setting; they are "
+                         f"{sorted({r['setting'] for r in rows})}")
     doc = {
         "what": "refit_phase3.py fits pooled per (env, cell, seed, phase-3 setting); summary per env and setting",
         "commands": [portable(d.get("command", "")) for d in docs],

@@ -19,7 +19,8 @@ held-out set (AIRL's own g beside it). Stages:
   which would take ~50 CPU-minutes to run);
 * ``demos``: the demos as an extra level at ``demo_margin`` 0 and 0.5; ``extra``: margin
   1, ranking without L2, both with demos at 0.5; ``loss``: ranking / both, with and
-  without demos; ``default``: the new default phase 3 (3 members).
+  without demos; ``default``: phase 3 with 3 members and the demos, at ``--iterations``
+  (3,000 by default: the package default when it ran; the default is 500 now).
 
 Timings are CPU seconds of the process (one torch thread), which a shared machine
 disturbs far less than wall time; both are recorded. Results go to ``--out`` (default
@@ -453,8 +454,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                 bench.run("prefix_k1_both_demos_margin0.5", seed, demos=True, use_demos=True, demo_margin=0.5,
                           loss="both", **f)
         elif stage == "default":
-            # the package's new default phase 3 (RegressionConfig() but one torch thread), whole:
-            # 3 members, the demos passed in
+            # 3 members and the demos at --iterations (the committed run: 3,000, the package default
+            # then; RegressionConfig().iterations is 500 now)
             d = RegressionConfig()
             bench.run("default_3_members", a.seeds[0], demos=True, ensemble_size=d.ensemble_size, iterations=its)
         elif stage == "noflush":

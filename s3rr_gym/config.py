@@ -413,11 +413,12 @@ class RegressionConfig(Replaceable):
     batch_size: int = 64
     """Snippets per step."""
     iterations: int = 500
-    """Optimiser steps per ensemble member. [SSRR] trains 3,000 (``iterations=3000``); past
-    500 the reward fits the degradation data closer and ranks unseen behaviour worse: on the
-    standard profile's 36 cells 3 x 3,000 lost held-out Pearson on Ant-v4 and HalfCheetah-v4
-    and stopped beating AIRL's g in some Ant-v4 cells, while Walker2d-v4 gained a little
-    (``benchmarks/results/refit_iterations.json``; docs/design.md, phase 3)."""
+    """Optimiser steps per ensemble member. [SSRR] trains 3,000 (``iterations=3000``). Past
+    500 the reward ranks unseen behaviour worse on two of three envs: refitting the
+    ``standard`` / ``standard_walker`` profiles' cells at 3 x 3,000 lost held-out Pearson on
+    Ant-v4 and HalfCheetah-v4 and stopped beating AIRL's g in some Ant-v4 cells, while
+    Walker2d-v4 gained a little (``benchmarks/results/refit_iterations.json``; docs/design.md,
+    phase 3)."""
     n_snippets: int = 5000
     """Snippets drawn per member before the train/validation split."""
     validation_fraction: float = 0.2

@@ -1,11 +1,11 @@
 """The quickstart: suboptimal demos → S3RR/SSRR fit → held-out correlation → SB3 agent.
 
 The built-in default (:class:`QuickstartBudget`) is the quickstart's own small budget
-(HalfCheetah-v5 on gymnasium >= 1.0, HalfCheetah-v4 before): the package's AIRL and phase-3 settings with fewer steps and iterations,
+(HalfCheetah-v5 on gymnasium >= 1.0, HalfCheetah-v4 before): the package's AIRL and phase-3 settings with fewer AIRL steps and 1,000 phase-3 iterations,
 a shorter demonstrator and shorter final agents; its wall time is not measured end to end
 yet. :data:`FULL` is the fit at the package's defaults (``AIRLConfig()``,
-``RegressionConfig()``; wall time and output per seed:
-``benchmarks/results/quickstart_seeds.json``), :data:`TINY` a seconds-long smoke run. Each
+``RegressionConfig()``; wall time and output per seed, measured when phase 3's default was
+3 x 3,000 iterations: ``benchmarks/results/quickstart_seeds.json``), :data:`TINY` a seconds-long smoke run. Each
 run prints its wall time (and CPU time)::
 
     s3rr-gym quickstart            # or: python examples/quickstart.py  (--full, --tiny)
@@ -100,7 +100,8 @@ HELD_OUT_WHAT = ("2 episodes of each earlier checkpoint of the demonstrator's PP
 
 #: The fit at the package's defaults (``AIRLConfig()``, ``RegressionConfig()``), a 40k-step
 #: demonstrator and 100k-step final agents: the quickstart's default before issue 19
-#: (1,124-2,169 s a seed here; ``benchmarks/results/quickstart_seeds.json``).
+#: (1,124-2,169 s a seed here, measured when phase 3's default was 3 x 3,000 iterations;
+#: ``benchmarks/results/quickstart_seeds.json``).
 FULL = QuickstartBudget(
     demo_agent_timesteps=40_000, airl_timesteps=None, rollouts_per_level=3, regression_iterations=None,
     agent_timesteps=100_000,
@@ -304,7 +305,8 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     size = p.add_mutually_exclusive_group()
     size.add_argument("--tiny", action="store_true", help="a seconds-long smoke budget")
     size.add_argument("--full", action="store_true",
-                      help="the fit at the package's defaults (wall times: benchmarks/results/quickstart_seeds.json)")
+                      help="the fit at the package's defaults (wall times, at the earlier 3 x 3,000-iteration phase 3: "
+                           "benchmarks/results/quickstart_seeds.json)")
     p.add_argument("-o", "--output", "--out", dest="out", default=None, help="save the run folder here")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run folder at --out")
     return p
