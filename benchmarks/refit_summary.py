@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.common import portable, write_doc  # noqa: E402
+from benchmarks.paper_protocol.cells import learner_for  # noqa: E402
 from benchmarks.paper_protocol.profiles import PROFILES  # noqa: E402
 from s3rr_gym import RegressionConfig  # noqa: E402
 from s3rr_gym.config import config_to_dict  # noqa: E402
@@ -38,14 +39,13 @@ SIZE_KEYS = ("ensemble_size", "iterations")
 
 
 def base_setting(profile: Optional[str]) -> Dict[str, Any]:
-    """The phase-3 settings a refit's variant is laid over: the package's defaults under the
-    profile's ``regression`` (``refit_phase3.py`` does the same)."""
-    base = config_to_dict(RegressionConfig())
-    if profile is not None:
-        if profile not in PROFILES:
-            raise SystemExit(f"unknown profile {profile!r} in a refit JSON; known: {sorted(PROFILES)}")
-        base.update(PROFILES[profile].regression)
-    return json.loads(json.dumps(base))  # tuples as lists, as the JSON holds them
+    """The phase-3 settings a refit's variant is laid over: the profile's ``regression`` as
+    ``learner_for`` resolves it (what ``refit_phase3.py`` lays its variants over); no profile,
+    the package's defaults."""
+    if profile is not None and profile not in PROFILES:
+        raise SystemExit(f"unknown profile {profile!r} in a refit JSON; known: {sorted(PROFILES)}")
+    regression = learner_for(PROFILES[profile], 0).regression if profile is not None else RegressionConfig()
+    return json.loads(json.dumps(config_to_dict(regression)))  # tuples as lists, as the JSON holds them
 
 
 def setting_name(changes: Mapping[str, Any], base: Mapping[str, Any], variant: str = "") -> str:

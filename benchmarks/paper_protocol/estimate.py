@@ -75,7 +75,9 @@ def task_costs(profile: Profile, costs: Costs = Costs()) -> Dict[str, Any]:
     reg = dict(profile.regression)
     hidden = tuple(reg.get("hidden_sizes", (256, 256)))
     per_it = costs.regression_s_per_iteration * max(0.05, sum(hidden) / 512.0)
-    reg_s = per_it * int(reg.get("ensemble_size", RegressionConfig().ensemble_size)) * int(reg.get("iterations", RegressionConfig().iterations))
+    default = RegressionConfig()
+    reg_s = (per_it * int(reg.get("ensemble_size", default.ensemble_size))
+             * int(reg.get("iterations", default.iterations)))
     out: Dict[str, Any] = {"airl_steps": airl["total_timesteps"], "fast_round": fast,
                            "airl_steps_per_s": airl_rate, "regression_s": reg_s, "envs": {}}
     for env_id in profile.envs:
