@@ -12,8 +12,8 @@ of a protocol run::
         --variants '{"standardised": {"normalize_inputs": true}, "raw": {"normalize_inputs": false}}' \\
         --out benchmarks/results/refit_phase3.json
 
-A variant is a mapping of ``RegressionConfig`` fields laid over the profile's regression
-settings and the package's defaults; its key ``"curve"`` (a mapping of ``CurveConfig``
+A variant is a mapping of ``RegressionConfig`` fields laid over the regression settings the
+cells were fitted with (the results folder's recorded budgets; the JSON's ``base_regression``); its key ``"curve"`` (a mapping of ``CurveConfig``
 fields) changes phase 2 too, e.g. ``{"linear": {"curve": {"method": "linear"}}}``, and its key
 ``"degrader"`` (keyword arguments laid over the cell's degrader's) changes what runs after
 phase 1, e.g. ``{"formula": {"degrader": {"cross_order": "formula"}}}``. Every row also says
@@ -45,12 +45,13 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.common import machine_info, portable, write_doc  # noqa: E402
-from benchmarks.paper_protocol.cells import build_degrader, learner_for  # noqa: E402
+from benchmarks.paper_protocol.cells import build_degrader, fitted_profile, learner_for  # noqa: E402
 from benchmarks.paper_protocol.data import load_heldout, load_trajectories  # noqa: E402
 from benchmarks.paper_protocol.finished import past_demos  # noqa: E402
 from benchmarks.paper_protocol.profiles import PROFILES, env_kwargs_for  # noqa: E402
 from benchmarks.paper_protocol.runner import Protocol  # noqa: E402
 from s3rr_gym import RegressionConfig, S3RRRewardLearner  # noqa: E402
+from s3rr_gym._util import jsonable  # noqa: E402
 from s3rr_gym.config import config_to_dict  # noqa: E402
 from s3rr_gym.evaluation import reward_correlation  # noqa: E402
 
@@ -94,10 +95,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     profile = PROFILES[args.profile]
     variants: Dict[str, Dict[str, Any]] = json.loads(args.variants)
     proto = Protocol(profile, argparse.Namespace(out=args.results, runs=args.runs, cache=args.cache))
-    cells = json.loads((proto.out / "results.json").read_text())["cells"]
+    recorded = json.loads((proto.out / "results.json").read_text())
+    cells = recorded["cells"]
+    fitted = fitted_profile(profile, recorded.get("budgets"))  # the settings its cells ran with
     doc: Dict[str, Any] = {
         "command": " ".join([Path(sys.argv[0]).name, *(argv if argv is not None else sys.argv[1:])]),
-        "profile": args.profile, "variants": variants, "machine": machine_info(), "fits": [],
+        "profile": args.profile, "variants": variants,
+        "base_regression": jsonable(config_to_dict(learner_for(fitted, 0).regression)),
+        "machine": machine_info(), "fits": [],
         "started": time.strftime("%F %T"),
     }
     for env_id, cell, seed in itertools.product(args.envs, args.cells, args.seeds):
@@ -109,7 +114,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         paths = proto.stage1_paths(env_id)
         demos, _ = load_trajectories(Path(paths["demos_path"]))
         held, _ = load_heldout(paths)
-        base = learner_for(profile, seed)
+        base = learner_for(fitted, seed)
         for name, changes in variants.items():
             changes = dict(changes)
             curve_changes = changes.pop("curve", {})

@@ -20,9 +20,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional
+from typing import Any, Dict, List, Mapping
 
 import numpy as np
 
@@ -30,7 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.common import portable, write_doc  # noqa: E402
-from benchmarks.paper_protocol.cells import learner_for  # noqa: E402
+from benchmarks.paper_protocol.cells import fitted_profile, learner_for  # noqa: E402
 from benchmarks.paper_protocol.profiles import PROFILES  # noqa: E402
 from s3rr_gym import RegressionConfig  # noqa: E402
 from s3rr_gym.config import config_to_dict  # noqa: E402
@@ -38,13 +39,23 @@ from s3rr_gym.config import config_to_dict  # noqa: E402
 SIZE_KEYS = ("ensemble_size", "iterations")
 
 
-def base_setting(profile: Optional[str]) -> Dict[str, Any]:
-    """The phase-3 settings a refit's variant is laid over: the profile's ``regression`` as
-    ``learner_for`` resolves it (what ``refit_phase3.py`` lays its variants over); no profile,
-    the package's defaults."""
-    if profile is not None and profile not in PROFILES:
+def base_setting(doc: Mapping[str, Any]) -> Dict[str, Any]:
+    """The phase-3 settings a refit JSON's variants were laid over, as JSON: what it recorded
+    (``base_regression``); for a refit written before it recorded them, the ``regression``
+    the cells of its ``--results`` folder were fitted with (that folder's budgets, as
+    ``refit_phase3.py`` reads them now); no profile, the package's defaults."""
+    if doc.get("base_regression") is not None:
+        return json.loads(json.dumps(doc["base_regression"]))
+    profile = doc.get("profile")
+    if profile is None:
+        return json.loads(json.dumps(config_to_dict(RegressionConfig())))
+    if profile not in PROFILES:
         raise SystemExit(f"unknown profile {profile!r} in a refit JSON; known: {sorted(PROFILES)}")
-    regression = learner_for(PROFILES[profile], 0).regression if profile is not None else RegressionConfig()
+    argv = shlex.split(doc.get("command", ""))
+    results = argv[argv.index("--results") + 1] if "--results" in argv[:-1] else f"benchmarks/results/{profile}"
+    path = ROOT / results / "results.json"
+    budgets = json.loads(path.read_text()).get("budgets") if path.is_file() else None
+    regression = learner_for(fitted_profile(PROFILES[profile], budgets), 0).regression
     return json.loads(json.dumps(config_to_dict(regression)))  # tuples as lists, as the JSON holds them
 
 
@@ -64,7 +75,7 @@ def pool(docs: List[Mapping[str, Any]]) -> List[Dict[str, Any]]:
     seen: Dict[tuple, float] = {}
     rows = []
     for doc in docs:
-        base = base_setting(doc.get("profile"))
+        base = base_setting(doc)
         for fit in doc["fits"]:
             key = (fit["env_id"], fit["cell"], fit["seed"], setting_name(fit["changes"], base, fit.get("variant", "")))
             if key in seen:

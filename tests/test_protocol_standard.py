@@ -9,6 +9,7 @@ from benchmarks.paper_protocol.cells import best_cells, build_degrader, degrader
 from benchmarks.paper_protocol.estimate import Costs, estimate, simulate
 from benchmarks.paper_protocol.profiles import PROFILES, STANDARD, profile_record
 from benchmarks.paper_protocol.report import render_markdown
+from s3rr_gym import RegressionConfig
 from s3rr_gym.degraders import available
 
 
@@ -103,6 +104,22 @@ def test_profile_ppo_overrides_are_recorded_only_when_set_and_name_their_own_cac
     assert plain.stage1_paths("Ant-v4") == other.stage1_paths("Ant-v4")
     a, b = plain.stage1_paths("Walker2d-v4"), other.stage1_paths("Walker2d-v4")
     assert all(a[k] != b[k] for k in a)
+
+
+def test_phase3_settings_are_not_part_of_the_resume_key_but_rerun_a_cell():
+    """A results folder fitted at other phase-3 settings resumes (its cells rerun phases 2-3
+    from their phase-1 checkpoints, ``cell_ok``), and refits lay their variants over the
+    settings a folder's cells ran with, not over the profile of today."""
+    from benchmarks.paper_protocol.cells import fit_config, fitted_profile, learner_for
+    from benchmarks.paper_protocol.runner import results_key
+
+    one = dataclasses.replace(STANDARD, regression={"hidden_sizes": (256, 256), "ensemble_size": 1, "iterations": 500})
+    assert results_key(profile_record(one)) == results_key(profile_record(STANDARD))
+    assert fit_config(one, 0) != fit_config(STANDARD, 0)
+    assert learner_for(STANDARD, 0).regression == RegressionConfig()  # the profile runs the package's defaults
+    budgets = profile_record(one)  # what a folder fitted at 1 x 500 recorded
+    assert learner_for(fitted_profile(STANDARD, budgets), 0).regression.ensemble_size == 1
+    assert fitted_profile(STANDARD, None) is STANDARD and fitted_profile(STANDARD, {}) is STANDARD
 
 
 def test_past_demos_counts_faster_trajectories_the_reward_ranks_above_the_demos():

@@ -15,24 +15,32 @@ def _fit(env, cell, seed, changes, pearson, g=0.5, share=0.5, wall=1.0):
             "g_held_out_pearson": g, "past_demos": {"faster_share_above_demos": share}, "wall_s": wall}
 
 
-STD = "standard"  # the protocol profile: phase 3 at 1 member x 500 iterations
+STD = "standard"
+# a refit of the committed standard_cross_order cells (fitted at 1 member x 500 iterations)
+CROSS = "refit_phase3.py --profile standard --results benchmarks/results/standard_cross_order --out x.json"
 
 
 def _doc(*fits, profile=STD):
-    return {"profile": profile, "fits": list(fits)}
+    return {"profile": profile, "command": CROSS, "fits": list(fits)}
 
 
-def test_a_setting_is_named_by_members_and_iterations_over_its_profile():
-    std = base_setting(STD)
+def test_a_setting_is_named_by_members_and_iterations_over_what_its_cells_ran():
+    std = base_setting(_doc())  # the results folder's recorded budgets, not the profile of today
+    assert std["ensemble_size"] == 1 and std["iterations"] == 500
     assert setting_name({}, std) == "1x500"
     assert setting_name({"ensemble_size": 3, "iterations": 3000}, std) == "3x3000"
     assert setting_name({"iterations": 250, "use_demos": False}, std) == '1x250 {"use_demos": false}'
     assert setting_name({"normalize_inputs": False}, std) == "1x500"  # the same as the base: no change
     assert setting_name({}, std, "raw+random_level") == "1x500+random_level"
-    assert setting_name({}, base_setting("quick")) == "1x400"
-    assert setting_name({}, base_setting(None)) == f"{RegressionConfig().ensemble_size}x{RegressionConfig().iterations}"
+    quick = {"profile": "quick", "command": "refit_phase3.py --profile quick --results no/such/folder"}
+    assert setting_name({}, base_setting(quick)) == "1x400"  # no recorded budgets: the profile's
+    default = f"{RegressionConfig().ensemble_size}x{RegressionConfig().iterations}"
+    assert setting_name({}, base_setting({})) == default
+    assert setting_name({}, base_setting({"profile": "standard", "command": "refit_phase3.py --results no/such"})) == default
+    recorded = dict(std, ensemble_size=5)  # what refit_phase3 records now wins over everything
+    assert setting_name({}, base_setting({**_doc(), "base_regression": recorded})) == "5x500"
     with pytest.raises(SystemExit, match="unknown profile"):
-        base_setting("nope")
+        base_setting({"profile": "nope"})
 
 
 def test_repeats_are_kept_once_and_a_disagreeing_repeat_is_refused():

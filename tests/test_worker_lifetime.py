@@ -66,7 +66,9 @@ def test_workers_exit_when_the_parent_is_killed(tmp_path):
                             stderr=subprocess.PIPE, start_new_session=True)
     workers: Set[int] = set()
     try:
-        deadline = time.monotonic() + 120
+        # a guard against a hang, not a timing: the two levels start in seconds alone, but
+        # one CI run beside other fits on 2 cores took more than 120 s to get there
+        deadline = time.monotonic() + 900
         # both workers are inside a level: level 0 trains AIRL, level 1 waits at the gate
         while set(read_counts(str(counter))) != {0, 1}:
             assert proc.poll() is None, proc.communicate()[1].decode()[-3000:]

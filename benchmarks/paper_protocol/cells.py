@@ -3,6 +3,7 @@ a Table-2 policy trained on a cell's learned reward."""
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import math
 import os
@@ -129,6 +130,16 @@ def learner_for(profile: Profile, seed: int):
         rollout=RolloutConfig(rollouts_per_level=profile.rollouts_per_level, max_episode_steps=profile.episode_steps),
         regression=RegressionConfig(**profile.regression),
     )
+
+
+def fitted_profile(profile: Profile, budgets: Optional[Mapping[str, Any]]) -> Profile:
+    """``profile`` with the phase-3 ``regression`` a results folder's cells were fitted with
+    (``budgets``: its results.json's ``budgets``; the profile's own when they record none).
+    A folder keeps the budgets it ran with, so refitting its cells lays changes over those
+    and not over whatever the profile says today."""
+    if not budgets or "regression" not in budgets:
+        return profile
+    return dataclasses.replace(profile, regression=dict(budgets["regression"]))
 
 
 def _spearman(x: Sequence[float], y: Sequence[float]) -> Optional[float]:

@@ -213,12 +213,13 @@ PAPER = Profile(
     policy_eval_episodes=10,
 )
 
-# Every cell of three envs over three seeds, Table 2 for every cell (issue 16). Phase 3 is
-# one member of 500 iterations; the package default is 3 x 500 (it was 3 x 3,000 when these
-# cells ran). Every cell refitted at 3 x 500 from its phase-1 data ranks the held-out set
-# as well as at 1 x 500 (benchmarks/results/refit_iterations.json, `vs`), so the committed
-# cells stand for the default. The S3RR cells run the package's
-# defaults (the fine-tune procedure); weight_sparsity_shared keeps the paper's procedure.
+# Every cell of three envs over three seeds, Table 2 for every cell (issue 16). Phase 3 runs
+# the package's defaults (3 members x 500 iterations). The results folders
+# standard_cross_order* were fitted at one member of 500 iterations (their budgets record
+# it); standard_default* are the same cells refitted at the defaults from their phase-1
+# checkpoints (--resume reruns a cell whose phase-2/3 settings changed). The S3RR cells run
+# the package's defaults (the fine-tune procedure); weight_sparsity_shared keeps the paper's
+# procedure.
 STANDARD = Profile(
     name="standard", envs=("HalfCheetah-v4", "Ant-v4", "Walker2d-v4"), seeds=(0, 1, 2), episode_steps=None,
     # demos: HalfCheetah stops early (quick: ~50k steps); Ant takes what 300k steps reach
@@ -230,7 +231,7 @@ STANDARD = Profile(
     backward_steps=50_000, backward_checkpoints=2, backward_episodes=3,
     airl=dict(),  # AIRLConfig() defaults
     rollouts_per_level=5,
-    regression=dict(hidden_sizes=(256, 256), ensemble_size=1, iterations=500),
+    regression=dict(),  # RegressionConfig() defaults
     noise_levels=None, degrader_kwargs={"weight_sparsity_shared": {"procedure": "scratch"}}, cells=CELLS,
     policy_algo="ppo", policy_steps={"HalfCheetah-v4": 200_000, "Ant-v4": 200_000, "Walker2d-v4": 200_000},
     policy_cells="all", policy_eval_episodes=5,

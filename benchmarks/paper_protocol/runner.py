@@ -416,10 +416,11 @@ def in_repo(path: str) -> Path:
 
 
 def results_key(record: Mapping[str, Any]) -> str:
-    """The key a results folder is resumed under: every budget but the envs and cells
-    (results are kept per env and per cell, so a run of other envs or cells with the same
-    budgets adds to the same tables)."""
-    return budget_key({k: v for k, v in record.items() if k not in ("envs", "cells")})
+    """The key a results folder is resumed under: every budget but the envs, the cells and
+    phase 3's ``regression`` (results are kept per env and per cell, so a run of other envs
+    or cells with the same budgets adds to the same tables; a cell fitted with other phase-2/3
+    settings than today's is rerun from its phase-1 checkpoint, see ``cell_ok``)."""
+    return budget_key({k: v for k, v in record.items() if k not in ("envs", "cells", "regression")})
 
 
 def print_budgets(p: Profile, cells: Mapping[str, Any], skipped: Sequence[Mapping[str, str]], proto: Protocol) -> None:
