@@ -115,11 +115,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         demos, _ = load_trajectories(Path(paths["demos_path"]))
         held, _ = load_heldout(paths)
         base = learner_for(fitted, seed)
+        # the phase-3 settings this cell was fitted with, where it recorded them (a partial
+        # --resume can leave a folder's cells at other settings than its budgets)
+        ran = recorded["envs"].get(env_id, {}).get("cells", {}).get(cell, {}).get(str(seed), {}).get("fit_config", {})
+        base_regression = RegressionConfig(**ran["regression"]) if ran.get("regression") else base.regression
         for name, changes in variants.items():
             changes = dict(changes)
             curve_changes = changes.pop("curve", {})
             degrader_changes = changes.pop("degrader", {})
-            regression = RegressionConfig(**{**config_to_dict(base.regression), **changes})
+            regression = RegressionConfig(**{**config_to_dict(base_regression), **changes})
             curve = base.curve.replace(**curve_changes) if curve_changes else base.curve
             learner = S3RRRewardLearner(seed=seed, progress=False, airl=base.airl, rollout=base.rollout,
                                         curve=curve, regression=regression)
@@ -129,6 +133,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             corr = reward_correlation(result.reward_net, held)
             g = reward_correlation(result.reference_reward, held)
             row = {"env_id": env_id, "cell": cell, "seed": seed, "variant": name,
+                   "base_regression": jsonable(config_to_dict(base_regression)),
                    "changes": {**changes, **({"curve": curve_changes} if curve_changes else {}),
                                **({"degrader": degrader_changes} if degrader_changes else {})},
                    "curve_method": result.curve.method,

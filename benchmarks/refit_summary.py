@@ -10,7 +10,9 @@ over every cell and seed (mean, min), per cell (mean and sample std over seeds),
 beats AIRL's g on the same held-out set, the share of held-out trajectories past the demos'
 best that the reward ranks above the demos (``past_demos``), and the mean fit wall time.
 Beside each setting, ``vs`` gives the paired difference to ``--baseline`` on the cells and
-seeds both hold::
+seeds both hold (the default, ``1x500``, is how the ``standard_cross_order*`` cells ran;
+refits of the ``standard_default*`` folders, fitted at the package's 3 x 500, need
+``--baseline 3x500``)::
 
     python benchmarks/refit_summary.py runs/refit_default/sweep_*.json --baseline 1x500 \\
         --out benchmarks/results/refit_iterations.json
@@ -20,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
 import sys
 from pathlib import Path
 from typing import Any, Dict, List, Mapping
@@ -41,9 +42,11 @@ SIZE_KEYS = ("ensemble_size", "iterations")
 
 def base_setting(doc: Mapping[str, Any]) -> Dict[str, Any]:
     """The phase-3 settings a refit JSON's variants were laid over, as JSON: what it recorded
-    (``base_regression``); for a refit written before it recorded them, the ``regression``
-    the cells of its ``--results`` folder were fitted with (that folder's budgets, as
-    ``refit_phase3.py`` reads them now); no profile, the package's defaults."""
+    (``base_regression``; a fit's own wins, see ``pool``); for a refit written before it
+    recorded them, the ``regression`` the cells of its ``--results`` folder were fitted with
+    (that folder's budgets, as ``refit_phase3.py`` reads them now); no profile, the package's
+    defaults. A refit that predates the record and whose folder is gone is refused: its
+    profile's settings may have changed since."""
     if doc.get("base_regression") is not None:
         return json.loads(json.dumps(doc["base_regression"]))
     profile = doc.get("profile")
@@ -51,10 +54,18 @@ def base_setting(doc: Mapping[str, Any]) -> Dict[str, Any]:
         return json.loads(json.dumps(config_to_dict(RegressionConfig())))
     if profile not in PROFILES:
         raise SystemExit(f"unknown profile {profile!r} in a refit JSON; known: {sorted(PROFILES)}")
-    argv = shlex.split(doc.get("command", ""))
-    results = argv[argv.index("--results") + 1] if "--results" in argv[:-1] else f"benchmarks/results/{profile}"
+    results = f"benchmarks/results/{profile}"  # refit_phase3's default
+    argv = doc.get("command", "").split()  # its paths hold no spaces (relative to the repository)
+    for i, arg in enumerate(argv):
+        if arg.startswith("--results="):
+            results = arg.split("=", 1)[1]
+        elif arg == "--results" and i + 1 < len(argv):
+            results = argv[i + 1]
     path = ROOT / results / "results.json"
-    budgets = json.loads(path.read_text()).get("budgets") if path.is_file() else None
+    if not path.is_file():
+        raise SystemExit(f"a refit JSON records no base_regression and its results folder {results} is gone: "
+                         f"cannot tell which phase-3 settings its variants were laid over")
+    budgets = json.loads(path.read_text()).get("budgets")
     regression = learner_for(fitted_profile(PROFILES[profile], budgets), 0).regression
     return json.loads(json.dumps(config_to_dict(regression)))  # tuples as lists, as the JSON holds them
 
@@ -75,9 +86,10 @@ def pool(docs: List[Mapping[str, Any]]) -> List[Dict[str, Any]]:
     seen: Dict[tuple, float] = {}
     rows = []
     for doc in docs:
-        base = base_setting(doc)
+        base = base_setting(doc) if any(fit.get("base_regression") is None for fit in doc["fits"]) else None
         for fit in doc["fits"]:
-            key = (fit["env_id"], fit["cell"], fit["seed"], setting_name(fit["changes"], base, fit.get("variant", "")))
+            mine = json.loads(json.dumps(fit["base_regression"])) if fit.get("base_regression") is not None else base
+            key = (fit["env_id"], fit["cell"], fit["seed"], setting_name(fit["changes"], mine, fit.get("variant", "")))
             if key in seen:
                 if abs(seen[key] - fit["held_out_pearson"]) > 1e-6:
                     raise SystemExit(f"{key}: two fits of one setting differ "

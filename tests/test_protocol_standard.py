@@ -122,6 +122,24 @@ def test_phase3_settings_are_not_part_of_the_resume_key_but_rerun_a_cell():
     assert fitted_profile(STANDARD, None) is STANDARD and fitted_profile(STANDARD, {}) is STANDARD
 
 
+def test_save_names_the_cells_a_partial_resume_left_at_other_phase3_settings(tmp_path):
+    import argparse
+
+    from benchmarks.paper_protocol.cells import fit_config
+    from benchmarks.paper_protocol.runner import Protocol
+
+    proto = Protocol(STANDARD, argparse.Namespace(out=str(tmp_path), runs=None, cache=str(tmp_path / "c")))
+    proto.results = _results()
+    cells = proto.results["envs"]["HalfCheetah-v4"]["cells"]
+    cells["noise"]["0"]["fit_config"] = fit_config(STANDARD, 0)  # rerun at today's settings
+    one = dataclasses.replace(STANDARD, regression={"ensemble_size": 1})
+    cells["demo_reduction"]["0"]["fit_config"] = fit_config(one, 0)  # kept from an earlier run
+    proto.save()
+    assert "HalfCheetah-v4 demo_reduction s0" in proto.results["stale_phase3"]
+    assert "HalfCheetah-v4 noise s0" not in proto.results["stale_phase3"]
+    assert "other phase-2/3 settings than these budgets" in (tmp_path / "results.md").read_text()
+
+
 def test_past_demos_counts_faster_trajectories_the_reward_ranks_above_the_demos():
     import types
 

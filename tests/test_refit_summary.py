@@ -32,15 +32,18 @@ def test_a_setting_is_named_by_members_and_iterations_over_what_its_cells_ran():
     assert setting_name({"iterations": 250, "use_demos": False}, std) == '1x250 {"use_demos": false}'
     assert setting_name({"normalize_inputs": False}, std) == "1x500"  # the same as the base: no change
     assert setting_name({}, std, "raw+random_level") == "1x500+random_level"
-    quick = {"profile": "quick", "command": "refit_phase3.py --profile quick --results no/such/folder"}
-    assert setting_name({}, base_setting(quick)) == "1x400"  # no recorded budgets: the profile's
+    assert base_setting({"profile": "standard", "command": CROSS.replace("--results ", "--results=")}) == std
     default = f"{RegressionConfig().ensemble_size}x{RegressionConfig().iterations}"
     assert setting_name({}, base_setting({})) == default
-    assert setting_name({}, base_setting({"profile": "standard", "command": "refit_phase3.py --results no/such"})) == default
+    with pytest.raises(SystemExit, match="is gone"):  # an old refit whose folder is gone: refused
+        base_setting({"profile": "standard", "command": "refit_phase3.py --results no/such"})
     recorded = dict(std, ensemble_size=5)  # what refit_phase3 records now wins over everything
     assert setting_name({}, base_setting({**_doc(), "base_regression": recorded})) == "5x500"
     with pytest.raises(SystemExit, match="unknown profile"):
         base_setting({"profile": "nope"})
+    # a fit's own base_regression (refit_phase3 records the cell's settings) wins over its doc's
+    own = dict(_fit("A", "mc", 0, {}, 0.9), base_regression=dict(std, ensemble_size=3))
+    assert [r["setting"] for r in pool([_doc(own, _fit("A", "mc", 0, {}, 0.8))])] == ["3x500", "1x500"]
 
 
 def test_repeats_are_kept_once_and_a_disagreeing_repeat_is_refused():

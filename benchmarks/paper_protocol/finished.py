@@ -15,7 +15,7 @@ from typing import Any, Dict, List, Mapping, Sequence, Tuple
 
 import numpy as np
 
-from benchmarks.paper_protocol.cells import stage_policy
+from benchmarks.paper_protocol.cells import fitted_profile, stage_policy
 from benchmarks.paper_protocol.data import load_heldout, load_trajectories
 from benchmarks.paper_protocol.profiles import PROFILES, Profile
 from benchmarks.paper_protocol.runner import Protocol
@@ -30,10 +30,12 @@ def add_run_arguments(ap: argparse.ArgumentParser) -> None:
 
 
 def open_run(args: argparse.Namespace) -> Tuple[Profile, Protocol, Dict[str, Any]]:
-    """The run's profile, its :class:`Protocol` (paths) and its ``results.json``."""
-    profile = PROFILES[args.profile]
-    proto = Protocol(profile, argparse.Namespace(out=args.results, runs=args.runs, cache=args.cache))
-    return profile, proto, json.loads((proto.out / "results.json").read_text())
+    """The run's profile, its :class:`Protocol` (paths) and its ``results.json``. The profile
+    carries the phase-3 settings the folder's cells were fitted with (its recorded budgets,
+    ``fitted_profile``), so a script that refits them compares like with like."""
+    proto = Protocol(PROFILES[args.profile], argparse.Namespace(out=args.results, runs=args.runs, cache=args.cache))
+    results = json.loads((proto.out / "results.json").read_text())
+    return fitted_profile(PROFILES[args.profile], results.get("budgets")), proto, results
 
 
 def resume_doc(ap: argparse.ArgumentParser, args: argparse.Namespace, doc: Dict[str, Any],

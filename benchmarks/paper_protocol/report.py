@@ -39,7 +39,8 @@ def _status_line(res: Mapping[str, Any]) -> List[str]:
         line = f"Status: **done** ({budget})."
     else:
         line = (f"Status: **PARTIAL** ({st}; {budget}): the run was still going or was stopped; the tables hold "
-                f"what finished. `--resume` with the same budgets reuses the finished cells.")
+                f"what finished. `--resume` with the same budgets reuses the finished cells (phase 3's settings "
+                f"apart: a cell fitted at others runs phases 2-3 again from its phase-1 checkpoint).")
     out = [line]
     if est:
         out.append(f"Estimate before the run: {est['core_s'] / 60:.0f} core-min, {est['wall_s'] / 60:.0f} min wall on "
@@ -61,7 +62,7 @@ def render_markdown(res: Mapping[str, Any]) -> str:
         + " (each env's stage and cell wall times are in its tables).", "",
         "Budgets: "
         f"AIRL {b['airl'] or 'AIRLConfig() defaults'} ({(b.get('airl_resolved') or {}).get('total_timesteps', '?')} "
-        f"steps a run), {b['rollouts_per_level']} rollouts a level, regression {b['regression'] or 'SSRR defaults'}, "
+        f"steps a run), {b['rollouts_per_level']} rollouts a level, regression {b['regression'] or 'RegressionConfig() defaults'}, "
         f"noise levels {b['noise_levels'] or 'package default (0, 0.05, …, 0.95)'}, seeds {b['seeds']}, "
         f"episode cap {b['episode_steps'] or 'env default (1000)'}; demos: PPO ≤ {b['teacher_max_steps']} steps "
         f"(checkpoints every {b['teacher_checkpoint_every']}); held-out: PPO run of {b['heldout_steps']} steps, "
@@ -72,6 +73,9 @@ def render_markdown(res: Mapping[str, Any]) -> str:
         + (f"; second pass: seeds {b['second_pass_seeds']} for the best {b['second_pass_cells']} methods"
            if b.get("second_pass_seeds") and b.get("second_pass_cells") else "") + ".", "",
     ]
+    if res.get("stale_phase3"):
+        lines += [f"*Fitted at other phase-2/3 settings than these budgets (kept by a `--resume` that did not "
+                  f"rerun them): {', '.join(res['stale_phase3'])}.*", ""]
     for s in res.get("skipped", []):
         lines.append(f"*Skipped: {s['cell']} on {s['env_id']}: {s['reason']}.*")
     if res.get("skipped"):

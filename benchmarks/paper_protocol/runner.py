@@ -148,6 +148,14 @@ class Protocol:
                                 if r.get("status") != "ok"),
             "policies_ok": sum(1 for e in envs for r in e.get("policy", {}).values() if r.get("status") == "ok"),
         }
+        # a --resume of some envs, cells or seeds keeps the others as they ran: name the finished
+        # cells fitted at other phase-2/3 settings than the budgets say (the resume key leaves them out)
+        today: Dict[int, Any] = {}
+        self.results["stale_phase3"] = sorted(
+            f"{env_id} {cell} s{seed}" for env_id, e in self.results.get("envs", {}).items()
+            for cell, seeds in e.get("cells", {}).items() for seed, r in seeds.items()
+            if r.get("status") == "ok" and jsonable(r.get("fit_config")) != today.setdefault(
+                int(seed), fit_config(self.profile, int(seed))))
         # paths under the repository (the default run and cache folders) are recorded relative to it,
         # as the scripts that read a finished run open them from the repository root
         write_atomic(self.out / "results.json", portable(json.dumps(jsonable(self.results), indent=2)))
