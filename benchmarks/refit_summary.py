@@ -35,6 +35,7 @@ from benchmarks.common import portable, write_doc  # noqa: E402
 from benchmarks.paper_protocol.cells import fitted_profile, learner_for  # noqa: E402
 from benchmarks.paper_protocol.profiles import PROFILES  # noqa: E402
 from s3rr_gym import RegressionConfig  # noqa: E402
+from s3rr_gym._util import jsonable  # noqa: E402
 from s3rr_gym.config import config_to_dict  # noqa: E402
 
 SIZE_KEYS = ("ensemble_size", "iterations")
@@ -48,10 +49,10 @@ def base_setting(doc: Mapping[str, Any]) -> Dict[str, Any]:
     defaults. A refit that predates the record and whose folder is gone is refused: its
     profile's settings may have changed since."""
     if doc.get("base_regression") is not None:
-        return json.loads(json.dumps(doc["base_regression"]))
+        return doc["base_regression"]
     profile = doc.get("profile")
     if profile is None:
-        return json.loads(json.dumps(config_to_dict(RegressionConfig())))
+        return jsonable(config_to_dict(RegressionConfig()))
     if profile not in PROFILES:
         raise SystemExit(f"unknown profile {profile!r} in a refit JSON; known: {sorted(PROFILES)}")
     results = f"benchmarks/results/{profile}"  # refit_phase3's default
@@ -67,7 +68,7 @@ def base_setting(doc: Mapping[str, Any]) -> Dict[str, Any]:
                          f"cannot tell which phase-3 settings its variants were laid over")
     budgets = json.loads(path.read_text()).get("budgets")
     regression = learner_for(fitted_profile(PROFILES[profile], budgets), 0).regression
-    return json.loads(json.dumps(config_to_dict(regression)))  # tuples as lists, as the JSON holds them
+    return jsonable(config_to_dict(regression))  # tuples as lists, as the JSON holds them
 
 
 def setting_name(changes: Mapping[str, Any], base: Mapping[str, Any], variant: str = "") -> str:
@@ -88,7 +89,7 @@ def pool(docs: List[Mapping[str, Any]]) -> List[Dict[str, Any]]:
     for doc in docs:
         base = base_setting(doc) if any(fit.get("base_regression") is None for fit in doc["fits"]) else None
         for fit in doc["fits"]:
-            mine = json.loads(json.dumps(fit["base_regression"])) if fit.get("base_regression") is not None else base
+            mine = fit["base_regression"] if fit.get("base_regression") is not None else base
             key = (fit["env_id"], fit["cell"], fit["seed"], setting_name(fit["changes"], mine, fit.get("variant", "")))
             if key in seen:
                 if abs(seen[key] - fit["held_out_pearson"]) > 1e-6:

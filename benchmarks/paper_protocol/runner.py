@@ -88,6 +88,14 @@ class Protocol:
         self.budget_key = results_key(self.record_budgets)
         self.started = time.time()
         self.results: Dict[str, Any] = {}
+        self._fit_configs: Dict[int, Any] = {}
+
+    def fitted_as_today(self, record: Mapping[str, Any], seed: int) -> bool:
+        """Whether a finished cell's phases 2-3 ran with the settings the profile and the
+        package resolve today (``fit_config``, one per seed)."""
+        if seed not in self._fit_configs:
+            self._fit_configs[seed] = fit_config(self.profile, seed)
+        return jsonable(record.get("fit_config")) == self._fit_configs[seed]
 
     # -- paths ------------------------------------------------------------------------
     def stage1_paths(self, env_id: str) -> Dict[str, str]:
@@ -150,12 +158,10 @@ class Protocol:
         }
         # a --resume of some envs, cells or seeds keeps the others as they ran: name the finished
         # cells fitted at other phase-2/3 settings than the budgets say (the resume key leaves them out)
-        today: Dict[int, Any] = {}
         self.results["stale_phase3"] = sorted(
             f"{env_id} {cell} s{seed}" for env_id, e in self.results.get("envs", {}).items()
             for cell, seeds in e.get("cells", {}).items() for seed, r in seeds.items()
-            if r.get("status") == "ok" and jsonable(r.get("fit_config")) != today.setdefault(
-                int(seed), fit_config(self.profile, int(seed))))
+            if r.get("status") == "ok" and not self.fitted_as_today(r, int(seed)))
         # paths under the repository (the default run and cache folders) are recorded relative to it,
         # as the scripts that read a finished run open them from the repository root
         write_atomic(self.out / "results.json", portable(json.dumps(jsonable(self.results), indent=2)))
@@ -245,7 +251,7 @@ class Protocol:
                 print(f"[{self._clock()}] cell {env_id} {cell} seed {seed}: its degrader settings changed "
                       f"since it ran; running it again", flush=True)
                 return False
-            if jsonable(done.get("fit_config")) != fit_config(p, seed):
+            if not self.fitted_as_today(done, seed):
                 print(f"[{self._clock()}] cell {env_id} {cell} seed {seed}: its phase-2/3 settings changed "
                       f"since it ran; running it again (phase 1 from its checkpoint)", flush=True)
                 return False
