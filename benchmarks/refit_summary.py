@@ -8,7 +8,8 @@ drops repeated fits of one (env, cell, seed, setting) (phase 3 is deterministic 
 machine: a repeat is the same reward), and writes per env and setting: held-out Pearson
 over every cell and seed (mean, min), per cell (mean and sample std over seeds), how often the reward
 beats AIRL's g on the same held-out set, the share of held-out trajectories past the demos'
-best that the reward ranks above the demos (``past_demos``), and the mean fit wall time.
+best that the reward ranks above the demos (``past_demos``) and those runs' mean learned
+return over the demos' (``past_demos_learned_ratio_mean``), and the mean fit wall time.
 Beside each setting, ``vs`` gives the paired difference to ``--baseline`` on the cells and
 seeds both hold (the default, ``1x500``, is how the ``standard_cross_order*`` cells ran;
 refits of the ``standard_default*`` folders, fitted at the package's 3 x 500, need
@@ -16,6 +17,9 @@ refits of the ``standard_default*`` folders, fitted at the package's 3 x 500, ne
 
     python benchmarks/refit_summary.py runs/refit_default/sweep_*.json --baseline 1x500 \\
         --out benchmarks/results/refit_iterations.json
+
+``--label '3x500 {"hidden_sizes": []}=linear'`` names a setting by a key without spaces (the
+JSON keeps the mapping under ``labels``), so the docs can cite it.
 """
 
 from __future__ import annotations
@@ -113,6 +117,9 @@ def summarise(rows: List[Mapping[str, Any]], baseline: str) -> Dict[str, Any]:
                 cells.setdefault(r["cell"], []).append(r["held_out_pearson"])
             shares = [r["past_demos"]["faster_share_above_demos"] for r in mine
                       if (r.get("past_demos") or {}).get("faster_share_above_demos") is not None]
+            ratios = [p["faster_learned_mean"] / p["demos_learned_mean"] for p in
+                      (r.get("past_demos") or {} for r in mine)
+                      if p.get("faster_learned_mean") is not None and p.get("demos_learned_mean")]
             pearson = [r["held_out_pearson"] for r in mine]
             entry = {
                 "n": len(mine), "held_out_pearson_mean": float(np.mean(pearson)),
@@ -121,6 +128,8 @@ def summarise(rows: List[Mapping[str, Any]], baseline: str) -> Dict[str, Any]:
                               "n": len(v)} for c, v in sorted(cells.items())},
                 "beats_g": sum(r["held_out_pearson"] > r["g_held_out_pearson"] for r in mine),
                 "past_demos_share_mean": float(np.mean(shares)) if shares else None,
+                # the faster runs' mean learned return over the demos' (above 1: ranked above them)
+                "past_demos_learned_ratio_mean": float(np.mean(ratios)) if ratios else None,
                 "wall_s_mean": float(np.mean([r["wall_s"] for r in mine])),
             }
             pairs = [(r, index.get((env, r["cell"], r["seed"], baseline))) for r in mine]
@@ -138,10 +147,17 @@ def main(argv=None) -> int:
     ap.add_argument("inputs", nargs="+", type=Path, help="refit_phase3.py JSONs")
     ap.add_argument("--baseline", default="1x500", help="the setting the others are paired with")
     ap.add_argument("--note", default=None, help="a line on how the inputs were made (kept in the JSON)")
+    ap.add_argument("--label", action="append", default=[], metavar="SETTING=NAME",
+                    help="name a setting NAME in the JSON (a key without spaces, for the docs' markers)")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
     docs = [json.loads(p.read_text()) for p in args.inputs]
     rows = pool(docs)
+    labels = dict(lab.split("=", 1) for lab in args.label if "=" in lab)
+    if len(labels) != len(args.label) or not set(labels) <= {r["setting"] for r in rows}:
+        raise SystemExit(f"--label takes SETTING=NAME with a pooled setting; they are "
+                         f"{sorted({r['setting'] for r in rows})}")
+    rows = [{**r, "setting": labels.get(r["setting"], r["setting"])} for r in rows]
     if args.baseline not in {r["setting"] for r in rows}:
         raise SystemExit(f"--baseline {args.baseline!r} names no pooled setting; they are "
                          f"{sorted({r['setting'] for r in rows})}")
@@ -150,6 +166,7 @@ def main(argv=None) -> int:
         "commands": [portable(d.get("command", "")) for d in docs],
         "unfinished": [portable(str(p)) for p, d in zip(args.inputs, docs) if "finished" not in d],
         **({"note": args.note} if args.note else {}),
+        **({"labels": labels} if labels else {}),
         "machine": docs[-1].get("machine"),
         "summary": summarise(rows, args.baseline),
         "fits": rows,

@@ -74,6 +74,11 @@ def test_summary_pairs_each_setting_with_the_baseline_on_shared_cells():
     assert s["1x500"]["cells"]["mc"]["std"] == pytest.approx(0.0707107, rel=1e-5)
     assert long["vs"] == {"baseline": "1x500", "n": 1, "pearson_diff_mean": pytest.approx(-0.2), "better": 0}
     assert long["past_demos_share_mean"] == pytest.approx(0.25)
+    assert long["past_demos_learned_ratio_mean"] is None  # the fits above record no learned returns
+    ratio = dict(_fit("A", "mc", 0, {}, 0.9), past_demos={"faster_share_above_demos": 0.5,
+                                                         "demos_learned_mean": 2.0, "faster_learned_mean": 3.0})
+    low = dict(ratio, seed=1, past_demos=dict(ratio["past_demos"], faster_learned_mean=1.0))
+    assert summarise(pool([_doc(ratio, low)]), "1x500")["A"]["1x500"]["past_demos_learned_ratio_mean"] == 1.0
 
 
 def test_the_command_writes_the_pooled_json(tmp_path, capsys):
@@ -86,3 +91,9 @@ def test_the_command_writes_the_pooled_json(tmp_path, capsys):
     assert "1x500" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="names no pooled setting"):
         main([str(src), "--baseline", "3x50", "--out", str(out)])
+    assert main([str(src), "--label", "1x500=base", "--baseline", "base", "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["labels"] == {"1x500": "base"} and list(doc["summary"]["A"]) == ["base"]
+    assert doc["fits"][0]["setting"] == "base"
+    with pytest.raises(SystemExit, match="SETTING=NAME"):
+        main([str(src), "--label", "3x9=x", "--out", str(out)])
