@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 from typing import Any, Dict, List, Mapping
@@ -117,9 +118,11 @@ def summarise(rows: List[Mapping[str, Any]], baseline: str) -> Dict[str, Any]:
                 cells.setdefault(r["cell"], []).append(r["held_out_pearson"])
             shares = [r["past_demos"]["faster_share_above_demos"] for r in mine
                       if (r.get("past_demos") or {}).get("faster_share_above_demos") is not None]
+            # a ratio reads as "above 1: ranked above the demos" only over a positive demo return
             ratios = [p["faster_learned_mean"] / p["demos_learned_mean"] for p in
                       (r.get("past_demos") or {} for r in mine)
-                      if p.get("faster_learned_mean") is not None and p.get("demos_learned_mean")]
+                      if p.get("faster_learned_mean") is not None and np.isfinite(p["faster_learned_mean"])
+                      and (p.get("demos_learned_mean") or 0) > 0 and np.isfinite(p["demos_learned_mean"])]
             pearson = [r["held_out_pearson"] for r in mine]
             entry = {
                 "n": len(mine), "held_out_pearson_mean": float(np.mean(pearson)),
@@ -142,6 +145,27 @@ def summarise(rows: List[Mapping[str, Any]], baseline: str) -> Dict[str, Any]:
     return out
 
 
+def label_map(pairs: List[str], settings: set) -> Dict[str, str]:
+    """``SETTING=NAME`` pairs as a mapping; refused: a setting not pooled or named twice, a
+    name that is not a plain key (letters, digits, ``_`` and ``-``: it goes into dotted
+    marker paths) or that another setting already carries."""
+    labels: Dict[str, str] = {}
+    for pair in pairs:
+        setting, sep, name = pair.rpartition("=")
+        if not sep or setting not in settings:
+            raise SystemExit(f"--label takes SETTING=NAME with a pooled setting, got {pair!r}; they are {sorted(settings)}")
+        if not re.fullmatch(r"[\w-]+", name):
+            raise SystemExit(f"--label {pair!r}: NAME must be letters, digits, _ or - (a key of the docs' markers)")
+        if setting in labels:
+            raise SystemExit(f"--label names {setting!r} twice")
+        labels[setting] = name
+    names = list(labels.values())
+    taken = [n for n in names if names.count(n) > 1 or (n in settings and n not in labels)]
+    if taken:
+        raise SystemExit(f"--label {taken[0]!r} would merge two settings; give each its own name")
+    return labels
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("inputs", nargs="+", type=Path, help="refit_phase3.py JSONs")
@@ -153,11 +177,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     docs = [json.loads(p.read_text()) for p in args.inputs]
     rows = pool(docs)
-    labels = dict(lab.split("=", 1) for lab in args.label if "=" in lab)
-    if len(labels) != len(args.label) or not set(labels) <= {r["setting"] for r in rows}:
-        raise SystemExit(f"--label takes SETTING=NAME with a pooled setting; they are "
-                         f"{sorted({r['setting'] for r in rows})}")
+    labels = label_map(args.label, {r["setting"] for r in rows})
     rows = [{**r, "setting": labels.get(r["setting"], r["setting"])} for r in rows]
+    args.baseline = labels.get(args.baseline, args.baseline)  # the old name or the new one
     if args.baseline not in {r["setting"] for r in rows}:
         raise SystemExit(f"--baseline {args.baseline!r} names no pooled setting; they are "
                          f"{sorted({r['setting'] for r in rows})}")

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from benchmarks.refit_summary import base_setting, main, pool, setting_name, summarise
+from benchmarks.refit_summary import base_setting, label_map, main, pool, setting_name, summarise
 from s3rr_gym import RegressionConfig
 
 
@@ -97,3 +97,24 @@ def test_the_command_writes_the_pooled_json(tmp_path, capsys):
     assert doc["fits"][0]["setting"] == "base"
     with pytest.raises(SystemExit, match="SETTING=NAME"):
         main([str(src), "--label", "3x9=x", "--out", str(out)])
+    assert main([str(src), "--label", "1x500=base", "--baseline", "1x500", "--out", str(out)]) == 0  # old name
+
+
+def test_labels_are_plain_keys_and_never_merge_two_settings():
+    settings = {"1x500", "3x500", '3x500 {"hidden_sizes": []}'}
+    assert label_map(['3x500 {"hidden_sizes": []}=linear'], settings) == {'3x500 {"hidden_sizes": []}': "linear"}
+    for pairs, match in [(["1x500=a", "3x500=a"], "merge"), (["1x500=3x500"], "merge"),
+                         (["1x500=a.b"], "letters"), (["1x500="], "letters"), (["1x500=a", "1x500=b"], "twice"),
+                         (["nope"], "SETTING=NAME")]:
+        with pytest.raises(SystemExit, match=match):
+            label_map(pairs, settings)
+    assert label_map(["1x500=3x500", "3x500=long"], settings) == {"1x500": "3x500", "3x500": "long"}  # a swap is fine
+
+
+def test_the_learned_ratio_needs_a_positive_finite_demo_return():
+    def fit(seed, demos, faster):
+        return dict(_fit("A", "mc", seed, {}, 0.9), past_demos={
+            "faster_share_above_demos": 0.5, "demos_learned_mean": demos, "faster_learned_mean": faster})
+    rows = pool([_doc(fit(0, 2.0, 1.0), fit(1, -2.0, 1.0), fit(2, 0.0, 1.0), fit(3, float("nan"), 1.0),
+                      fit(4, 2.0, float("nan")))])
+    assert summarise(rows, "1x500")["A"]["1x500"]["past_demos_learned_ratio_mean"] == 0.5
