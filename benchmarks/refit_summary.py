@@ -29,7 +29,7 @@ import json
 import re
 import sys
 from pathlib import Path
-from typing import Any, Dict, List, Mapping
+from typing import Any, Dict, List, Mapping, Optional
 
 import numpy as np
 
@@ -106,6 +106,16 @@ def pool(docs: List[Mapping[str, Any]]) -> List[Dict[str, Any]]:
     return rows
 
 
+def learned_ratio(past: Optional[Mapping[str, Any]]) -> Optional[float]:
+    """The faster held-out runs' mean learned return over the demos' (``past_demos``), or
+    None: it reads as "above 1: ranked above the demos" only over a positive, finite demo
+    return and a finite faster-run return."""
+    faster, demos = (past or {}).get("faster_learned_mean"), (past or {}).get("demos_learned_mean")
+    if faster is None or demos is None or not (np.isfinite(faster) and np.isfinite(demos) and demos > 0):
+        return None
+    return faster / demos
+
+
 def summarise(rows: List[Mapping[str, Any]], baseline: str) -> Dict[str, Any]:
     out: Dict[str, Any] = {}
     index = {(r["env_id"], r["cell"], r["seed"], r["setting"]): r for r in rows}
@@ -118,11 +128,7 @@ def summarise(rows: List[Mapping[str, Any]], baseline: str) -> Dict[str, Any]:
                 cells.setdefault(r["cell"], []).append(r["held_out_pearson"])
             shares = [r["past_demos"]["faster_share_above_demos"] for r in mine
                       if (r.get("past_demos") or {}).get("faster_share_above_demos") is not None]
-            # a ratio reads as "above 1: ranked above the demos" only over a positive demo return
-            ratios = [p["faster_learned_mean"] / p["demos_learned_mean"] for p in
-                      (r.get("past_demos") or {} for r in mine)
-                      if p.get("faster_learned_mean") is not None and np.isfinite(p["faster_learned_mean"])
-                      and (p.get("demos_learned_mean") or 0) > 0 and np.isfinite(p["demos_learned_mean"])]
+            ratios = [x for x in (learned_ratio(r.get("past_demos")) for r in mine) if x is not None]
             pearson = [r["held_out_pearson"] for r in mine]
             entry = {
                 "n": len(mine), "held_out_pearson_mean": float(np.mean(pearson)),
