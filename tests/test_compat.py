@@ -50,9 +50,13 @@ def test_wrapper_on_the_default_mujoco_env(reward_factory):
     reward = reward_factory(base.observation_space, base.action_space, env_id=env_id)
     env = LearnedRewardWrapper(base, reward)
     obs, _ = env.reset(seed=0)
+    env.action_space.seed(0)
     action = env.action_space.sample()
     obs2, r, _, _, info = env.step(action)
-    assert np.isclose(r, reward.predict(obs[None], action[None], obs2[None])[0], rtol=1e-5, atol=1e-6)
+    # the wrapper's float32 numpy copy sums in another order than torch: on HalfCheetah's 17
+    # inputs through random std-0.5 weights they differ by up to ~3e-6 (0.4% of unseeded
+    # draws failed at atol 1e-6)
+    assert np.isclose(r, reward.predict(obs[None], action[None], obs2[None])[0], rtol=1e-5, atol=1e-5)
     assert isinstance(info["original_reward"], float)
     # attributes of the inner MuJoCo env: gymnasium 1.x wrappers no longer forward them
     assert env_attr(env, "frame_skip") == 5
