@@ -96,6 +96,12 @@ def _sizes(name: str, value: Any, *, allow_empty: bool = True) -> Tuple[int, ...
     return tuple(sizes)
 
 
+def _slope(name: str, value: Any) -> float:
+    """The hidden units' slope below zero: a number in [0, 1) (0: ReLU, above: leaky ReLU)."""
+    number(name, value, low=0.0, low_open=False, high=1.0, high_open=True)
+    return float(value)
+
+
 class Replaceable:
     """``replace()`` for the frozen config dataclasses (mixed into each of them)."""
 
@@ -356,6 +362,12 @@ class RegressionConfig(Replaceable):
 
     hidden_sizes: Tuple[int, ...] = (256, 256)
     """Hidden ReLU layers of each ensemble member."""
+    negative_slope: float = 0.0
+    """The hidden units' slope below zero: 0 (default) is ReLU; a value in (0, 1) makes them
+    leaky ReLUs (``torch.nn.LeakyReLU``), whose returns keep changing with the input below
+    their kink instead of running flat. Saved with the reward. Measured on every
+    ``standard_default*`` cell in ``benchmarks/results/refit_activation.json``
+    (docs/results.md, "Phase 3's function class")."""
     init_std: float = 0.001
     """Std of the normal weight initialisation (biases start at 0)."""
     use_actions: bool = False
@@ -442,6 +454,7 @@ class RegressionConfig(Replaceable):
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden_sizes", _sizes("hidden_sizes", self.hidden_sizes))
+        object.__setattr__(self, "negative_slope", _slope("negative_slope", self.negative_slope))
         for name in ("init_std", "learning_rate", "target_scale"):
             positive(name, getattr(self, name))
         positive("l2", self.l2, allow_zero=True)

@@ -370,6 +370,7 @@ class S3RRRewardLearner:
             obs_space, act_space, hidden_sizes=self.regression.hidden_sizes,
             ensemble_size=self.regression.ensemble_size,
             use_actions=self.regression.use_actions, env_id=env_id,
+            negative_slope=self.regression.negative_slope,
         )
         reg = regress(reward, dataset, curve, self.regression, seed=self.seed, progress=progress,
                       demos=demos if self.regression.use_demos else None,

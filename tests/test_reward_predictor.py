@@ -62,12 +62,12 @@ def _spaces(a: Arch) -> Tuple[gym.spaces.Box, gym.spaces.Box]:
             gym.spaces.Box(-1.0, 1.0, (a.act_dim,), np.float32))
 
 
-def _reward(a: Arch) -> LearnedReward:
+def _reward(a: Arch, negative_slope: float = 0.0) -> LearnedReward:
     """Random weights at He scale (outputs of order 1 at every depth) and a non-trivial
     input standardisation, so that folding it into the first layer is exercised."""
     obs_space, act_space = _spaces(a)
     r = LearnedReward(obs_space, act_space, hidden_sizes=a.hidden, ensemble_size=a.ensemble,
-                      use_actions=a.use_actions)
+                      use_actions=a.use_actions, negative_slope=negative_slope)
     gen = th.Generator().manual_seed(a.seed)
     with th.no_grad():
         for p in r.members.parameters():
@@ -304,3 +304,64 @@ def test_a_linear_reward_fits_saves_loads_and_wraps_correctly(tmp_path):
     obs, r, *_ = venv.step(np.zeros((2, 1), np.float32))
     _assert_close(r, reward.predict(None, None, obs))
     assert np.ptp(reward.predict(None, None, np.random.default_rng(0).normal(size=(10, 3)))) > 0  # not constant
+
+
+LEAKY = [Arch((16, 16), 3, False, 17, 6, 100), Arch((300,), 2, True, 5, 2, 101), Arch((7, 5, 3), 1, False, 3, 1, 102)]
+
+
+@pytest.mark.parametrize("a", LEAKY, ids=lambda a: "x".join(map(str, a.hidden)))
+def test_leaky_units_give_the_torch_reward_through_numpy_the_wrappers_and_a_saved_file(a, tmp_path):
+    r = _reward(a, negative_slope=0.2)
+    relu = _reward(a)  # the same weights with ReLU units
+    rng = np.random.default_rng(a.seed)
+    for n in (1, 8, 300):
+        obs, acts, nxt = _batch(a, n, rng)
+        want = _torch(r, obs, acts, nxt)
+        _assert_close(r.predict(obs, acts, nxt), want)
+        assert not np.allclose(want, _torch(relu, obs, acts, nxt), rtol=1e-3)  # the slope is used
+    predictor = r.numpy_predictor()
+    row = r.inputs(obs[:1], acts[:1], nxt[:1])[0]
+    _assert_close([predictor.single(row)], want[:1])
+    _assert_close([predictor.batch1()(row)], want[:1])
+    back = LearnedReward.load(r.save(tmp_path / "leaky"))
+    assert back.negative_slope == 0.2 and back.manifest()["architecture"]["activation"] == "leaky_relu"
+    _assert_close(back.predict(obs, acts, nxt), want)
+    env = LearnedRewardWrapper(RandomObsEnv(a.obs_dim, a.act_dim, seed=a.seed), back)
+    first, _ = env.reset(seed=0)
+    action = np.full(a.act_dim, 0.5, np.float32)
+    obs2, got, *_ = env.step(action)
+    want = _torch(back, first[None], action[None], obs2[None])  # r(s, a) or r(s')
+    _assert_close([got], want)
+
+
+def test_a_relu_reward_saves_the_manifest_it_always_had():
+    r = _reward(LEAKY[0])
+    arch = r.manifest()["architecture"]
+    assert arch["activation"] == "relu" and "negative_slope" not in arch
+    with pytest.raises(Exception, match="negative_slope must be"):
+        _reward(LEAKY[0], negative_slope=1.0)
+
+
+def test_a_fit_with_leaky_units_saves_and_wraps_them(tmp_path):
+    import dataclasses
+
+    from conftest import random_demos, tiny_learner
+
+    from s3rr_gym import RegressionConfig
+    from s3rr_gym.degraders.noise import NoiseDegrader
+    from s3rr_gym.errors import ConfigError
+
+    for bad in (-0.1, 1.0, float("nan"), True, "0.1"):
+        with pytest.raises(ConfigError, match="negative_slope must be"):
+            RegressionConfig(negative_slope=bad)
+    learner = tiny_learner(0)
+    learner.regression = dataclasses.replace(learner.regression, negative_slope=0.1)
+    result = learner.fit(random_demos("Pendulum-v1", 2, seed=100), "Pendulum-v1", degrader=NoiseDegrader(levels=(0.0, 1.0)))
+    assert result.reward_net.negative_slope == 0.1
+    assert all(isinstance(m[1], th.nn.LeakyReLU) for m in result.reward_net.members)
+    reward = LearnedReward.load(result.save(tmp_path / "run"))
+    assert reward.negative_slope == 0.1
+    env = LearnedRewardWrapper(gym.make("Pendulum-v1"), reward)
+    env.reset(seed=0)
+    obs, r, *_ = env.step(np.zeros(1, np.float32))
+    _assert_close([r], reward.predict(None, None, obs[None]))

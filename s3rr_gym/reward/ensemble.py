@@ -26,6 +26,7 @@ from s3rr_gym._util import atomic_write as _atomic_write
 from s3rr_gym._util import package_version
 from s3rr_gym.config import MAX_ENSEMBLE_SIZE
 from s3rr_gym.config import _sizes as _config_sizes
+from s3rr_gym.config import _slope as _config_slope
 from s3rr_gym.demos.convert import check_box_space
 from s3rr_gym.errors import ArtifactError, ConfigError, NonFiniteWeightsError, SpaceMismatchError
 from s3rr_gym.reward.predictor import NumpyRewardPredictor
@@ -43,11 +44,11 @@ RUN_MARKER = "run.json"
 RUN_FILES = ("dataset.npz", "curve.json", "diagnostics.json", "config.json")
 
 
-def _mlp(in_size: int, hidden: Sequence[int]) -> nn.Sequential:
+def _mlp(in_size: int, hidden: Sequence[int], negative_slope: float = 0.0) -> nn.Sequential:
     layers: List[nn.Module] = []
     size = in_size
     for h in hidden:
-        layers += [nn.Linear(size, h), nn.ReLU()]
+        layers += [nn.Linear(size, h), nn.LeakyReLU(negative_slope) if negative_slope else nn.ReLU()]
         size = h
     layers.append(nn.Linear(size, 1))
     return nn.Sequential(*layers)
@@ -56,6 +57,11 @@ def _mlp(in_size: int, hidden: Sequence[int]) -> nn.Sequential:
 def _layer_sizes(name: str, value: Any) -> tuple:
     """Hidden widths, validated like the configs' (``()``: a linear reward)."""
     return _config_sizes(name, value)
+
+
+def _slope(value: Any) -> float:
+    """The hidden units' slope below zero, validated like the config's (0: ReLU)."""
+    return _config_slope("negative_slope", value)
 
 
 def _stats(name: str, value: Any, size: int) -> np.ndarray:
@@ -96,6 +102,7 @@ class LearnedReward(nn.Module):
         observation_space: the env's ``Box`` observation space.
         action_space: the env's ``Box`` action space.
         hidden_sizes: hidden ReLU widths of each member.
+        negative_slope: the hidden units' slope below zero (0: ReLU; in (0, 1): leaky ReLU).
         ensemble_size: number of members.
         use_actions: whether the reward takes (s, a) instead of s'.
         input_mean, input_std: fixed input standardisation (``None``: identity).
@@ -120,11 +127,13 @@ class LearnedReward(nn.Module):
         input_mean: Optional[np.ndarray] = None,
         input_std: Optional[np.ndarray] = None,
         env_id: Optional[str] = None,
+        negative_slope: float = 0.0,
     ):
         super().__init__()
         self.observation_space = check_box_space(observation_space, "observation")
         self.action_space = check_box_space(action_space, "action")
         self.hidden_sizes = _layer_sizes("hidden_sizes", hidden_sizes)
+        self.negative_slope = _slope(negative_slope)
         if isinstance(ensemble_size, bool) or not isinstance(ensemble_size, (int, np.integer)) or not (
             1 <= ensemble_size <= MAX_ENSEMBLE_SIZE
         ):
@@ -136,7 +145,9 @@ class LearnedReward(nn.Module):
         self.obs_dim = int(np.prod(self.observation_space.shape))
         self.act_dim = int(np.prod(self.action_space.shape))
         self.in_size = self.obs_dim + (self.act_dim if self.use_actions else 0)
-        self.members = nn.ModuleList(_mlp(self.in_size, self.hidden_sizes) for _ in range(int(ensemble_size)))
+        self.members = nn.ModuleList(
+            _mlp(self.in_size, self.hidden_sizes, self.negative_slope) for _ in range(int(ensemble_size))
+        )
         mean = np.zeros(self.in_size) if input_mean is None else _stats("input_mean", input_mean, self.in_size)
         std = np.ones(self.in_size) if input_std is None else _stats("input_std", input_std, self.in_size)
         if np.any(std <= 0):
@@ -226,7 +237,9 @@ class LearnedReward(nn.Module):
                 "hidden_sizes": list(self.hidden_sizes),
                 "ensemble_size": self.ensemble_size,
                 "use_actions": self.use_actions,
-                "activation": "relu",
+                # a ReLU reward's manifest is what it was before leaky units existed
+                **({"activation": "leaky_relu", "negative_slope": self.negative_slope}
+                   if self.negative_slope else {"activation": "relu"}),
             },
         }
 
@@ -302,11 +315,6 @@ class LearnedReward(nn.Module):
                 raise ArtifactError(f"{folder} is not a valid saved reward: {exc}") from exc
             tensors = st_load_bytes(blob)
             arch = manifest["architecture"]
-            if arch.get("activation") != "relu":
-                raise ArtifactError(
-                    f"{mpath} asks for activation {arch.get('activation')!r}; this s3rr_gym "
-                    "builds 'relu' nets only"
-                )
             spaces = {}
             for name in ("observation_space", "action_space"):
                 shape = tuple(manifest[name]["shape"])
@@ -326,6 +334,7 @@ class LearnedReward(nn.Module):
                 spaces["observation_space"], spaces["action_space"],
                 hidden_sizes=arch["hidden_sizes"], ensemble_size=arch["ensemble_size"],
                 use_actions=arch["use_actions"], env_id=manifest.get("env_id"),
+                negative_slope=arch.get("negative_slope", 0.0),
             )
             expected = reward.state_dict()
             if set(tensors) != set(expected) or any(
@@ -383,6 +392,20 @@ def _check_manifest_values(manifest: Mapping[str, Any], mpath: Path) -> None:
         _layer_sizes("hidden_sizes", arch.get("hidden_sizes"))
     except ConfigError as exc:
         raise ArtifactError(f"{mpath}: {exc}") from exc
+    activation = arch.get("activation")
+    if activation == "relu":
+        if "negative_slope" in arch:
+            raise ArtifactError(f"{mpath}: a 'relu' reward has no negative_slope")
+    elif activation == "leaky_relu":
+        slope = arch.get("negative_slope")
+        try:
+            if _slope(slope) == 0.0:
+                raise ConfigError("negative_slope must be above 0 for a 'leaky_relu' reward, got 0")
+        except ConfigError as exc:
+            raise ArtifactError(f"{mpath}: {exc}") from exc
+    else:
+        raise ArtifactError(f"{mpath} asks for activation {str(activation)[:40]!r}; this s3rr_gym builds "
+                            "'relu' and 'leaky_relu' nets only")
     for name in ("observation_space", "action_space"):
         space = manifest.get(name)
         shape = space.get("shape") if isinstance(space, dict) else None

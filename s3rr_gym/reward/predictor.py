@@ -21,6 +21,7 @@ class RewardWeights(Protocol):
 
     use_actions: bool
     in_size: int
+    negative_slope: float
     input_mean: th.Tensor
     input_std: th.Tensor
     members: Sequence[nn.Sequential]
@@ -144,6 +145,7 @@ class NumpyRewardPredictor:
 
     def __init__(self, reward: RewardWeights):
         self.use_actions = reward.use_actions
+        self.negative_slope = float(reward.negative_slope)
         self.inputs = reward.inputs
         mean = reward.input_mean.detach().cpu().numpy().astype(np.float64)
         std = reward.input_std.detach().cpu().numpy().astype(np.float64)
@@ -187,8 +189,14 @@ class NumpyRewardPredictor:
         # phase 3 zeroed them) makes every product it enters far slower on x86
         for a in [self.w0, self.b0, self.w_last] + [t for layer in self.middle for pair in layer for t in pair]:
             a[np.abs(a) < _TINY] = 0.0
-        self._build_single(m_count)
         self._build_stacked(m_count)
+        if self.negative_slope:
+            # leaky units: one row takes the small-batch path (the batch-1 kernel's constant
+            # units and in-place ReLUs are built for ReLU nets, the default)
+            self._one = self._one_stacked
+            self.batch1_weights = None
+        else:
+            self._build_single(m_count)
 
     def _build_single(self, m_count: int) -> None:
         """Batch-1 form: the ensemble stacked, every bias folded into its matrix.
@@ -248,14 +256,21 @@ class NumpyRewardPredictor:
                        for layer in self.middle]
         self._s_last = (self.w_last.reshape(m_count, self.widths[-1], 1)).copy()
 
+    def _act(self, h: np.ndarray) -> None:
+        """The hidden units' activation, in place: ReLU, or leaky ReLU (max(h, slope h))."""
+        np.maximum(h, h * self.negative_slope if self.negative_slope else 0.0, out=h)
+
+    def _one_stacked(self, x: np.ndarray) -> float:
+        return float(self._stacked(np.asarray(x, dtype=np.float32).reshape(1, self.in_size))[0])
+
     def _stacked(self, x: np.ndarray) -> np.ndarray:
         h = np.matmul(x, self._s_w0)  # (M, n, w): x broadcast over the members
         h += self._s_b0
-        np.maximum(h, 0.0, out=h)
+        self._act(h)
         for wm, bm in self._s_mid:
             h = np.matmul(h, wm)
             h += bm
-            np.maximum(h, 0.0, out=h)
+            self._act(h)
         r = np.matmul(h, self._s_last)  # (M, n, 1); the last weights are already over M
         return r.sum(axis=0, dtype=np.float64)[:, 0] + self.b_last
 
@@ -279,7 +294,7 @@ class NumpyRewardPredictor:
     def _batch(self, x: np.ndarray) -> np.ndarray:
         h = x @ self.w0
         h += self.b0
-        np.maximum(h, 0.0, out=h)
+        self._act(h)
         for li, layer in enumerate(self.middle):
             width_in, width_out = self.widths[li], self.widths[li + 1]
             nxt = np.empty((len(x), self.n_members * width_out), dtype=np.float32)
@@ -287,7 +302,7 @@ class NumpyRewardPredictor:
                 out = h[:, m * width_in:(m + 1) * width_in] @ wm
                 out += bm
                 nxt[:, m * width_out:(m + 1) * width_out] = out
-            np.maximum(nxt, 0.0, out=nxt)
+            self._act(nxt)
             h = nxt
         return (h @ self.w_last).astype(np.float64) + self.b_last
 
