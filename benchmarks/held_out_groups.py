@@ -2,7 +2,8 @@
 
 A cell's held-out set pools groups of trajectories that no phase trains on: checkpoints of a
 PPO run on the true reward (``ppo``), uniform-random actions (``random``) and runs trained to
-go backwards, worse than random (``backward``). Held-out Pearson over the whole set hides
+go backwards (``backward``; on HalfCheetah-v4 far worse than random, on Ant-v4 and Walker2d-v4
+not). Held-out Pearson over the whole set hides
 which group a reward gets wrong. For every fit of a refit JSON that kept its run folder
 (``refit_phase3.py --save-runs``, pooled by ``refit_summary.py``), this loads the saved reward,
 scores it on its cell's held-out set and writes Pearson over the set and without each group,
@@ -125,7 +126,8 @@ def summarise(rows: List[Mapping[str, Any]]) -> Dict[str, Any]:
             weights = list(mixes[0]["mix"])
             out[env]["mix"] = {w: {"n": len(mixes), "weight": mixes[0]["mix"][w]["weight"],
                                    "pearson_mean": _mean([r["mix"][w]["pearson"] for r in mixes]),
-                                   "pearson_min": min(r["mix"][w]["pearson"] for r in mixes),
+                                   "pearson_min": min((r["mix"][w]["pearson"] for r in mixes
+                                                       if r["mix"][w]["pearson"] is not None), default=None),
                                    "past_demos_learned_ratio_mean": _mean([r["mix"][w]["past_demos_learned_ratio"] for r in mixes])}
                                for w in weights}
     return out
@@ -184,9 +186,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         for name in sorted(set(settings) & set(args.settings)):
             scores = group_scores(learned[name], true, labels)
             recorded = settings[name]["held_out_pearson"]
-            if not np.isclose(scores["pearson"], recorded, atol=1e-6):
-                raise SystemExit(f"{settings[name]['run_dir']}: scores {scores['pearson']:.6f} here, "
-                                 f"{recorded:.6f} when it was fitted: not the same reward or held-out set")
+            if scores["pearson"] is None or recorded is None or not np.isclose(scores["pearson"], recorded, atol=1e-6):
+                raise SystemExit(f"{settings[name]['run_dir']}: scores {scores['pearson']} here, {recorded} when "
+                                 "it was fitted: not the same reward or held-out set")
             row = {"env_id": env, "cell": cell, "seed": seed, "setting": name, "scores": scores}
             if args.mix and name == args.mix[0] and args.mix[1] in learned:  # on the first setting's row
                 a, b = args.mix

@@ -146,7 +146,7 @@ class Bench:
             return self.results["runs"][key]
         cfg = RegressionConfig(**{"ensemble_size": 1, "torch_threads": 1, **overrides})
         reward = LearnedReward(self.obs_space, self.act_space, hidden_sizes=cfg.hidden_sizes,
-                               ensemble_size=cfg.ensemble_size, env_id=ENV)
+                               ensemble_size=cfg.ensemble_size, env_id=ENV, negative_slope=cfg.negative_slope)
         stamps: List[float] = []
         cpu_stamps: List[float] = []
 

@@ -49,7 +49,10 @@ def number(
     accepted = "a finite number" + (f" {lo}" if lo else "") + (" and" if lo and hi else "") + (f" {hi}" if hi else "")
     if not isinstance(value, numbers.Real) or isinstance(value, (bool, np.bool_)):
         raise ConfigError(f"{name} must be {accepted}, got {kind_of(value)}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # an int too large for a float (a hostile file's 400-digit number)
+        raise ConfigError(f"{name} must be {accepted}, got an integer of {len(str(value))} digits") from None
     if not math.isfinite(v):
         raise ConfigError(f"{name} must be {accepted}, got {value!r} (inf and nan are refused)")
     if low is not None and (v <= low if low_open else v < low):

@@ -96,10 +96,18 @@ def _sizes(name: str, value: Any, *, allow_empty: bool = True) -> Tuple[int, ...
     return tuple(sizes)
 
 
+#: The smallest leaky slope accepted: below it the products run into subnormal floats
+#: (see ``RegressionConfig.flush_denormal``) and the units are ReLUs in all but cost.
+MIN_NEGATIVE_SLOPE = 1e-4
+
+
 def _slope(name: str, value: Any) -> float:
-    """The hidden units' slope below zero: a number in [0, 1) (0: ReLU, above: leaky ReLU)."""
+    """The hidden units' slope below zero: 0 (ReLU) or a number in [1e-4, 1) (leaky ReLU)."""
     number(name, value, low=0.0, low_open=False, high=1.0, high_open=True)
-    return float(value)
+    v = float(value)
+    if 0.0 < v < MIN_NEGATIVE_SLOPE:
+        raise ConfigError(f"{name} must be 0 (ReLU) or in [{MIN_NEGATIVE_SLOPE:g}, 1), got {value!r}")
+    return v + 0.0  # -0.0 is ReLU
 
 
 class Replaceable:
@@ -361,11 +369,11 @@ class RegressionConfig(Replaceable):
     """Phase 3: snippet regression of an ensemble of reward nets ([SSRR]'s, but 500 iterations)."""
 
     hidden_sizes: Tuple[int, ...] = (256, 256)
-    """Hidden ReLU layers of each ensemble member."""
+    """Hidden layer widths of each ensemble member (ReLU units; see ``negative_slope``)."""
     negative_slope: float = 0.0
-    """The hidden units' slope below zero: 0 (default) is ReLU; a value in (0, 1) makes them
+    """The hidden units' slope below zero: 0 (default) is ReLU; a value in [1e-4, 1) makes them
     leaky ReLUs (``torch.nn.LeakyReLU``), whose returns keep changing with the input below
-    their kink instead of running flat. Saved with the reward. Measured on every
+    their kink instead of running flat. Needs hidden layers. Saved with the reward. Measured on every
     ``standard_default*`` cell in ``benchmarks/results/refit_activation.json``
     (docs/results.md, "Phase 3's function class")."""
     init_std: float = 0.001
@@ -455,6 +463,8 @@ class RegressionConfig(Replaceable):
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden_sizes", _sizes("hidden_sizes", self.hidden_sizes))
         object.__setattr__(self, "negative_slope", _slope("negative_slope", self.negative_slope))
+        if self.negative_slope and not self.hidden_sizes:
+            raise ConfigError("negative_slope needs hidden layers: a linear reward (hidden_sizes=()) has no units")
         for name in ("init_std", "learning_rate", "target_scale"):
             positive(name, getattr(self, name))
         positive("l2", self.l2, allow_zero=True)

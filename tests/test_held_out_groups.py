@@ -53,3 +53,17 @@ def test_the_summary_averages_per_env_setting_and_cell():
     assert out["n"] == 2 and out["pearson_mean"] == pytest.approx((s1["pearson"] + s2["pearson"]) / 2)
     assert out["cells"]["c"]["without"]["backward"] == pytest.approx((1.0 + s2["without"]["backward"]) / 2)
     assert out["groups"]["backward"]["learned_mean"] == pytest.approx((-12.0 + 1.025) / 2)
+
+
+def test_the_script_refuses_settings_its_fits_file_lacks(tmp_path):
+    import json
+
+    from benchmarks.held_out_groups import main
+
+    fits = tmp_path / "fits.json"
+    fits.write_text(json.dumps({"fits": [{"setting": "default", "env_id": "E", "cell": "c", "seed": 0}]}))
+    args = ["--fits", str(fits), "--held-out", "E", "standard", "r", "x", "--out", str(tmp_path / "o.json")]
+    with pytest.raises(SystemExit, match=r"no fits of setting\(s\) \['linear'\]"):
+        main([*args, "--settings", "default", "linear"])
+    with pytest.raises(SystemExit, match="must be among --settings"):
+        main([*args, "--settings", "default", "--mix", "default", "linear"])

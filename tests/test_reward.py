@@ -237,6 +237,10 @@ def test_extra_or_missing_tensors_are_refused(saved):
         (lambda m: m["architecture"].update(activation="leaky_relu", negative_slope=0.0), "must be above 0"),
         (lambda m: m["architecture"].update(activation="leaky_relu", negative_slope=1.5), "negative_slope must be"),
         (lambda m: m["architecture"].update(activation="leaky_relu", negative_slope="0.1"), "negative_slope must be"),
+        (lambda m: m["architecture"].update(activation="leaky_relu", negative_slope=10**400), "401 digits"),
+        (lambda m: m["architecture"].update(activation="leaky_relu", negative_slope=0.1, hidden_sizes=[]),
+         "needs hidden layers"),
+        (lambda m: m["architecture"].update(negative_slop=0.1), "unknown key"),
         (lambda m: m["architecture"].update(hidden_sizes=["six"]), "not a valid saved reward"),
         (lambda m: m["architecture"].pop("hidden_sizes"), "not a valid saved reward"),
         (lambda m: m.pop("architecture"), "not a valid saved reward"),
@@ -267,3 +271,10 @@ def test_missing_folder_is_refused(tmp_path):
     _refused(tmp_path / "nothing-here", "is missing")
     (tmp_path / "empty").mkdir()
     _refused(tmp_path / "empty", "is missing")
+
+
+def test_a_manifest_number_past_pythons_digit_limit_is_refused_as_a_bad_file(saved):
+    text = (saved / MANIFEST_FILE).read_text()
+    assert '"ensemble_size": 2' in text
+    (saved / MANIFEST_FILE).write_text(text.replace('"ensemble_size": 2', '"ensemble_size": ' + "9" * 5000, 1))
+    _refused(saved, "not valid JSON")

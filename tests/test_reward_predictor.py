@@ -26,7 +26,7 @@ import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from s3rr_gym import LearnedReward, LearnedRewardVecWrapper, LearnedRewardWrapper
-from s3rr_gym.errors import NonFiniteWeightsError, SpaceMismatchError
+from s3rr_gym.errors import ConfigError, NonFiniteWeightsError, SpaceMismatchError
 
 RTOL = 1e-5
 
@@ -314,18 +314,23 @@ def test_leaky_units_give_the_torch_reward_through_numpy_the_wrappers_and_a_save
     r = _reward(a, negative_slope=0.2)
     relu = _reward(a)  # the same weights with ReLU units
     rng = np.random.default_rng(a.seed)
-    for n in (1, 8, 300):
+    predictor = r.numpy_predictor()
+    for n in (1, 8, 300):  # the one-row, small-batch and large-batch paths of the numpy predictor
         obs, acts, nxt = _batch(a, n, rng)
         want = _torch(r, obs, acts, nxt)
-        _assert_close(r.predict(obs, acts, nxt), want)
+        _assert_close(predictor.predict(obs, acts, nxt), want)
         assert not np.allclose(want, _torch(relu, obs, acts, nxt), rtol=1e-3)  # the slope is used
-    predictor = r.numpy_predictor()
     row = r.inputs(obs[:1], acts[:1], nxt[:1])[0]
     _assert_close([predictor.single(row)], want[:1])
     _assert_close([predictor.batch1()(row)], want[:1])
     back = LearnedReward.load(r.save(tmp_path / "leaky"))
     assert back.negative_slope == 0.2 and back.manifest()["architecture"]["activation"] == "leaky_relu"
-    _assert_close(back.predict(obs, acts, nxt), want)
+    _assert_close(back.numpy_predictor().predict(obs, acts, nxt), want)
+    venv = LearnedRewardVecWrapper(DummyVecEnv([lambda s=s: RandomObsEnv(a.obs_dim, a.act_dim, seed=s) for s in (1, 2)]), back)
+    first = venv.reset()
+    acts2 = np.full((2, a.act_dim), -0.5, np.float32)
+    obs2, got, *_ = venv.step(acts2)
+    _assert_close(got, _torch(back, first, acts2, obs2))
     env = LearnedRewardWrapper(RandomObsEnv(a.obs_dim, a.act_dim, seed=a.seed), back)
     first, _ = env.reset(seed=0)
     action = np.full(a.act_dim, 0.5, np.float32)
@@ -338,8 +343,13 @@ def test_a_relu_reward_saves_the_manifest_it_always_had():
     r = _reward(LEAKY[0])
     arch = r.manifest()["architecture"]
     assert arch["activation"] == "relu" and "negative_slope" not in arch
-    with pytest.raises(Exception, match="negative_slope must be"):
-        _reward(LEAKY[0], negative_slope=1.0)
+    for bad, match in ((1.0, "negative_slope must be"), (1e-9, r"0 \(ReLU\) or in \[0.0001, 1\)"),
+                       (10**400, "integer of 401 digits")):
+        with pytest.raises(ConfigError, match=match):
+            _reward(LEAKY[0], negative_slope=bad)
+    with pytest.raises(ConfigError, match="needs hidden layers"):
+        _reward(Arch((), 1, False, 3, 1, 0), negative_slope=0.1)
+    assert _reward(LEAKY[0], negative_slope=-0.0).manifest()["architecture"] == arch  # -0.0 is ReLU
 
 
 def test_a_fit_with_leaky_units_saves_and_wraps_them(tmp_path):
@@ -349,11 +359,12 @@ def test_a_fit_with_leaky_units_saves_and_wraps_them(tmp_path):
 
     from s3rr_gym import RegressionConfig
     from s3rr_gym.degraders.noise import NoiseDegrader
-    from s3rr_gym.errors import ConfigError
 
-    for bad in (-0.1, 1.0, float("nan"), True, "0.1"):
+    for bad in (-0.1, 1.0, float("nan"), True, "0.1", 1e-5, 10**400):
         with pytest.raises(ConfigError, match="negative_slope must be"):
             RegressionConfig(negative_slope=bad)
+    with pytest.raises(ConfigError, match="needs hidden layers"):
+        RegressionConfig(hidden_sizes=(), negative_slope=0.1)
     learner = tiny_learner(0)
     learner.regression = dataclasses.replace(learner.regression, negative_slope=0.1)
     result = learner.fit(random_demos("Pendulum-v1", 2, seed=100), "Pendulum-v1", degrader=NoiseDegrader(levels=(0.0, 1.0)))

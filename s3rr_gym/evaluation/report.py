@@ -161,6 +161,7 @@ def build_report(result: FitResult, *, demos: Optional[Sequence[Any]] = None,
         "reward": {
             "ensemble_size": reward.ensemble_size, "hidden_sizes": list(reward.hidden_sizes),
             "use_actions": reward.use_actions,
+            "negative_slope": getattr(reward, "negative_slope", 0.0),
         },
     }
     if demos is not None:

@@ -101,8 +101,9 @@ class LearnedReward(nn.Module):
     Args:
         observation_space: the env's ``Box`` observation space.
         action_space: the env's ``Box`` action space.
-        hidden_sizes: hidden ReLU widths of each member.
-        negative_slope: the hidden units' slope below zero (0: ReLU; in (0, 1): leaky ReLU).
+        hidden_sizes: hidden layer widths of each member.
+        negative_slope: the hidden units' slope below zero (0: ReLU; in [1e-4, 1): leaky
+            ReLU; needs hidden layers).
         ensemble_size: number of members.
         use_actions: whether the reward takes (s, a) instead of s'.
         input_mean, input_std: fixed input standardisation (``None``: identity).
@@ -134,6 +135,8 @@ class LearnedReward(nn.Module):
         self.action_space = check_box_space(action_space, "action")
         self.hidden_sizes = _layer_sizes("hidden_sizes", hidden_sizes)
         self.negative_slope = _slope(negative_slope)
+        if self.negative_slope and not self.hidden_sizes:
+            raise ConfigError("negative_slope needs hidden layers: a linear reward (hidden_sizes=()) has no units")
         if isinstance(ensemble_size, bool) or not isinstance(ensemble_size, (int, np.integer)) or not (
             1 <= ensemble_size <= MAX_ENSEMBLE_SIZE
         ):
@@ -288,7 +291,7 @@ class LearnedReward(nn.Module):
                 raise ArtifactError(f"no saved reward at {folder}: {p.name} is missing")
         try:
             manifest = json.loads(mpath.read_text())
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        except (UnicodeDecodeError, ValueError) as exc:  # JSONDecodeError, or an int past Python's digit limit
             raise ArtifactError(f"{mpath} is not valid JSON: {exc}") from exc
         if not isinstance(manifest, dict) or manifest.get("format") != "s3rr_gym.LearnedReward":
             raise ArtifactError(f"{mpath} is not an s3rr_gym reward manifest")
@@ -370,6 +373,8 @@ class LearnedReward(nn.Module):
             )
 
 
+#: The keys a manifest's ``architecture`` may hold.
+ARCHITECTURE_KEYS = frozenset({"hidden_sizes", "ensemble_size", "use_actions", "activation", "negative_slope"})
 #: The most elements a saved space may have (checked before anything is built).
 MAX_SPACE_ELEMENTS = 1 << 20
 _DTYPES = ("float16", "float32", "float64")
@@ -382,6 +387,10 @@ def _check_manifest_values(manifest: Mapping[str, Any], mpath: Path) -> None:
     arch = manifest.get("architecture")
     if not isinstance(arch, dict):
         raise ArtifactError(f"{mpath}: architecture must be a JSON object")
+    unknown = sorted(map(str, set(arch) - ARCHITECTURE_KEYS))
+    if unknown:  # a typo, or a setting this version would ignore and build the wrong net
+        raise ArtifactError(f"{mpath}: architecture has unknown key(s) {', '.join(unknown)[:80]}; this s3rr_gym "
+                            f"reads {', '.join(sorted(ARCHITECTURE_KEYS))}")
     size = arch.get("ensemble_size")
     if isinstance(size, bool) or not isinstance(size, int) or not 1 <= size <= MAX_ENSEMBLE_SIZE:
         raise ArtifactError(f"{mpath}: ensemble_size must be an int between 1 and {MAX_ENSEMBLE_SIZE}, got "
@@ -403,6 +412,8 @@ def _check_manifest_values(manifest: Mapping[str, Any], mpath: Path) -> None:
                 raise ConfigError("negative_slope must be above 0 for a 'leaky_relu' reward, got 0")
         except ConfigError as exc:
             raise ArtifactError(f"{mpath}: {exc}") from exc
+        if not arch.get("hidden_sizes"):
+            raise ArtifactError(f"{mpath}: a 'leaky_relu' reward needs hidden layers")
     else:
         raise ArtifactError(f"{mpath} asks for activation {str(activation)[:40]!r}; this s3rr_gym builds "
                             "'relu' and 'leaky_relu' nets only")

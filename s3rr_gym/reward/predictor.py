@@ -145,7 +145,7 @@ class NumpyRewardPredictor:
 
     def __init__(self, reward: RewardWeights):
         self.use_actions = reward.use_actions
-        self.negative_slope = float(reward.negative_slope)
+        self.negative_slope = float(getattr(reward, "negative_slope", 0.0))  # 0: ReLU
         self.inputs = reward.inputs
         mean = reward.input_mean.detach().cpu().numpy().astype(np.float64)
         std = reward.input_std.detach().cpu().numpy().astype(np.float64)
@@ -191,8 +191,8 @@ class NumpyRewardPredictor:
             a[np.abs(a) < _TINY] = 0.0
         self._build_stacked(m_count)
         if self.negative_slope:
-            # leaky units: one row takes the small-batch path (the batch-1 kernel's constant
-            # units and in-place ReLUs are built for ReLU nets, the default)
+            # leaky units: one row takes the small-batch path (the batch-1 kernel's in-place
+            # ReLU against zeros is for ReLU nets, the default); slower per step
             self._one = self._one_stacked
             self.batch1_weights = None
         else:
