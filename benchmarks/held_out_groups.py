@@ -148,6 +148,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     from benchmarks.paper_protocol.profiles import PROFILES
     from benchmarks.paper_protocol.runner import Protocol
     from s3rr_gym import LearnedReward
+    from s3rr_gym.evaluation.correlation import trajectory_returns, true_return
 
     if args.mix and not set(args.mix) <= set(args.settings):
         raise SystemExit(f"--mix {' '.join(args.mix)}: both settings must be among --settings")
@@ -163,7 +164,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         paths = Protocol(PROFILES[profile], argparse.Namespace(out=results, runs=runs, cache=None)).stage1_paths(env)
         held, labels = load_heldout(paths)
         demos, _ = load_trajectories(Path(paths["demos_path"]))
-        sources[env] = (held, labels, demos)
+        sources[env] = (held, labels, demos, [true_return(t) for t in held], [true_return(t) for t in demos])
     doc: Dict[str, Any] = {
         "command": portable(" ".join([Path(sys.argv[0]).name, *(argv if argv is not None else sys.argv[1:])])),
         "what": "saved refit rewards scored per group of their cell's held-out set (ppo checkpoints, random, "
@@ -176,13 +177,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if f.get("setting") in wanted and f["env_id"] in sources and f.get("run_dir"):
             by_cell.setdefault((f["env_id"], f["cell"], f["seed"]), {})[f["setting"]] = f
     for (env, cell, seed), settings in sorted(by_cell.items()):
-        held, labels, demos = sources[env]
-        true = [float(np.sum(t.rews)) for t in held]
+        held, labels, demos, true, demos_true = sources[env]
         learned, demo_learned = {}, {}
         for name, f in settings.items():
             reward = LearnedReward.load(ROOT / f["run_dir"])
-            learned[name] = [float(reward.trajectory_return(t)) for t in held]
-            demo_learned[name] = [float(reward.trajectory_return(t)) for t in demos]
+            learned[name] = trajectory_returns(reward, held)
+            demo_learned[name] = trajectory_returns(reward, demos)
         for name in sorted(set(settings) & set(args.settings)):
             scores = group_scores(learned[name], true, labels)
             recorded = settings[name]["held_out_pearson"]
@@ -193,7 +193,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             if args.mix and name == args.mix[0] and args.mix[1] in learned:  # on the first setting's row
                 a, b = args.mix
                 row["mix"] = mix_scores(learned[a], learned[b], true, demo_learned[a], demo_learned[b],
-                                        [float(np.sum(t.rews)) for t in demos], args.weights)
+                                        demos_true, args.weights)
                 row["mix_of"] = [a, b]
             doc["rows"].append(row)
             print(f"{env} {cell} s{seed} {name}: r={scores['pearson']:.3f}, without backward "

@@ -19,7 +19,7 @@ import math
 import numbers
 import warnings
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Optional, Tuple
+from typing import Any, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -101,12 +101,15 @@ def _sizes(name: str, value: Any, *, allow_empty: bool = True) -> Tuple[int, ...
 MIN_NEGATIVE_SLOPE = 1e-4
 
 
-def _slope(name: str, value: Any) -> float:
-    """The hidden units' slope below zero: 0 (ReLU) or a number in [1e-4, 1) (leaky ReLU)."""
+def _slope(name: str, value: Any, hidden_sizes: Sequence[int]) -> float:
+    """The hidden units' slope below zero: 0 (ReLU) or a number in [1e-4, 1) (leaky ReLU),
+    which needs hidden layers (``hidden_sizes``)."""
     number(name, value, low=0.0, low_open=False, high=1.0, high_open=True)
     v = float(value)
     if 0.0 < v < MIN_NEGATIVE_SLOPE:
         raise ConfigError(f"{name} must be 0 (ReLU) or in [{MIN_NEGATIVE_SLOPE:g}, 1), got {value!r}")
+    if v and not hidden_sizes:
+        raise ConfigError(f"{name} needs hidden layers: a linear reward (hidden_sizes=()) has no units")
     return v + 0.0  # -0.0 is ReLU
 
 
@@ -462,9 +465,7 @@ class RegressionConfig(Replaceable):
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden_sizes", _sizes("hidden_sizes", self.hidden_sizes))
-        object.__setattr__(self, "negative_slope", _slope("negative_slope", self.negative_slope))
-        if self.negative_slope and not self.hidden_sizes:
-            raise ConfigError("negative_slope needs hidden layers: a linear reward (hidden_sizes=()) has no units")
+        object.__setattr__(self, "negative_slope", _slope("negative_slope", self.negative_slope, self.hidden_sizes))
         for name in ("init_std", "learning_rate", "target_scale"):
             positive(name, getattr(self, name))
         positive("l2", self.l2, allow_zero=True)

@@ -59,9 +59,9 @@ def _layer_sizes(name: str, value: Any) -> tuple:
     return _config_sizes(name, value)
 
 
-def _slope(value: Any) -> float:
+def _slope(value: Any, hidden_sizes: Sequence[int]) -> float:
     """The hidden units' slope below zero, validated like the config's (0: ReLU)."""
-    return _config_slope("negative_slope", value)
+    return _config_slope("negative_slope", value, hidden_sizes)
 
 
 def _stats(name: str, value: Any, size: int) -> np.ndarray:
@@ -134,9 +134,7 @@ class LearnedReward(nn.Module):
         self.observation_space = check_box_space(observation_space, "observation")
         self.action_space = check_box_space(action_space, "action")
         self.hidden_sizes = _layer_sizes("hidden_sizes", hidden_sizes)
-        self.negative_slope = _slope(negative_slope)
-        if self.negative_slope and not self.hidden_sizes:
-            raise ConfigError("negative_slope needs hidden layers: a linear reward (hidden_sizes=()) has no units")
+        self.negative_slope = _slope(negative_slope, self.hidden_sizes)
         if isinstance(ensemble_size, bool) or not isinstance(ensemble_size, (int, np.integer)) or not (
             1 <= ensemble_size <= MAX_ENSEMBLE_SIZE
         ):
@@ -406,14 +404,11 @@ def _check_manifest_values(manifest: Mapping[str, Any], mpath: Path) -> None:
         if "negative_slope" in arch:
             raise ArtifactError(f"{mpath}: a 'relu' reward has no negative_slope")
     elif activation == "leaky_relu":
-        slope = arch.get("negative_slope")
         try:
-            if _slope(slope) == 0.0:
+            if _slope(arch.get("negative_slope"), arch["hidden_sizes"]) == 0.0:
                 raise ConfigError("negative_slope must be above 0 for a 'leaky_relu' reward, got 0")
         except ConfigError as exc:
             raise ArtifactError(f"{mpath}: {exc}") from exc
-        if not arch.get("hidden_sizes"):
-            raise ArtifactError(f"{mpath}: a 'leaky_relu' reward needs hidden layers")
     else:
         raise ArtifactError(f"{mpath} asks for activation {str(activation)[:40]!r}; this s3rr_gym builds "
                             "'relu' and 'leaky_relu' nets only")
